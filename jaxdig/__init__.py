@@ -1,0 +1,53 @@
+"""jaxdig: a JAX-vectorised ensemble simulator of a mechanical digger moving
+through a dense two-dimensional packing of coarse frictional grains.
+
+The model is that of Gao, Yang, Holcomb and Blawzdziewicz, "Digging through
+two-dimensional densely-packed coarse granular media as a critical
+phenomenon", as specified in SPEC.md. The data flows one way::
+
+    Scene -> make_packings -> run (engine) -> xarray.Dataset -> analysis -> plots
+
+Public names are loaded lazily, so ``import jaxdig.scene`` (and the command
+line's ``--help``) does not import JAX.
+
+Importing the numerical core enables JAX's 64-bit mode: the model's default
+tolerances (mean energies of 1e-12 per body) need double precision. A scene
+with ``numerics.dtype = "float32"`` runs in single precision all the same.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__all__ = [
+    "Scene", "SceneError", "preset", "preset_names", "load_scene",
+    "make_packings", "Packings", "evaluate_forces", "potential_energy",
+    "run", "load", "relax", "Status",
+]
+
+_LAZY = {
+    "Scene": "jaxdig.scene", "SceneError": "jaxdig.scene", "preset": "jaxdig.scene",
+    "preset_names": "jaxdig.scene", "load_scene": "jaxdig.scene",
+    "make_packings": "jaxdig.packing", "Packings": "jaxdig.packing",
+    "evaluate_forces": "jaxdig.physics", "potential_energy": "jaxdig.physics",
+    "relax": "jaxdig.relax", "Status": "jaxdig.status",
+    "run": "jaxdig.engine", "load": "jaxdig.results",
+}
+
+try:
+    from importlib.metadata import version as _version
+    __version__ = _version("jaxdig")
+except Exception:  # not installed (running from a source tree)
+    __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'jaxdig' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

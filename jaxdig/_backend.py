@@ -1,0 +1,17 @@
+"""JAX set-up shared by the numerical core: 64-bit mode and dtypes.
+
+The model's default tolerances (mean energies below 1e-12 per body, SPEC 5)
+are out of reach of single precision, so the core enables JAX's x64 mode when
+it is imported; a scene asks for ``float32`` explicitly through
+``numerics.dtype``.
+"""
+
+import jax
+import jax.numpy as jnp
+
+jax.config.update("jax_enable_x64", True)
+
+
+def real_dtype(scene):
+    """The floating dtype a scene computes in."""
+    return jnp.float64 if scene.numerics.dtype == "float64" else jnp.float32

@@ -1,0 +1,186 @@
+"""Build a scene's force function from the terms it calls for.
+
+:func:`make_model` is the one place that reads a scene's :class:`Effects` and
+decides which terms of :mod:`jaxdig.physics.terms` exist; everything
+downstream (relaxation, protocol, engine) calls the functions it returns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md import partition, space
+
+from jaxdig import _backend
+from jaxdig.physics import terms as T
+from jaxdig.physics.terms import Bodies, Params
+from jaxdig.scene import Scene
+
+# Above this many grains the neighbour list is built with jax-md's cell list;
+# below it the all-pairs build is cheaper (rebuilds are rare in quasi-static
+# digging).
+CELL_LIST_MIN_GRAINS = 2000
+
+
+class Forces(NamedTuple):
+    """Total forces and energy: grains [N, 2], digger [2], potential energy."""
+    grain_force: jax.Array
+    digger_force: jax.Array
+    energy: jax.Array
+
+
+class Model(NamedTuple):
+    """Everything compiled code needs to know about a scene's physics.
+
+    Attributes:
+      forces: ``(bodies, nbr_idx, params) -> Forces``, every active term.
+      digger_contacts: ``(bodies, params) -> (rows [C, N, 2], energy)``, the
+        elastic forces the digger exerts per contact (resistance force).
+      displacement: the jax-md displacement function (free or periodic).
+      neighbor_fn: jax-md neighbour-list functions (dense format).
+      to_cells: maps positions to the frame the neighbour list is built in.
+      capacity: default neighbour-list capacity (slots per grain).
+      term_names: names of the active terms, in order.
+      skin: neighbour-list skin (a list is rebuilt when a grain moved skin/2).
+    """
+    forces: Callable
+    digger_contacts: Callable
+    displacement: Callable
+    neighbor_fn: partition.NeighborListFns
+    to_cells: Callable
+    capacity: int
+    term_names: tuple
+    skin: float
+
+
+def params_from_scene(scene: Scene, dtype=None) -> Params:
+    """The traced coefficients of a scene, as arrays of the scene's dtype."""
+    dtype = dtype or _backend.real_dtype(scene)
+    c, d, pr, rx = scene.contact, scene.digger, scene.protocol, scene.relax
+    sigma = pr.sigma * d.diameter
+    a = lambda v: jnp.asarray(v, dtype)
+    return Params(
+        eps=a(c.eps), b_n=a(c.b_n), b_t=a(c.b_t), mu=a(c.mu),
+        radius=a(d.diameter / 2), recess=a(d.recess), heading=a(scene.heading_vector),
+        digger_mass=a(scene.digger_mass), dt=a(rx.dt), tol_pe=a(rx.tol_pe), tol_ke=a(rx.tol_ke),
+        push_x=a(pr.alpha_x * sigma), push_y=a(pr.alpha_y * sigma),
+        eject_distance=a(d.diameter / 2 + pr.eject_offset),
+    )
+
+
+def make_space(scene: Scene):
+    """jax-md displacement and the neighbour-list box for a scene.
+
+    Positions are stored unwrapped in periodic scenes (the digger's travel
+    must be continuous); the periodic displacement takes minimum images of
+    differences, and positions are wrapped only to build neighbour lists.
+    With walls the list is built in a box padded by one large diameter on each
+    side, so a grain pressed slightly past a wall stays in a valid cell.
+    """
+    box = np.asarray(scene.box, dtype=np.float64)
+    if scene.periodic:
+        displacement, _ = space.periodic(jnp.asarray(box))
+        boxj = jnp.asarray(box)
+        to_cells = lambda pos: jnp.mod(pos, boxj.astype(pos.dtype))
+        cell_box = box
+    else:
+        displacement, _ = space.free()
+        pad = 2.0 * scene.grains.size_ratio
+        to_cells = lambda pos: pos + jnp.asarray(pad, pos.dtype)
+        cell_box = box + 2 * pad
+    return displacement, to_cells, cell_box
+
+
+def default_capacity(scene: Scene) -> int:
+    """Neighbour slots per grain, from the scene alone (never from the data,
+    so a realisation's arithmetic does not depend on its batch-mates): the
+    mean count within the list radius at the densest possible packing, times
+    ``numerics.capacity``."""
+    r_list = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
+    density = 0.9069 / scene.mean_grain_area
+    mean = density * math.pi * r_list ** 2
+    return int(math.ceil(scene.numerics.capacity * mean)) + 1
+
+
+def make_model(scene: Scene) -> Model:
+    """Compose the force function of ``scene`` (SPEC 3-4).
+
+    Terms, each present only when the scene calls for it: grain-grain
+    elastic contacts (always); grain-grain normal damping (``b_n > 0``) and
+    tangential damping (``b_t > 0``); grain-digger elastic contacts with the
+    recess carving (always) and recess walls (``recess > 0``); damping on
+    grain-digger contacts (``digger_damping``); container walls (boundary
+    ``walls``); base-plate drag (``mu > 0``).
+    """
+    fx = scene.effects()
+    displacement, to_cells, cell_box = make_space(scene)
+    pairs = T.pair_geometry(displacement)
+    dgeom = T.digger_geometry(displacement, recess=fx.recess)
+    dcontacts = T.digger_contact_forces(dgeom, recess=fx.recess)
+
+    active: list[tuple[str, T.Term]] = [("grain_elastic", T.grain_elastic(pairs))]
+    if fx.normal_damping or fx.tangential_damping:
+        active.append(("grain_damping", T.grain_damping(
+            pairs, normal=fx.normal_damping, tangential=fx.tangential_damping)))
+    active.append(("digger_elastic", T.digger_elastic(dcontacts)))
+    if fx.digger_damping:
+        active.append(("digger_damping", T.digger_damping(
+            dgeom, normal=scene.contact.b_n > 0, tangential=scene.contact.b_t > 0)))
+    if fx.walls:
+        active.append(("container_walls", T.container_walls(scene.box)))
+    if fx.drag:
+        active.append(("base_drag", T.base_drag()))
+
+    def forces(b: Bodies, nbr_idx: jax.Array, p: Params) -> Forces:
+        gf = jnp.zeros_like(b.pos)
+        df = jnp.zeros_like(b.dpos)
+        energy = jnp.zeros((), b.pos.dtype)
+        for name, term in active:
+            with jax.named_scope(name):
+                c = term(b, nbr_idx, p)
+            gf, df, energy = gf + c.grain_force, df + c.digger_force, energy + c.energy
+        return Forces(gf, df, energy)
+
+    r_cut = max(1.0, scene.grains.size_ratio)
+    neighbor_fn = partition.neighbor_list(
+        displacement, jnp.asarray(cell_box), r_cut, dr_threshold=scene.numerics.skin,
+        capacity_multiplier=scene.numerics.capacity,
+        disable_cell_list=scene.n_base_grains < CELL_LIST_MIN_GRAINS,
+        format=partition.Dense)
+    return Model(forces, dcontacts, displacement, neighbor_fn, to_cells,
+                 default_capacity(scene), tuple(n for n, _ in active), scene.numerics.skin)
+
+
+def allocate_neighbors(model: Model, pos: jax.Array, capacity: int):
+    """A dense neighbour list for ``pos`` [N, 2] with exactly ``capacity``
+    slots per grain (static, so every lane of a batch shares it)."""
+    cells = model.to_cells(pos)
+    template = model.neighbor_fn.allocate(cells)
+    template = dataclasses.replace(template, max_occupancy=int(capacity))
+    return rebuild_neighbors(model, template, pos)
+
+
+def rebuild_neighbors(model: Model, nbrs, pos: jax.Array):
+    """Rebuild ``nbrs`` for ``pos`` unconditionally (keeps its capacity):
+    the reference positions are moved by one skin, beyond jax-md's skin/2
+    rebuild threshold."""
+    cells = model.to_cells(pos)
+    moved = cells.at[:, 0].add(jnp.asarray(model.skin, pos.dtype))
+    return model.neighbor_fn.update(cells, nbrs.set(reference_position=moved))
+
+
+def update_neighbors(model: Model, nbrs, pos: jax.Array):
+    """jax-md's skin rule: rebuild only if a grain has moved skin/2."""
+    return model.neighbor_fn.update(model.to_cells(pos), nbrs)
+
+
+def needs_rebuild(model: Model, nbrs, pos: jax.Array) -> jax.Array:
+    """True where a grain has moved more than skin/2 since the last build."""
+    metric = space.metric(model.displacement)
+    d2 = jax.vmap(lambda a, b: metric(a, b) ** 2)(model.to_cells(pos), nbrs.reference_position)
+    return jnp.any(d2 > (0.5 * model.skin) ** 2)

@@ -1,0 +1,301 @@
+"""The force terms of the model, one small factory each (SPEC 3-4).
+
+Every factory returns a function ``term(bodies, nbr_idx, params) -> Contribution``
+that adds a force on every grain, a force on the digger and a potential energy.
+The composer (:mod:`jaxdig.physics.compose`) picks only the terms a scene
+calls for, so a term that is off never reaches the compiled program.
+
+Conventions: ``r_ij`` is the centre distance, ``d_ij = (d_i + d_j)/2``, the
+overlap ``delta_ij = d_ij - r_ij``, ``n_ij`` the unit normal from j to i and
+``t_ij = (-n_y, n_x)``; H is the step function. Lengths in d_s, energies in
+eps, times in sqrt(m_s d_s^2 / eps).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class Bodies(NamedTuple):
+    """The mechanical state the forces depend on.
+
+    Attributes:
+      pos: grain centres [N, 2] (unwrapped in periodic scenes).
+      vel: grain velocities [N, 2].
+      diam: grain diameters [N].
+      dpos: digger centre [2] (unwrapped).
+      dvel: digger velocity [2].
+    """
+    pos: jax.Array
+    vel: jax.Array
+    diam: jax.Array
+    dpos: jax.Array
+    dvel: jax.Array
+
+
+class Params(NamedTuple):
+    """Traced model coefficients: changing one never recompiles.
+
+    Attributes:
+      eps: contact stiffness amplitude (energy).
+      b_n, b_t: grain-grain normal and tangential damping, sqrt(m_s eps)/d_s.
+      mu: base-plate drag coefficient (force per velocity), on every body.
+      radius: digger radius R = D_d/2.
+      recess: recess side s.
+      heading: unit heading vector e [2].
+      digger_mass: the digger's mass.
+      dt: integration time step.
+      tol_pe, tol_ke: relaxation tolerances on mean PE and KE per body.
+      push_x, push_y: standard deviations alpha_x sigma and alpha_y sigma of a
+        push, along and across the heading (d_s).
+      eject_distance: D_d/2 + eject_offset, how far a captured grain moves back.
+    """
+    eps: jax.Array
+    b_n: jax.Array
+    b_t: jax.Array
+    mu: jax.Array
+    radius: jax.Array
+    recess: jax.Array
+    heading: jax.Array
+    digger_mass: jax.Array
+    dt: jax.Array
+    tol_pe: jax.Array
+    tol_ke: jax.Array
+    push_x: jax.Array
+    push_y: jax.Array
+    eject_distance: jax.Array
+
+
+class Contribution(NamedTuple):
+    """What one term adds: grain forces [N, 2], digger force [2], energy []."""
+    grain_force: jax.Array
+    digger_force: jax.Array
+    energy: jax.Array
+
+
+Term = Callable[[Bodies, jax.Array, Params], Contribution]
+
+
+def _unit(dr: jax.Array, fallback: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Distance and unit vector of ``dr``; ``fallback`` where the distance is 0
+    (coincident centres), so the force stays finite and, with an antisymmetric
+    fallback, still obeys Newton's third law."""
+    r2 = jnp.sum(dr * dr, axis=-1)
+    pos = r2 > 0
+    r = jnp.sqrt(jnp.where(pos, r2, 1.0))
+    n = jnp.where(pos[..., None], dr / r[..., None], fallback)
+    return jnp.where(pos, r, 0.0), n
+
+
+def _perp(v: jax.Array) -> jax.Array:
+    """Rotate by +90 degrees: (x, y) -> (-y, x)."""
+    return jnp.stack([-v[..., 1], v[..., 0]], axis=-1)
+
+
+class PairGeometry(NamedTuple):
+    """Grain-grain contacts over a dense neighbour list [N, K]."""
+    normal: jax.Array    # n_ij [N, K, 2]
+    overlap: jax.Array   # delta_ij [N, K] (0 where no contact)
+    d_ij: jax.Array      # [N, K]
+    nbr: jax.Array       # neighbour index j, clipped to a valid index [N, K]
+    contact: jax.Array   # H(delta_ij) and a real neighbour [N, K]
+
+
+def pair_geometry(displacement) -> Callable[[Bodies, jax.Array], PairGeometry]:
+    """Geometry of every candidate pair in a dense jax-md neighbour list.
+
+    Padding entries (index N) are masked. Coincident centres get the normal
+    +x for i > j and -x for i < j (antisymmetric, so forces stay equal and
+    opposite).
+    """
+    # r_i - r_j for every slot (jax-md's map_neighbor returns r_j - r_i)
+    disp = jax.vmap(jax.vmap(displacement, (None, 0)))
+
+    def geometry(b: Bodies, nbr_idx: jax.Array) -> PairGeometry:
+        n_grains = b.pos.shape[0]
+        real = nbr_idx < n_grains
+        j = jnp.where(real, nbr_idx, 0)
+        dr = disp(b.pos, b.pos[j])
+        i = jnp.arange(n_grains)[:, None]
+        fallback = jnp.where((i > j)[..., None], 1.0, -1.0) * jnp.array([1.0, 0.0], b.pos.dtype)
+        r, n = _unit(dr, fallback)
+        d_ij = 0.5 * (b.diam[:, None] + b.diam[j])
+        delta = d_ij - r
+        contact = real & (delta > 0)
+        return PairGeometry(n, jnp.where(contact, delta, 0.0), d_ij, j, contact)
+
+    return geometry
+
+
+def grain_elastic(geometry) -> Term:
+    """Elastic normal force between grains (SPEC 3).
+
+    ``f_ij = eps / d_ij^2 * delta_ij * H(delta_ij) * n_ij``, energy
+    ``eps/2 (1 - r_ij/d_ij)^2`` per contact. Every pair appears twice in the
+    dense list (once per grain), so each row sums its own forces without a
+    scatter and the energy is halved.
+    """
+    def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
+        g = geometry(b, nbr_idx)
+        mag = p.eps * g.overlap / g.d_ij ** 2
+        force = jnp.sum(mag[..., None] * g.normal, axis=1)
+        energy = 0.25 * p.eps * jnp.sum((g.overlap / g.d_ij) ** 2)
+        return Contribution(force, jnp.zeros(2, b.pos.dtype), energy)
+    return term
+
+
+def grain_damping(geometry, *, normal: bool, tangential: bool) -> Term:
+    """Inelastic damping between touching grains (SPEC 3), from the relative
+    velocity ``v_ij = v_i - v_j``: ``-b_n H(delta) (v_ij . n) n`` and
+    ``-b_t H(delta) (v_ij . t) t``. Only the parts the scene asks for are
+    built."""
+    def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
+        g = geometry(b, nbr_idx)
+        v_ij = b.vel[:, None, :] - b.vel[g.nbr]
+        h = g.contact[..., None]
+        f = jnp.zeros_like(v_ij)
+        if normal:
+            f = f - p.b_n * jnp.sum(v_ij * g.normal, -1, keepdims=True) * g.normal
+        if tangential:
+            t = _perp(g.normal)
+            f = f - p.b_t * jnp.sum(v_ij * t, -1, keepdims=True) * t
+        return Contribution(jnp.sum(jnp.where(h, f, 0.0), axis=1),
+                            jnp.zeros(2, b.pos.dtype), jnp.zeros((), b.pos.dtype))
+    return term
+
+
+class DiggerGeometry(NamedTuple):
+    """Each grain against the digger disk and its recess square."""
+    normal: jax.Array     # unit vector from the digger centre to the grain [N, 2]
+    overlap: jax.Array    # disk overlap delta [N] (0 where none)
+    d_contact: jax.Array  # d_i/2 + contact radius [N]
+    x: jax.Array          # x' heading-frame coordinates [N]
+    y: jax.Array          # y' [N]
+    in_square: jax.Array  # centre inside the recess square [N]
+
+
+def digger_geometry(displacement, *, recess: bool):
+    """Grain coordinates in the digger's frame and the disk contact (SPEC 4).
+
+    With ``x' = (r - X).e``, ``y' = (r - X).e_perp``: a grain with
+    ``x' >= R - s`` and ``|y'| <= s/2`` meets a carved surface of radius
+    ``R - s``; every other grain meets radius ``R``. A grain at the digger's
+    centre is pushed along the heading.
+    """
+    disp = jax.vmap(displacement, (0, None))
+
+    def geometry(b: Bodies, p: Params) -> DiggerGeometry:
+        dr = disp(b.pos, b.dpos)
+        r, n = _unit(dr, p.heading)
+        x = dr @ p.heading
+        y = dr @ _perp(p.heading)
+        if recess:
+            strip = (x >= p.radius - p.recess) & (jnp.abs(y) <= 0.5 * p.recess)
+            rc = jnp.where(strip, p.radius - p.recess, p.radius)
+            in_square = strip & (x <= p.radius)
+        else:
+            rc = jnp.broadcast_to(p.radius, r.shape)
+            in_square = jnp.zeros(r.shape, bool)
+        d_contact = 0.5 * b.diam + rc
+        delta = d_contact - r
+        return DiggerGeometry(n, jnp.where(delta > 0, delta, 0.0), d_contact, x, y, in_square)
+
+    return geometry
+
+
+def digger_contact_forces(geometry, *, recess: bool):
+    """Per-contact elastic forces on the grains from the digger (SPEC 4).
+
+    Returns ``fn(bodies, params) -> (forces [C, N, 2], energy)`` with one row
+    per contact kind: the disk surface, then (with a recess) its bottom at
+    ``x' = R - s`` and its sides at ``y' = +-s/2``. The recess walls act on
+    grains whose centre is inside the square, with the wall law
+    ``eps (d_i - 2h) / d_i^2`` along the wall normal while ``2h < d_i``
+    (energy ``eps/2 (1 - 2h/d_i)^2``). The digger feels the reaction.
+    """
+    def forces(b: Bodies, p: Params):
+        g = geometry(b, p)
+        disk = (p.eps * g.overlap / g.d_contact ** 2)[:, None] * g.normal
+        energy = 0.5 * p.eps * jnp.sum((g.overlap / g.d_contact) ** 2)
+        rows = [disk]
+        if recess:
+            e = p.heading
+            e_perp = _perp(e)
+            walls = (
+                (g.x - (p.radius - p.recess), e),
+                (0.5 * p.recess - g.y, -e_perp),
+                (g.y + 0.5 * p.recess, e_perp),
+            )
+            for h, normal in walls:
+                gap = b.diam - 2.0 * h
+                touch = g.in_square & (gap > 0)
+                gap = jnp.where(touch, gap, 0.0)
+                rows.append((p.eps * gap / b.diam ** 2)[:, None] * normal)
+                energy = energy + 0.5 * p.eps * jnp.sum((gap / b.diam) ** 2)
+        return jnp.stack(rows), energy
+    return forces
+
+
+def digger_elastic(contact_forces) -> Term:
+    """Elastic grain-digger contacts, disk and recess walls (SPEC 4)."""
+    def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
+        rows, energy = contact_forces(b, p)
+        on_grains = jnp.sum(rows, axis=0)
+        return Contribution(on_grains, -jnp.sum(on_grains, axis=0), energy)
+    return term
+
+
+def digger_damping(geometry, *, normal: bool, tangential: bool) -> Term:
+    """Optional damping on grain-digger disk contacts (SPEC 3 [choice]: off in
+    the reference program), with the grain-grain coefficients and the relative
+    velocity ``v_i - V``."""
+    def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
+        g = geometry(b, p)
+        v = b.vel - b.dvel
+        f = jnp.zeros_like(v)
+        if normal:
+            f = f - p.b_n * jnp.sum(v * g.normal, -1, keepdims=True) * g.normal
+        if tangential:
+            t = _perp(g.normal)
+            f = f - p.b_t * jnp.sum(v * t, -1, keepdims=True) * t
+        f = jnp.where((g.overlap > 0)[:, None], f, 0.0)
+        return Contribution(f, -jnp.sum(f, axis=0), jnp.zeros((), b.pos.dtype))
+    return term
+
+
+def _wall_push(pos, diam, box, eps):
+    """Mirror-image walls at x = 0, L and y = 0, W for disks of diameter
+    ``diam`` centred at ``pos``: force ``eps (d - 2h) / d^2`` along the inward
+    normal while ``2h < d``, energy ``eps/2 (1 - 2h/d)^2`` (SPEC 3). As in
+    SPEC, the force is half the gradient of that energy (the paper's image
+    picture); the energy serves the stopping rule only."""
+    lo = diam[..., None] - 2.0 * pos
+    hi = diam[..., None] - 2.0 * (box - pos)
+    lo = jnp.maximum(lo, 0.0)
+    hi = jnp.maximum(hi, 0.0)
+    d2 = (diam ** 2)[..., None]
+    force = eps * (lo - hi) / d2
+    energy = 0.5 * eps * jnp.sum((lo ** 2 + hi ** 2) / d2)
+    return force, energy
+
+
+def container_walls(box) -> Term:
+    """The container's side walls on every grain and on the digger (SPEC 3;
+    the digger-wall force is a SPEC [choice])."""
+    box = jnp.asarray(box)
+
+    def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
+        fg, eg = _wall_push(b.pos, b.diam, box.astype(b.pos.dtype), p.eps)
+        fd, ed = _wall_push(b.dpos, 2.0 * p.radius, box.astype(b.pos.dtype), p.eps)
+        return Contribution(fg, fd, eg + ed)
+    return term
+
+
+def base_drag() -> Term:
+    """Base-plate friction ``-mu v`` on every grain and the digger (SPEC 3)."""
+    def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
+        return Contribution(-p.mu * b.vel, -p.mu * b.dvel, jnp.zeros((), b.pos.dtype))
+    return term

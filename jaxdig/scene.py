@@ -1,0 +1,589 @@
+"""Scenes: the validated, immutable description of one digging experiment.
+
+A :class:`Scene` holds everything that defines a simulation (SPEC.md sections
+1-5): the container, the grains, the digger and its recess, the contact law,
+the bump protocol, the relaxation and the stop rule, plus the numerics that do
+not change the physics (precision, neighbour-list skin, chunk sizes).
+
+Every length is in units of the small grain diameter ``d_s``, every mass in
+``m_s``, every energy in ``eps``; the few quantities given relative to the
+digger diameter ``D_d`` say so (``protocol.sigma``, ``stop.max_travel``).
+
+Scenes are frozen dataclasses, validated on construction: a bad value raises
+:class:`SceneError` with one line that names the field and the allowed range.
+They round-trip through TOML exactly (``Scene.to_toml`` / :func:`load_scene`).
+
+Which force terms get compiled is derived from the scene (:meth:`Scene.effects`):
+a term that is switched off, or whose coefficient is zero, is left out of the
+traced program altogether.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+__all__ = [
+    "SceneError", "Container", "Grains", "Digger", "Contact", "Protocol",
+    "Relax", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
+    "load_scene", "PRESETS",
+]
+
+# Densest packing of equal disks (hexagonal); no bidisperse packing can exceed
+# it by much, and the scene's phi must stay below it.
+PHI_MAX = math.pi / (2.0 * math.sqrt(3.0))
+
+
+class SceneError(ValueError):
+    """A scene value outside its allowed range; the message names the field."""
+
+
+# --------------------------------------------------------------------------
+# field checks
+# --------------------------------------------------------------------------
+
+def _num(path: str, value: Any, *, integer: bool = False) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        kind = "an integer" if integer else "a number"
+        raise SceneError(f"{path} = {value!r}: must be {kind}, got {type(value).__name__}")
+    if integer:
+        if isinstance(value, float):
+            if not math.isfinite(value) or value != int(value):
+                raise SceneError(f"{path} = {value!r}: must be an integer")
+            value = int(value)
+        return int(value)
+    try:
+        value = float(value)
+    except OverflowError:
+        raise SceneError(f"{path}: must be a finite number, got an integer beyond the float range") from None
+    if not math.isfinite(value):
+        raise SceneError(f"{path} = {value!r}: must be a finite number")
+    return value
+
+
+def _range(path: str, value: Any, lo=None, hi=None, *, lo_open=False, hi_open=False,
+           integer=False):
+    v = _num(path, value, integer=integer)
+    lo_bad = lo is not None and (v <= lo if lo_open else v < lo)
+    hi_bad = hi is not None and (v >= hi if hi_open else v > hi)
+    if lo_bad or hi_bad:
+        lo_s = "" if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
+        hi_s = "" if hi is None else f"{'<' if hi_open else '<='} {hi:g}"
+        allowed = " and ".join(s for s in (lo_s, hi_s) if s)
+        shown = repr(v) if abs(v) < 1e18 else f"{'-' if v < 0 else ''}(beyond 1e18)"
+        raise SceneError(f"{path} = {shown}: out of range, must be {allowed}")
+    return v
+
+
+def _choice(path: str, value: Any, choices: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise SceneError(f"{path} = {value!r}: must be one of {', '.join(choices)}")
+    return value
+
+
+def _bool(path: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise SceneError(f"{path} = {value!r}: must be true or false")
+    return value
+
+
+def _set(obj, name, value):
+    object.__setattr__(obj, name, value)
+
+
+# --------------------------------------------------------------------------
+# sections
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Container:
+    """The box (SPEC 1): ``length`` along x (the digging direction), ``width``
+    along y, in d_s. ``boundary`` is ``"walls"`` (mirror-image walls, SPEC 3)
+    or ``"periodic"`` (periodic in x and y, no walls)."""
+    length: float = 30.0
+    width: float = 20.556
+    boundary: str = "walls"
+
+    def __post_init__(self):
+        _set(self, "length", _range("container.length", self.length, 0, 1e5, lo_open=True))
+        _set(self, "width", _range("container.width", self.width, 0, 1e5, lo_open=True))
+        _set(self, "boundary", _choice("container.boundary", self.boundary, ("walls", "periodic")))
+
+
+@dataclass(frozen=True)
+class Grains:
+    """The bidisperse grains (SPEC 2).
+
+    ``size_ratio`` d_L/d_s; ``small_fraction`` the share of small grains by
+    number; ``phi`` the target area fraction phi_2D with the digger's area
+    excluded; ``count`` fixes the number of grains instead (0 means: from
+    ``phi``). ``thin_fraction`` > 0 makes the packing by removing that share of
+    grains at random from a denser packing at ``phi / (1 - thin_fraction)``
+    (the paper's 0.686 and 0.610 scenes come from its 0.762 packing)."""
+    size_ratio: float = 1.6667
+    small_fraction: float = 0.5
+    phi: float = 0.762
+    count: int = 0
+    thin_fraction: float = 0.0
+
+    def __post_init__(self):
+        _set(self, "size_ratio", _range("grains.size_ratio", self.size_ratio, 1.0, 10.0))
+        _set(self, "small_fraction", _range("grains.small_fraction", self.small_fraction, 0.0, 1.0))
+        _set(self, "phi", _range("grains.phi", self.phi, 0.0, PHI_MAX, lo_open=True, hi_open=True))
+        _set(self, "count", _range("grains.count", self.count, 0, 1_000_000, integer=True))
+        _set(self, "thin_fraction", _range("grains.thin_fraction", self.thin_fraction, 0.0, 0.9))
+
+
+@dataclass(frozen=True)
+class Digger:
+    """The digger disk and its recess (SPEC 4).
+
+    ``diameter`` D_d; ``recess`` the side s of the square recess at the front
+    (0: no recess); ``start`` the centre at bump 0, ``()`` meaning
+    (0.35 L_c, W_c/2); ``heading`` the digging direction in degrees from +x;
+    ``mass`` 0 means the area rule m = (D_d/d_s)^2."""
+    diameter: float = 11.667
+    recess: float = 2.0
+    start: tuple = ()
+    heading: float = 0.0
+    mass: float = 0.0
+
+    def __post_init__(self):
+        d = _range("digger.diameter", self.diameter, 0, 1e4, lo_open=True)
+        _set(self, "diameter", d)
+        _set(self, "recess", _range("digger.recess", self.recess, 0.0, d / 2, hi_open=True))
+        start = self.start
+        if isinstance(start, list):
+            start = tuple(start)
+        if not isinstance(start, tuple) or len(start) not in (0, 2):
+            raise SceneError(f"digger.start = {self.start!r}: must be [x, y] or [] for the default")
+        _set(self, "start", tuple(_num(f"digger.start[{i}]", v) for i, v in enumerate(start)))
+        _set(self, "heading", _range("digger.heading", self.heading, -360.0, 360.0))
+        _set(self, "mass", _range("digger.mass", self.mass, 0.0, 1e12))
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The contact law (SPEC 3): stiffness ``eps``, grain-grain normal and
+    tangential damping ``b_n``, ``b_t`` (sqrt(m_s eps)/d_s), base-plate drag
+    ``mu`` (on every body), and ``digger_damping`` to put the grain-grain
+    damping on grain-digger contacts too (off in the reference program)."""
+    eps: float = 1.0
+    b_n: float = 0.2
+    b_t: float = 0.2
+    mu: float = 5.0
+    digger_damping: bool = False
+
+    def __post_init__(self):
+        _set(self, "eps", _range("contact.eps", self.eps, 0, 1e6, lo_open=True))
+        _set(self, "b_n", _range("contact.b_n", self.b_n, 0.0, 1e6))
+        _set(self, "b_t", _range("contact.b_t", self.b_t, 0.0, 1e6))
+        _set(self, "mu", _range("contact.mu", self.mu, 0.0, 1e6))
+        _set(self, "digger_damping", _bool("contact.digger_damping", self.digger_damping))
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """The bump protocol (SPEC 5): a push moves the digger by
+    |N(0, alpha_x sigma)| along the heading and N(0, alpha_y sigma) sideways,
+    with ``sigma`` given as a fraction of D_d; a captured grain is moved back by
+    D_d/2 + ``eject_offset`` (d_s)."""
+    alpha_x: float = 5.0
+    alpha_y: float = 2.0
+    sigma: float = 0.005
+    eject_offset: float = 3.0
+
+    def __post_init__(self):
+        _set(self, "alpha_x", _range("protocol.alpha_x", self.alpha_x, 0.0, 1e3))
+        _set(self, "alpha_y", _range("protocol.alpha_y", self.alpha_y, 0.0, 1e3))
+        _set(self, "sigma", _range("protocol.sigma", self.sigma, 0.0, 1.0, lo_open=True))
+        _set(self, "eject_offset", _range("protocol.eject_offset", self.eject_offset, 0.0, 1e4))
+
+
+RELAX_METHODS = ("verlet", "fire")
+VERLET_SCHEMES = ("one-eval", "reference")
+
+
+@dataclass(frozen=True)
+class Relax:
+    """The relaxation after each bump (SPEC 5).
+
+    ``method``: ``verlet`` (damped velocity Verlet, the physical dynamics) or
+    ``fire`` (FIRE energy minimisation with physical masses; a different path
+    to a minimum). ``scheme``: ``reference`` is the authors' two-evaluation
+    step, ``one-eval`` the cheaper one (see ``jaxdig.relax``). ``dt`` the time
+    step; stop when mean PE and mean KE per body are below ``tol_pe`` and
+    ``tol_ke``; ``max_steps`` bounds one relaxation (status ``step_limit``)."""
+    method: str = "verlet"
+    scheme: str = "one-eval"
+    dt: float = 0.05
+    tol_pe: float = 1e-12
+    tol_ke: float = 1e-12
+    max_steps: int = 1_000_000
+
+    def __post_init__(self):
+        _set(self, "method", _choice("relax.method", self.method, RELAX_METHODS))
+        _set(self, "scheme", _choice("relax.scheme", self.scheme, VERLET_SCHEMES))
+        _set(self, "dt", _range("relax.dt", self.dt, 0.0, 10.0, lo_open=True))
+        _set(self, "tol_pe", _range("relax.tol_pe", self.tol_pe, 0.0, 1.0, lo_open=True))
+        _set(self, "tol_ke", _range("relax.tol_ke", self.tol_ke, 0.0, 1.0, lo_open=True))
+        _set(self, "max_steps", _range("relax.max_steps", self.max_steps, 1, 10**9, integer=True))
+
+
+@dataclass(frozen=True)
+class Stop:
+    """When a realisation ends (SPEC 5): at ``max_ejections`` grains ejected,
+    after ``max_travel`` (in units of D_d) along the heading from the start, or
+    after ``max_bumps`` bumps (bump 0, the initial relaxation, included)."""
+    max_ejections: int = 50
+    max_travel: float = 1.0
+    max_bumps: int = 100_000
+
+    def __post_init__(self):
+        _set(self, "max_ejections", _range("stop.max_ejections", self.max_ejections, 1, 10**7, integer=True))
+        _set(self, "max_travel", _range("stop.max_travel", self.max_travel, 0.0, 1e4, lo_open=True))
+        _set(self, "max_bumps", _range("stop.max_bumps", self.max_bumps, 1, 10**8, integer=True))
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """How the model is computed, not what it is.
+
+    ``dtype``: ``float64`` or ``float32``. ``skin``: neighbour-list skin in
+    d_s (a list is rebuilt when a grain has moved skin/2). ``capacity``:
+    neighbour-list capacity multiplier. ``chunk_steps``: integration steps per
+    compiled chunk between host check-ins; ``record_capacity``: bumps a lane can
+    record within one chunk. Changing any of these recompiles."""
+    dtype: str = "float64"
+    skin: float = 0.5
+    capacity: float = 1.5
+    chunk_steps: int = 20_000
+    record_capacity: int = 64
+
+    def __post_init__(self):
+        _set(self, "dtype", _choice("numerics.dtype", self.dtype, ("float64", "float32")))
+        _set(self, "skin", _range("numerics.skin", self.skin, 0.0, 100.0, lo_open=True))
+        _set(self, "capacity", _range("numerics.capacity", self.capacity, 1.0, 100.0))
+        _set(self, "chunk_steps", _range("numerics.chunk_steps", self.chunk_steps, 1, 10**9, integer=True))
+        _set(self, "record_capacity", _range("numerics.record_capacity", self.record_capacity, 1, 10**6, integer=True))
+
+
+SECTIONS: dict[str, type] = {
+    "container": Container, "grains": Grains, "digger": Digger, "contact": Contact,
+    "protocol": Protocol, "relax": Relax, "stop": Stop, "numerics": Numerics,
+}
+
+
+@dataclass(frozen=True)
+class Effects:
+    """Which force terms exist in a scene: the static switches the force
+    composer reads (SPEC 3-4). A term that is False is absent from the
+    compiled program."""
+    walls: bool
+    periodic: bool
+    normal_damping: bool
+    tangential_damping: bool
+    digger_damping: bool
+    recess: bool
+    drag: bool
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One digging experiment: the sections above plus a ``name``.
+
+    Derived quantities (grain count, digger mass and start, heading vector...)
+    are properties, so a scene never stores two versions of one fact.
+    """
+    name: str = "custom"
+    container: Container = field(default_factory=Container)
+    grains: Grains = field(default_factory=Grains)
+    digger: Digger = field(default_factory=Digger)
+    contact: Contact = field(default_factory=Contact)
+    protocol: Protocol = field(default_factory=Protocol)
+    relax: Relax = field(default_factory=Relax)
+    stop: Stop = field(default_factory=Stop)
+    numerics: Numerics = field(default_factory=Numerics)
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise SceneError(f"name = {self.name!r}: must be a non-empty string")
+        for sec, cls in SECTIONS.items():
+            if not isinstance(getattr(self, sec), cls):
+                raise SceneError(f"{sec}: must be a {cls.__name__}, got {type(getattr(self, sec)).__name__}")
+        c, dg = self.container, self.digger
+        x, y = self.digger_start
+        r = dg.diameter / 2
+        if c.boundary == "walls":
+            if dg.diameter >= min(c.length, c.width):
+                raise SceneError(
+                    f"digger.diameter = {dg.diameter!r}: the digger does not fit in the container, "
+                    f"must be < {min(c.length, c.width):g}")
+            if not (r <= x <= c.length - r and r <= y <= c.width - r):
+                raise SceneError(
+                    f"digger.start = [{x:g}, {y:g}]: the digger must lie inside the container, "
+                    f"x in [{r:g}, {c.length - r:g}] and y in [{r:g}, {c.width - r:g}]")
+        elif dg.diameter + self.grains.size_ratio >= min(c.length, c.width):
+            # minimum-image contacts need the longest contact (digger radius
+            # plus a large grain's radius) below half the shorter side
+            raise SceneError(
+                f"digger.diameter = {dg.diameter!r}: too large for the periodic box, "
+                f"must be < {min(c.length, c.width) - self.grains.size_ratio:g}")
+        free = self.free_area
+        base_phi = self.grains.phi / (1.0 - self.grains.thin_fraction)
+        if self.grains.count == 0 and base_phi >= PHI_MAX:
+            raise SceneError(
+                f"grains.phi = {self.grains.phi!r}: with thin_fraction {self.grains.thin_fraction:g} "
+                f"the base packing needs phi {base_phi:.3f}, must be < {PHI_MAX:.4f}")
+        n = self.n_grains
+        if n < 1:
+            raise SceneError(f"grains.phi = {self.grains.phi!r}: gives no grains, must be larger")
+        if self.n_base_grains * self.mean_grain_area / free >= PHI_MAX:
+            raise SceneError(
+                f"grains.count = {self.grains.count!r}: the grains cannot fit, must be "
+                f"< {int(PHI_MAX * free / self.mean_grain_area)}")
+
+    # --- derived quantities -------------------------------------------------
+    @property
+    def free_area(self) -> float:
+        """Container area minus the digger's area (the phi_2D denominator)."""
+        return self.container.length * self.container.width - math.pi * self.digger.diameter ** 2 / 4
+
+    @property
+    def mean_grain_area(self) -> float:
+        g = self.grains
+        return math.pi / 4 * (g.small_fraction + (1 - g.small_fraction) * g.size_ratio ** 2)
+
+    @property
+    def n_base_grains(self) -> int:
+        """Grains in the packing before thinning."""
+        g = self.grains
+        if g.count:
+            return int(round(g.count / (1.0 - g.thin_fraction))) if g.thin_fraction else g.count
+        return int(round(g.phi / (1.0 - g.thin_fraction) * self.free_area / self.mean_grain_area))
+
+    @property
+    def n_grains(self) -> int:
+        """Grains in the simulated packing (after thinning)."""
+        g = self.grains
+        if g.count:
+            return g.count
+        if g.thin_fraction == 0.0:
+            return self.n_base_grains
+        return self.n_base_grains - int(round(g.thin_fraction * self.n_base_grains))
+
+    @property
+    def n_small(self) -> int:
+        return int(round(self.grains.small_fraction * self.n_grains))
+
+    @property
+    def digger_start(self) -> tuple[float, float]:
+        if self.digger.start:
+            return tuple(self.digger.start)
+        return (0.35 * self.container.length, 0.5 * self.container.width)
+
+    @property
+    def digger_mass(self) -> float:
+        return self.digger.mass if self.digger.mass > 0 else self.digger.diameter ** 2
+
+    @property
+    def heading_vector(self) -> tuple[float, float]:
+        a = math.radians(self.digger.heading)
+        return (math.cos(a), math.sin(a))
+
+    @property
+    def box(self) -> tuple[float, float]:
+        return (self.container.length, self.container.width)
+
+    @property
+    def periodic(self) -> bool:
+        return self.container.boundary == "periodic"
+
+    def effects(self) -> Effects:
+        c = self.contact
+        return Effects(
+            walls=not self.periodic,
+            periodic=self.periodic,
+            normal_damping=c.b_n > 0,
+            tangential_damping=c.b_t > 0,
+            digger_damping=c.digger_damping and (c.b_n > 0 or c.b_t > 0),
+            recess=self.digger.recess > 0,
+            drag=c.mu > 0,
+        )
+
+    # --- changing and serialising ------------------------------------------
+    def replace(self, changes: Mapping[str, Any] | None = None, /, **kwargs) -> "Scene":
+        """A copy with some fields changed, validated again.
+
+        ``scene.replace({"relax.dt": 0.02, "stop.max_bumps": 50})`` or
+        ``scene.replace(name="x", relax=Relax(dt=0.02))``.
+        """
+        data = self.to_dict()
+        for key, value in {**(changes or {}), **kwargs}.items():
+            if "." in key:
+                sec, name = key.split(".", 1)
+                if sec not in SECTIONS or name not in _field_names(SECTIONS[sec]):
+                    raise SceneError(f"{key}: unknown scene field")
+                data[sec][name] = value
+            elif key == "name":
+                data["name"] = value
+            elif key in SECTIONS:
+                if isinstance(value, SECTIONS[key]):
+                    value = _section_dict(value)
+                elif not isinstance(value, Mapping):
+                    raise SceneError(f"{key}: must be a table or a {SECTIONS[key].__name__}, "
+                                     f"got {type(value).__name__}")
+                data[key] = dict(value)
+            else:
+                raise SceneError(f"{key}: unknown scene field")
+        return Scene.from_dict(data)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"name": self.name}
+        for sec in SECTIONS:
+            out[sec] = _section_dict(getattr(self, sec))
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, source: str = "scene") -> "Scene":
+        if not isinstance(data, Mapping):
+            raise SceneError(f"{source}: must be a table of sections")
+        unknown = set(data) - set(SECTIONS) - {"name"}
+        if unknown:
+            raise SceneError(f"{sorted(unknown)[0]}: unknown scene section, allowed: "
+                             f"name, {', '.join(SECTIONS)}")
+        kwargs: dict[str, Any] = {}
+        if "name" in data:
+            kwargs["name"] = data["name"]
+        for sec, sec_cls in SECTIONS.items():
+            if sec not in data:
+                continue
+            table = data[sec]
+            if not isinstance(table, Mapping):
+                raise SceneError(f"{sec}: must be a table, got {type(table).__name__}")
+            names = _field_names(sec_cls)
+            for key in table:
+                if key not in names:
+                    raise SceneError(f"{sec}.{key}: unknown field, allowed: {', '.join(names)}")
+            kwargs[sec] = sec_cls(**dict(table))
+        return cls(**kwargs)
+
+    def to_toml(self) -> str:
+        lines = [f"name = {_toml_value(self.name)}"]
+        for sec in SECTIONS:
+            lines.append("")
+            lines.append(f"[{sec}]")
+            for key, value in _section_dict(getattr(self, sec)).items():
+                lines.append(f"{key} = {_toml_value(value)}")
+        return "\n".join(lines) + "\n"
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The scene as plain JSON-able data (for result attributes)."""
+        return self.to_dict()
+
+    def flat(self) -> dict[str, Any]:
+        """Flattened ``section.field`` scalars (for netCDF attributes)."""
+        out = {"name": self.name}
+        for sec in SECTIONS:
+            for key, value in _section_dict(getattr(self, sec)).items():
+                out[f"{sec}.{key}"] = list(value) if isinstance(value, tuple) else value
+        return out
+
+
+def _field_names(cls) -> list[str]:
+    return [f.name for f in fields(cls)]
+
+
+def _section_dict(obj) -> dict[str, Any]:
+    out = {}
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+_TOML_ESCAPES = {
+    **{chr(i): f"\\u{i:04x}" for i in (*range(0x20), 0x7F)},
+    "\t": "\\t", "\n": "\\n", "\r": "\\r", '"': '\\"', "\\": "\\\\",
+}
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + "".join(_TOML_ESCAPES.get(ch, ch) for ch in v) + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read a scene from a TOML file; missing sections and keys take defaults."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise SceneError(f"{p}: cannot read scene file ({exc.strerror or exc})") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except ValueError as exc:
+        raise SceneError(f"{p}: not a valid TOML file ({exc})") from None
+    return Scene.from_dict(data, source=str(p))
+
+
+# --------------------------------------------------------------------------
+# presets
+# --------------------------------------------------------------------------
+
+def _paper(name: str, **changes) -> Scene:
+    return Scene(name=name).replace(changes)
+
+
+def _tiny() -> Scene:
+    return Scene(
+        name="tiny",
+        container=Container(length=16.0, width=12.0),
+        grains=Grains(phi=0.70),
+        digger=Digger(diameter=6.0, recess=1.5, start=(5.6, 6.0)),
+        relax=Relax(tol_pe=1e-8, tol_ke=1e-8, max_steps=200_000),
+        stop=Stop(max_ejections=5, max_travel=1.0, max_bumps=60),
+        numerics=Numerics(chunk_steps=5_000),
+    )
+
+
+PRESETS: dict[str, Any] = {
+    "paper-0.762": lambda: _paper("paper-0.762"),
+    "paper-0.686": lambda: _paper("paper-0.686", **{"grains.phi": 0.686, "grains.thin_fraction": 0.1}),
+    "paper-0.610": lambda: _paper("paper-0.610", **{"grains.phi": 0.610, "grains.thin_fraction": 0.2}),
+    "paper-0.762-pbc": lambda: _paper("paper-0.762-pbc", **{"container.boundary": "periodic"}),
+    "tiny": _tiny,
+}
+
+PRESET_DESCRIPTIONS = {
+    "paper-0.762": "the paper's densest scene: 30 x 20.556 d_s box with walls, phi 0.762, N = 262",
+    "paper-0.686": "thinned by 10 % from a 0.762 packing, walls",
+    "paper-0.610": "thinned by 20 % from a 0.762 packing, walls",
+    "paper-0.762-pbc": "phi 0.762 with periodic boundaries instead of walls",
+    "tiny": "16 x 12 box, digger of 6 d_s, a few dozen grains, loose tolerances (demos, tests)",
+}
+
+
+def preset_names() -> list[str]:
+    return list(PRESETS)
+
+
+def preset(name: str) -> Scene:
+    """A named scene: ``paper-0.762``, ``paper-0.686``, ``paper-0.610``,
+    ``paper-0.762-pbc`` or ``tiny``."""
+    if name not in PRESETS:
+        raise SceneError(f"scene {name!r}: unknown preset, allowed: {', '.join(PRESETS)}")
+    return PRESETS[name]()

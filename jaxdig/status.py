@@ -1,0 +1,39 @@
+"""Status codes carried by every realisation inside compiled loops.
+
+Compiled code never raises: each lane carries one of these codes, and the host
+reads them between chunks (STYLE 4). Codes below ``STOPPED`` mean the lane is
+still working; the others say why it stopped. Under vmap one lane's failure
+never hides or stops the others.
+"""
+
+import enum
+
+
+class Status(enum.IntEnum):
+    """Per-realisation state and stop reason."""
+    RUNNING = 0
+    #: the stop rule fired: ``stop.max_ejections`` grains ejected
+    MAX_EJECTIONS = 10
+    #: the stop rule fired: the digger travelled ``stop.max_travel`` D_d
+    MAX_TRAVEL = 11
+    #: the stop rule fired: ``stop.max_bumps`` bumps done
+    MAX_BUMPS = 12
+    #: a relaxation reached ``relax.max_steps`` without meeting the tolerances
+    STEP_LIMIT = 20
+    #: a position, velocity or energy became NaN or infinite
+    NONFINITE = 21
+    #: the kinetic energy grew without bound (time step beyond stability)
+    DIVERGED = 22
+    #: the neighbour list overflowed; the host re-allocates and repeats
+    NEIGHBOR_OVERFLOW = 30
+
+    @property
+    def finished_ok(self) -> bool:
+        return self in (Status.MAX_EJECTIONS, Status.MAX_TRAVEL, Status.MAX_BUMPS)
+
+    @property
+    def failed(self) -> bool:
+        return self >= Status.STEP_LIMIT
+
+
+STOP_REASONS = {s.value: s.name.lower() for s in Status}

@@ -1,0 +1,267 @@
+"""The command line: subcommands, one-line errors, and no JAX for ``--help``.
+
+The subprocess tests run ``python -m jaxdig.cli`` as a user would; the
+in-process tests call :func:`jaxdig.cli.main` with a stand-in engine so that
+``run`` is checked without simulating anything.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import textwrap
+import tomllib
+import types
+from pathlib import Path
+
+import pytest
+
+from jaxdig import cli
+from jaxdig.errors import JaxdigError
+from jaxdig.scene import PRESET_DESCRIPTIONS, Scene, SceneError, preset, preset_names
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def jaxdig(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "jaxdig.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=60)
+
+
+def _assert_user_error(result: subprocess.CompletedProcess, *needles: str) -> None:
+    assert result.returncode == 2, result.stderr
+    assert result.stdout == ""
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("jaxdig: error: ")
+    assert "Traceback" not in result.stderr
+    for needle in needles:
+        assert needle in lines[0]
+
+
+# --------------------------------------------------------------------------
+# subprocess: what a user sees
+# --------------------------------------------------------------------------
+
+def test_help():
+    result = jaxdig("--help")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("usage: jaxdig")
+    for command in ("scenes", "show-scene", "run"):
+        assert command in result.stdout
+
+
+def test_run_help_lists_options():
+    result = jaxdig("run", "--help")
+    assert result.returncode == 0, result.stderr
+    for option in ("--scene", "--realisations", "--seed", "--out", "--max-bumps",
+                   "--resume", "--strategy", "--quiet", "vmap", "cores"):
+        assert option in result.stdout
+
+
+def test_version():
+    result = jaxdig("--version")
+    assert result.returncode == 0
+    assert result.stdout.strip() == f"jaxdig {cli.__version__}"
+
+
+def test_no_command_is_a_usage_error():
+    result = jaxdig()
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+
+
+def test_scenes_lists_every_preset():
+    result = jaxdig("scenes")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert len(lines) == len(preset_names())
+    for line, name in zip(lines, preset_names()):
+        assert line.split()[0] == name
+        assert PRESET_DESCRIPTIONS[name] in line
+
+
+@pytest.mark.parametrize("name", ["tiny", "paper-0.762-pbc"])
+def test_show_scene_preset_is_valid_toml(name):
+    result = jaxdig("show-scene", name)
+    assert result.returncode == 0, result.stderr
+    assert Scene.from_dict(tomllib.loads(result.stdout)) == preset(name)
+    assert result.stdout == preset(name).to_toml()
+
+
+def test_show_scene_file(tmp_path):
+    scene = preset("tiny").replace({"relax.dt": 0.02}, name="mine")
+    path = tmp_path / "mine.toml"
+    path.write_text(scene.to_toml())
+    result = jaxdig("show-scene", str(path))
+    assert result.returncode == 0, result.stderr
+    assert Scene.from_dict(tomllib.loads(result.stdout)) == scene
+
+
+def test_show_scene_unknown_name():
+    _assert_user_error(jaxdig("show-scene", "nosuch"), "nosuch", "tiny")
+
+
+def test_show_scene_bad_value(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[relax]\ndt = -1.0\n")
+    _assert_user_error(jaxdig("show-scene", str(path)), "relax.dt")
+
+
+def test_show_scene_not_toml(tmp_path):
+    path = tmp_path / "garbage.toml"
+    path.write_text("this = = is not toml\n")
+    _assert_user_error(jaxdig("show-scene", str(path)), "garbage.toml")
+
+
+def test_show_scene_missing_file(tmp_path):
+    _assert_user_error(jaxdig("show-scene", str(tmp_path / "gone.toml")), "gone.toml")
+
+
+def test_listing_and_help_do_not_import_jax():
+    code = textwrap.dedent("""
+        import sys
+        sys.argv = ["jaxdig", "--help"]
+        import jaxdig.cli as c
+        for argv in (["--help"], ["run", "--help"]):
+            try:
+                c.main(argv)
+            except SystemExit:
+                pass
+        assert c.main(["scenes"]) == 0
+        assert c.main(["show-scene", "tiny"]) == 0
+        heavy = sorted(m for m in ("jax", "jaxlib", "jax_md", "xarray", "matplotlib")
+                       if m in sys.modules)
+        print("HEAVY", heavy)
+    """)
+    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert "HEAVY []" in result.stdout.splitlines()
+
+
+def test_console_script_installed():
+    script = shutil.which("jaxdig", path=str(Path(sys.executable).parent))
+    if script is None:
+        pytest.skip("the jaxdig console script is not installed (pip install -e .)")
+    result = subprocess.run([script, "scenes"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert "paper-0.762" in result.stdout
+
+
+# --------------------------------------------------------------------------
+# in process: load_scene_arg, the run parser and error handling
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", preset_names())
+def test_load_scene_arg_preset(name):
+    assert cli.load_scene_arg(name) == preset(name)
+
+
+def test_load_scene_arg_file(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('name = "from-file"\n[stop]\nmax_bumps = 7\n')
+    scene = cli.load_scene_arg(str(path))
+    assert scene.name == "from-file" and scene.stop.max_bumps == 7
+
+
+def test_load_scene_arg_missing_file(tmp_path):
+    missing = str(tmp_path / "nothere.toml")
+    with pytest.raises(SceneError) as info:
+        cli.load_scene_arg(missing)
+    message = str(info.value)
+    assert "\n" not in message
+    assert missing in message
+
+
+def test_run_defaults():
+    args = cli.build_parser().parse_args(["run"])
+    assert args.scene == "tiny"
+    assert args.realisations == 10
+    assert args.seed == 0
+    assert args.out == "jaxdig_run.nc"
+    assert args.max_bumps is None
+    assert args.resume is False
+    assert args.strategy == "auto"
+    assert args.quiet is False
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "--realisations", "0"],
+    ["run", "--realisations", "many"],
+    ["run", "--seed", "-1"],
+    ["run", "--max-bumps", "0"],
+    ["run", "--strategy", "threads"],
+    ["nosuch"],
+])
+def test_run_bad_arguments(argv, capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.main(argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: jaxdig")
+    assert "error:" in err and "Traceback" not in err
+
+
+@pytest.fixture
+def fake_engine(monkeypatch):
+    """Replace ``jaxdig.engine`` by a module whose ``run_cli`` records its
+    arguments and then does whatever ``engine.behaviour`` says."""
+    engine = types.ModuleType("jaxdig.engine")
+    engine.calls = []
+    engine.behaviour = lambda args: 0
+
+    def run_cli(args):
+        engine.calls.append(args)
+        return engine.behaviour(args)
+
+    engine.run_cli = run_cli
+    monkeypatch.setitem(sys.modules, "jaxdig.engine", engine)
+    return engine
+
+
+def test_run_calls_engine(fake_engine):
+    fake_engine.behaviour = lambda args: 3
+    status = cli.main(["run", "--scene", "paper-0.610", "--realisations", "4", "--seed", "9",
+                       "--out", "x.nc", "--max-bumps", "12", "--resume", "--strategy", "vmap",
+                       "--quiet"])
+    assert status == 3
+    (args,) = fake_engine.calls
+    assert (args.scene, args.realisations, args.seed, args.out, args.max_bumps) == (
+        "paper-0.610", 4, 9, "x.nc", 12)
+    assert args.resume and args.quiet and args.strategy == "vmap"
+
+
+def _raise(exc):
+    def behaviour(args):
+        raise exc
+    return behaviour
+
+
+@pytest.mark.parametrize("exc,needle", [
+    (JaxdigError("checkpoint x.ckpt belongs to another scene"), "another scene"),
+    (SceneError("stop.max_bumps = 0: out of range"), "stop.max_bumps"),
+    (FileNotFoundError(2, "No such file or directory", "out/dir/x.nc"), "out/dir/x.nc"),
+    (PermissionError(13, "Permission denied", "/x.nc"), "Permission denied"),
+    (JaxdigError("two\nlines"), "two lines"),
+])
+def test_run_user_errors_are_one_line(fake_engine, capsys, exc, needle):
+    fake_engine.behaviour = _raise(exc)
+    assert cli.main(["run"]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jaxdig: error: ")
+    assert needle in lines[0]
+
+
+def test_run_interrupted(fake_engine, capsys):
+    fake_engine.behaviour = _raise(KeyboardInterrupt())
+    assert cli.main(["run"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+
+
+def test_run_other_errors_propagate(fake_engine):
+    fake_engine.behaviour = _raise(RuntimeError("a bug"))
+    with pytest.raises(RuntimeError):
+        cli.main(["run"])
