@@ -107,8 +107,11 @@ def default_capacity(scene: Scene) -> int:
     return int(math.ceil(scene.numerics.capacity * mean)) + 1
 
 
-def make_model(scene: Scene) -> Model:
+def make_model(scene: Scene, *, conservative: bool = False) -> Model:
     """Compose the force function of ``scene`` (SPEC 3-4).
+
+    With ``conservative=True`` the velocity-dependent terms (damping, drag)
+    are left out: the elastic forces an energy minimiser (FIRE) descends.
 
     Terms, each present only when the scene calls for it: grain-grain
     elastic contacts (always); grain-grain normal damping (``b_n > 0``) and
@@ -124,6 +127,9 @@ def make_model(scene: Scene) -> Model:
     dcontacts = T.digger_contact_forces(dgeom, recess=fx.recess)
 
     active: list[tuple[str, T.Term]] = [("grain_elastic", T.grain_elastic(pairs))]
+    if conservative:
+        fx = dataclasses.replace(fx, normal_damping=False, tangential_damping=False,
+                                 digger_damping=False, drag=False)
     if fx.normal_damping or fx.tangential_damping:
         active.append(("grain_damping", T.grain_damping(
             pairs, normal=fx.normal_damping, tangential=fx.tangential_damping)))
@@ -161,7 +167,9 @@ def allocate_neighbors(model: Model, pos: jax.Array, capacity: int):
     slots per grain (static, so every lane of a batch shares it)."""
     cells = model.to_cells(pos)
     template = model.neighbor_fn.allocate(cells)
-    template = dataclasses.replace(template, max_occupancy=int(capacity))
+    n = pos.shape[0]
+    template = dataclasses.replace(template, max_occupancy=int(capacity),
+                                   idx=jnp.full((n, int(capacity)), n, template.idx.dtype))
     return rebuild_neighbors(model, template, pos)
 
 
@@ -184,3 +192,8 @@ def needs_rebuild(model: Model, nbrs, pos: jax.Array) -> jax.Array:
     metric = space.metric(model.displacement)
     d2 = jax.vmap(lambda a, b: metric(a, b) ** 2)(model.to_cells(pos), nbrs.reference_position)
     return jnp.any(d2 > (0.5 * model.skin) ** 2)
+
+
+def overflowed(nbrs) -> jax.Array:
+    """True if the neighbour list ran out of slots (jax-md's error bits)."""
+    return jnp.asarray(nbrs.did_buffer_overflow) != 0

@@ -1,0 +1,484 @@
+"""The ensemble driver: many realisations of the bump protocol in one program.
+
+Every realisation is a *lane* with its own state machine (SPEC 5): relaxing,
+then, the moment its relaxation converges, recording the bump, applying the
+stop rule and starting its next bump (capture or push) in the same compiled
+loop, never waiting for the other lanes. The loop body is written over the
+whole batch: the integration step is vmapped over lanes, while the rare
+events (a lane finishing a bump, a neighbour list needing a rebuild) sit
+behind one ``lax.cond`` on "any lane", so they cost nothing on the steps
+where no lane needs them and a rebuild in one lane does not rebuild the
+others.
+
+The host runs the compiled loop in chunks of ``numerics.chunk_steps`` steps.
+Between chunks it re-allocates overflowed neighbour lists and repeats the
+chunk, collects the bump records, updates the progress bar and writes a
+checkpoint. Strategies (``strategy=``): ``vmap`` (all lanes in one batched
+loop), ``map`` (lanes one after another with ``lax.map``; the batch of one
+lane each), ``cores`` (lanes split over the host's CPU devices with
+``shard_map``, each device a vmapped batch).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+import sys
+import time
+from typing import Any, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxdig import _backend
+from jaxdig.packing import Packings, make_packings
+from jaxdig.physics import api as physics_api
+from jaxdig.physics.compose import (Model, allocate_neighbors, make_model, needs_rebuild,
+                                    overflowed, params_from_scene, update_neighbors)
+from jaxdig.physics.terms import Bodies, Params, digger_geometry
+from jaxdig.protocol import (STREAM_PUSH, capture, draw_push, push_digger,
+                             realisation_key, stop_status, travel)
+from jaxdig.relax import Dynamics, converged, health, make_relaxer
+from jaxdig.scene import Scene
+from jaxdig.status import Status
+
+STRATEGIES = ("vmap", "map", "cores")
+
+# bump kinds in the records
+KIND_PUSH, KIND_EJECTION, KIND_INITIAL, KIND_PAD = 0, 1, 2, -1
+
+#: indices of captured grains kept per bump (the count is always exact)
+MAX_CAPTURE_IDS = 8
+
+
+class Records(NamedTuple):
+    """One lane's bump records within a chunk, ``[C, ...]`` each."""
+    bump: jax.Array
+    kind: jax.Array
+    n_ejected: jax.Array
+    ejected: jax.Array
+    n_push: jax.Array
+    relax_steps: jax.Array
+    pe: jax.Array
+    ke: jax.Array
+    digger_position: jax.Array
+    resistance_force: jax.Array
+    resistance_abs: jax.Array
+    push_displacement: jax.Array
+    relax_status: jax.Array
+
+
+class Lane(NamedTuple):
+    """The whole state of one realisation (a pytree; batched by the engine).
+
+    ``bump`` is the index of the bump whose relaxation is under way; ``kind``,
+    ``push``, ``n_captured``, ``captured``, ``res_net``/``res_abs`` describe it.
+    """
+    dyn: Dynamics
+    nbrs: Any
+    diam: jax.Array
+    key: jax.Array
+    start: jax.Array
+    bump: jax.Array
+    steps: jax.Array
+    n_push: jax.Array
+    n_eject: jax.Array
+    status: jax.Array
+    kind: jax.Array
+    push: jax.Array
+    n_captured: jax.Array
+    captured: jax.Array
+    res_net: jax.Array
+    res_abs: jax.Array
+    eject_count: jax.Array
+    total_steps: jax.Array
+    rec_count: jax.Array
+    rec: Records
+
+
+def _where(flag, a, b):
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(
+        jnp.reshape(flag, flag.shape + (1,) * (x.ndim - flag.ndim)), x, y), a, b)
+
+
+class Program(NamedTuple):
+    """The compiled pieces of one scene: lane construction and the chunk."""
+    scene: Scene
+    model: Model
+    init_lane: Any
+    chunk: Any
+
+
+def make_program(scene: Scene, *, with_table: bool = False) -> Program:
+    """Build the per-lane functions and the batched chunk loop of a scene.
+
+    ``with_table``: pushes come from a per-lane table of heading-frame draws
+    (cross-checks against an independent implementation) instead of the
+    random stream.
+    """
+    model = make_model(scene)
+    cons = make_model(scene, conservative=True) if scene.relax.method == "fire" else None
+    relaxer = make_relaxer(scene, model, cons)
+    dgeom = digger_geometry(model.displacement, recess=scene.digger.recess > 0)
+    capture_fn = capture(dgeom, MAX_CAPTURE_IDS)
+    dtype = _backend.real_dtype(scene)
+    capacity_c = scene.numerics.record_capacity
+    max_steps = scene.relax.max_steps
+    chunk_steps = scene.numerics.chunk_steps
+
+    def empty_records(n_grains):
+        f = lambda *s: jnp.full((capacity_c,) + s, jnp.nan, dtype)
+        i = lambda *s: jnp.full((capacity_c,) + s, -1, jnp.int32)
+        return Records(i(), i(), i(), i(MAX_CAPTURE_IDS), i(), i(), f(), f(), f(2), f(2), f(2), f(2), i())
+
+    def init_lane(pos, diam, dpos, key, nbrs, p: Params) -> Lane:
+        b = Bodies(pos, jnp.zeros_like(pos), diam, dpos, jnp.zeros_like(dpos))
+        dyn = relaxer.init(b, nbrs.idx, p)
+        z = jnp.zeros((), jnp.int32)
+        nan2 = jnp.full(2, jnp.nan, dtype)
+        return Lane(dyn, nbrs, diam, key, dpos, z, z, z, z,
+                    jnp.asarray(Status.RUNNING, jnp.int32), jnp.asarray(KIND_INITIAL, jnp.int32),
+                    jnp.zeros(2, dtype), z, jnp.full(MAX_CAPTURE_IDS, -1, jnp.int32), nan2, nan2,
+                    jnp.zeros(pos.shape[0], jnp.int32), z, z, empty_records(pos.shape[0]))
+
+    def record(lane: Lane, relax_status) -> Records:
+        values = Records(lane.bump, lane.kind, lane.n_captured, lane.captured, lane.n_push,
+                         lane.steps, lane.dyn.pe, lane.dyn.ke, lane.dyn.dpos, lane.res_net,
+                         lane.res_abs, lane.push, relax_status)
+        k = lane.rec_count
+        return jax.tree_util.tree_map(lambda buf, v: buf.at[k].set(v), lane.rec, values)
+
+    def next_bump(lane: Lane, p: Params, table) -> Lane:
+        """SPEC 5 steps 2-4: capture and eject, or push; then reset the relaxation."""
+        d = lane.dyn
+        b = Bodies(d.pos, d.vel, lane.diam, d.dpos, d.dvel)
+        cap = capture_fn(b, p)
+        captured = cap.count > 0
+        if table is None:
+            draw = draw_push(jax.random.fold_in(lane.key, lane.n_push), p)
+        else:
+            draw = table[jnp.clip(lane.n_push, 0, table.shape[0] - 1)]
+        draw = jnp.where(captured, 0.0, draw)
+        dpos = jnp.where(captured, d.dpos, push_digger(d.dpos, draw, p))
+        nbrs = update_neighbors(model, lane.nbrs, cap.pos)
+        nb = Bodies(cap.pos, d.vel, lane.diam, dpos, d.dvel)
+        net, absum = physics_api.resistance_force(model.digger_contacts, nb, p)
+        nan2 = jnp.full(2, jnp.nan, dtype)
+        dyn = relaxer.init(nb, nbrs.idx, p)
+        return lane._replace(
+            dyn=dyn, nbrs=nbrs, bump=lane.bump + 1, steps=jnp.zeros((), jnp.int32),
+            n_push=lane.n_push + (~captured).astype(jnp.int32),
+            n_eject=lane.n_eject + cap.count,
+            kind=jnp.where(captured, KIND_EJECTION, KIND_PUSH).astype(jnp.int32),
+            push=draw, n_captured=cap.count, captured=cap.ids,
+            res_net=jnp.where(captured, nan2, net), res_abs=jnp.where(captured, nan2, absum),
+            eject_count=lane.eject_count + cap.mask.astype(jnp.int32))
+
+    def finish(lane: Lane, flag, relax_status, p: Params, table) -> Lane:
+        """Record the relaxed bump; stop the lane or start its next bump."""
+        lane_rec = lane._replace(rec=record(lane, relax_status), rec_count=lane.rec_count + 1)
+        moved = travel(lane.dyn.dpos, lane.start, p)
+        stop = stop_status(lane.n_eject, moved, lane.bump + 1, scene)
+        status = jnp.where(relax_status != Status.RUNNING, relax_status, stop)
+        going = next_bump(lane_rec, p, table)
+        out = _where(status == Status.RUNNING, going, lane_rec._replace(status=status))
+        return _where(flag, out, lane)
+
+    def chunk(lanes: Lane, params: Params, table):
+        """Advance every lane by up to ``chunk_steps`` steps (batched)."""
+        tbl_axis = None if table is None else 0
+
+        def cond(c):
+            it, L = c
+            running = L.status == Status.RUNNING
+            return ((it < chunk_steps) & jnp.any(running) & ~jnp.any(jax.vmap(overflowed)(L.nbrs))
+                    & jnp.all(L.rec_count < capacity_c))
+
+        def body(c):
+            it, L = c
+            running = L.status == Status.RUNNING
+            dyn = jax.vmap(relaxer.step)(L.dyn, L.diam, L.nbrs.idx, params)
+            dyn = _where(running, dyn, L.dyn)
+            steps = L.steps + running.astype(jnp.int32)
+            h = jax.vmap(health)(dyn)
+            conv = jax.vmap(converged)(dyn, params)
+            relax_status = jnp.where(h != Status.RUNNING, h,
+                                     jnp.where(~conv & (steps >= max_steps), Status.STEP_LIMIT,
+                                               Status.RUNNING)).astype(jnp.int32)
+            done = running & (conv | (relax_status != Status.RUNNING))
+            L = L._replace(dyn=dyn, steps=steps, total_steps=L.total_steps + running.astype(jnp.int32))
+            L = jax.lax.cond(
+                jnp.any(done),
+                lambda L: jax.vmap(finish, (0, 0, 0, 0, tbl_axis))(L, done, relax_status, params, table),
+                lambda L: L, L)
+            stale = jax.vmap(lambda n, x: needs_rebuild(model, n, x))(L.nbrs, L.dyn.pos)
+            L = jax.lax.cond(
+                jnp.any(stale & (L.status == Status.RUNNING)),
+                lambda L: L._replace(nbrs=jax.vmap(lambda n, x: update_neighbors(model, n, x))(
+                    L.nbrs, L.dyn.pos)),
+                lambda L: L, L)
+            return it + 1, L
+
+        _, lanes = jax.lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), lanes))
+        return lanes
+
+    return Program(scene, model, init_lane, chunk)
+
+
+# ---------------------------------------------------------------------------
+# host side
+# ---------------------------------------------------------------------------
+
+def _stack(trees):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def _lane_params(scene: Scene, n: int) -> Params:
+    p = params_from_scene(scene)
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), p)
+
+
+def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
+    chunk = program.chunk
+    if strategy == "vmap":
+        return jax.jit(chunk)
+    if strategy == "map":
+        def mapped(lanes, params, table):
+            def one(args):
+                lane, p, t = args
+                add = lambda tree: jax.tree_util.tree_map(lambda x: x[None], tree)
+                out = chunk(add(lane), add(p), None if t is None else add(t))
+                return jax.tree_util.tree_map(lambda x: x[0], out)
+            return jax.lax.map(one, (lanes, params, table))
+        return jax.jit(mapped)
+    if strategy == "cores":
+        from jax.sharding import Mesh, PartitionSpec as P
+        try:
+            from jax import shard_map
+        except ImportError:  # older jax
+            from jax.experimental.shard_map import shard_map
+        devices = np.array(jax.devices()[: _n_cores_devices(n_lanes)])
+        mesh = Mesh(devices, ("lanes",))
+        spec = P("lanes")
+        fn = shard_map(chunk, mesh=mesh, in_specs=(spec, spec, spec if with_table else None),
+                       out_specs=spec)
+        return jax.jit(fn)
+    raise ValueError(f"strategy = {strategy!r}: must be one of {', '.join(STRATEGIES)}")
+
+
+def _n_cores_devices(n_lanes: int) -> int:
+    n = len(jax.devices())
+    while n > 1 and n_lanes % n:
+        n -= 1
+    return n
+
+
+def default_strategy() -> str:
+    """The strategy the measurements favour on this backend (see README)."""
+    return "vmap"
+
+
+class RunState(NamedTuple):
+    lanes: Lane
+    capacity: int
+    records: list
+    chunks: int
+    wall_time: float
+
+
+class Engine:
+    """Runs the bump protocol of one scene for a set of realisations.
+
+    Most users call :func:`run`; the class exists so notebooks and benchmarks
+    can keep a compiled program and drive it chunk by chunk.
+    """
+
+    def __init__(self, scene: Scene, indices: Sequence[int], seed: int = 0, *,
+                 strategy: str = "auto", packings: Packings | None = None,
+                 push_table=None):
+        if strategy == "auto":
+            strategy = default_strategy()
+        if strategy not in STRATEGIES:
+            raise ValueError(f"strategy = {strategy!r}: must be one of auto, {', '.join(STRATEGIES)}")
+        self.scene = scene
+        self.indices = [int(i) for i in indices]
+        self.seed = int(seed)
+        self.strategy = strategy
+        self.dtype = _backend.real_dtype(scene)
+        self.packings = packings if packings is not None else make_packings(
+            scene, indices=self.indices, seed=self.seed)
+        self.push_table = None if push_table is None else jnp.asarray(push_table, self.dtype)
+        self.program = make_program(scene, with_table=self.push_table is not None)
+        n = len(self.indices)
+        self.params = _lane_params(scene, n)
+        self._chunk = _compile(self.program, strategy, n, self.push_table is not None)
+        self._init = jax.jit(jax.vmap(self.program.init_lane))
+
+    # -- lanes ------------------------------------------------------------
+    def _neighbors(self, positions, capacity):
+        model = self.program.model
+        return _stack([allocate_neighbors(model, jnp.asarray(p, self.dtype), capacity)
+                       for p in positions])
+
+    def initial_state(self) -> RunState:
+        pk = self.packings
+        capacity = self.program.model.capacity
+        while True:
+            nbrs = self._neighbors(pk.positions, capacity)
+            if not bool(jnp.any(jax.vmap(overflowed)(nbrs))):
+                break
+            capacity = _grow(capacity)
+        keys = jnp.stack([realisation_key(self.seed, STREAM_PUSH, i) for i in self.indices])
+        lanes = self._init(jnp.asarray(pk.positions, self.dtype), jnp.asarray(pk.diameters, self.dtype),
+                           jnp.asarray(pk.digger_position, self.dtype), keys, nbrs, self.params)
+        return RunState(lanes, capacity, [], 0, 0.0)
+
+    def with_capacity(self, lanes: Lane, capacity: int) -> Lane:
+        """The same lanes with neighbour lists rebuilt at a new capacity."""
+        return lanes._replace(nbrs=self._neighbors(np.asarray(lanes.dyn.pos), capacity))
+
+    # -- chunks -----------------------------------------------------------
+    def advance(self, state: RunState) -> RunState:
+        """Run one chunk; on neighbour overflow grow the lists and repeat it."""
+        t0 = time.perf_counter()
+        lanes, capacity = state.lanes, state.capacity
+        while True:
+            out = self._chunk(lanes, self.params, self.push_table)
+            if not bool(jnp.any(jax.vmap(overflowed)(out.nbrs))):
+                break
+            capacity = _grow(capacity)
+            lanes = self.with_capacity(lanes, capacity)
+        harvested = jax.device_get((out.rec_count, out.rec))
+        reset = out._replace(rec_count=jnp.zeros_like(out.rec_count))
+        return RunState(reset, capacity, state.records + [harvested], state.chunks + 1,
+                        state.wall_time + time.perf_counter() - t0)
+
+    def running(self, state: RunState) -> bool:
+        return bool(jnp.any(state.lanes.status == Status.RUNNING))
+
+    # -- results ----------------------------------------------------------
+    def record(self, state: RunState) -> dict[str, np.ndarray]:
+        """The plain-array record :func:`jaxdig.results.to_dataset` reads."""
+        return assemble_record(self, state)
+
+
+def _grow(capacity: int) -> int:
+    return int(capacity * 1.5) + 1
+
+
+def assemble_record(engine: Engine, state: RunState) -> dict[str, np.ndarray]:
+    """Concatenate the chunk records of every lane into padded arrays."""
+    lanes = jax.device_get(state.lanes)
+    n = len(engine.indices)
+    per_lane: list[dict[str, np.ndarray]] = [dict() for _ in range(n)]
+    fields = Records._fields
+    for counts, rec in state.records:
+        for r in range(n):
+            k = int(counts[r])
+            for f in fields:
+                per_lane[r].setdefault(f, []).append(np.asarray(getattr(rec, f)[r][:k]))
+    cat = [{f: (np.concatenate(d[f]) if d.get(f) else np.asarray(getattr(Records(*[
+        np.zeros((0,) + np.shape(getattr(lanes.rec, g))[2:]) for g in fields]), f)))
+        for f in fields} for d in per_lane]
+    n_bumps = np.array([len(c["bump"]) for c in cat], dtype=np.int64)
+    nb = int(n_bumps.max()) if n else 0
+
+    def pad(name, fill, dtype, tail=()):
+        out = np.full((n, nb) + tail, fill, dtype=dtype)
+        for r, c in enumerate(cat):
+            out[r, : n_bumps[r]] = c[name]
+        return out
+
+    kind = pad("kind", KIND_PAD, np.int8)
+    pk = engine.packings
+    heading = np.asarray(engine.scene.heading_vector)
+    final_dpos = np.asarray(lanes.dyn.dpos)
+    return {
+        "realisation": np.asarray(engine.indices, dtype=np.int64),
+        "status": np.asarray(lanes.status, dtype=np.int64),
+        "n_bumps": n_bumps,
+        "digger_position": pad("digger_position", np.nan, np.float64, (2,)),
+        "bump_kind": kind,
+        "n_ejected": pad("n_ejected", -1, np.int64),
+        "ejected_grains": pad("ejected", -1, np.int64, (MAX_CAPTURE_IDS,)),
+        "n_push": pad("n_push", -1, np.int64),
+        "relax_steps": pad("relax_steps", -1, np.int64),
+        "pe": pad("pe", np.nan, np.float64),
+        "ke": pad("ke", np.nan, np.float64),
+        "resistance_force": pad("resistance_force", np.nan, np.float64, (2,)),
+        "resistance_abs": pad("resistance_abs", np.nan, np.float64, (2,)),
+        "push_displacement": pad("push_displacement", np.nan, np.float64, (2,)),
+        "relax_status": pad("relax_status", -1, np.int64),
+        "initial_positions": np.asarray(pk.positions, np.float64),
+        "initial_digger_position": np.asarray(pk.digger_position, np.float64),
+        "diameters": np.asarray(pk.diameters, np.float64),
+        "final_positions": np.asarray(lanes.dyn.pos, np.float64),
+        "final_digger_position": final_dpos.astype(np.float64),
+        "eject_count": np.asarray(lanes.eject_count, np.int64),
+        "n_push_total": np.asarray(lanes.n_push, np.int64),
+        "n_eject_total": np.asarray(lanes.n_eject, np.int64),
+        "travel": (final_dpos - np.asarray(pk.digger_position)) @ heading,
+        "packing_phi": np.asarray(pk.phi, np.float64),
+        "packing_max_overlap": np.asarray(pk.max_overlap, np.float64),
+        "total_steps": np.asarray(lanes.total_steps, np.int64),
+        "wall_time": np.float64(state.wall_time),
+    }
+
+
+def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
+        strategy: str = "auto", max_bumps: int | None = None, progress: bool = False,
+        push_table=None, packings: Packings | None = None):
+    """Run ``realisations`` of the bump protocol of ``scene`` (SPEC 5).
+
+    Args:
+      scene: the scene.
+      realisations: how many (indices 0..R-1), or a list of indices. Each
+        realisation's packing and pushes depend only on (seed, index).
+      seed: the ensemble's seed.
+      strategy: ``auto``, ``vmap``, ``map`` or ``cores``.
+      max_bumps: overrides ``scene.stop.max_bumps``.
+      progress: show a tqdm progress bar.
+      push_table: optional [R, P, 2] heading-frame push draws used in order
+        instead of the random stream (cross-checks).
+      packings: optional pre-made packings (default: :func:`make_packings`).
+
+    Returns:
+      An ``xarray.Dataset`` (see :mod:`jaxdig.results`).
+    """
+    from jaxdig import results
+
+    if max_bumps is not None:
+        scene = scene.replace({"stop.max_bumps": max_bumps})
+    indices = list(range(realisations)) if isinstance(realisations, (int, np.integer)) \
+        else [int(i) for i in realisations]
+    engine = Engine(scene, indices, seed, strategy=strategy, packings=packings,
+                    push_table=push_table)
+    state = engine.initial_state()
+    bar = _progress(engine) if progress else None
+    while engine.running(state):
+        state = engine.advance(state)
+        if bar is not None:
+            _update_bar(bar, state)
+    if bar is not None:
+        bar.close()
+    return results.to_dataset(engine.record(state), scene, seed=seed,
+                              extra_attrs={"strategy": engine.strategy})
+
+
+def _progress(engine: Engine):
+    from tqdm.auto import tqdm
+    target = engine.scene.stop.max_ejections * len(engine.indices)
+    return tqdm(total=target, unit="ej", desc=f"{engine.scene.name} x{len(engine.indices)}",
+                file=sys.stderr, dynamic_ncols=True)
+
+
+def _update_bar(bar, state: RunState):
+    lanes = jax.device_get(state.lanes)
+    ej = int(np.sum(np.minimum(lanes.n_eject, bar.total // max(1, len(lanes.n_eject)))))
+    bar.n = ej
+    bar.set_postfix(bumps=int(np.sum(lanes.bump)), pushes=int(np.sum(lanes.n_push)),
+                    steps=int(np.sum(lanes.total_steps)), refresh=False)
+    bar.refresh()

@@ -1,0 +1,286 @@
+"""Relaxation after a bump (SPEC 5): damped velocity Verlet and FIRE.
+
+A relaxer is an ``(init, step)`` pair of pure per-realisation functions
+(as in jax-md's ``simulate`` and ``minimize``):
+
+- ``init(bodies, nbr_idx, params) -> Dynamics`` prepares the state after the
+  configuration changed (a push or a capture): it evaluates the forces once.
+- ``step(dyn, diam, nbr_idx, params) -> Dynamics`` advances one step and
+  carries the mean potential and kinetic energy per body (grains and digger)
+  that the stopping rule reads.
+
+The engine interleaves these steps with the bump protocol; :func:`relax` runs
+them to convergence on their own (tests, notebooks).
+
+Masses follow the area rule: a grain of diameter d has mass (d/d_s)^2, the
+digger ``params.digger_mass``.
+
+Schemes of the damped dynamics (``relax.scheme``):
+
+- ``reference``: the authors' step. ``a = F(x, v)/m``;
+  ``x <- x + v dt + a dt^2/2``; ``a' = F(x_new, v)/m`` (velocity-dependent
+  terms use the start-of-step velocity); ``v <- v + (a + a') dt/2``. Two force
+  evaluations per step.
+- ``one-eval`` (default): kick-drift-kick velocity Verlet,
+  ``v_h = v + a dt/2``; ``x <- x + v_h dt``; ``a' = F(x_new, v_h)/m``
+  (velocity-dependent terms use the half-step velocity);
+  ``v <- v_h + a' dt/2``, with ``a'`` kept for the next step. One evaluation
+  per step (one more after each push or capture), second order. This is the
+  scheme of the worked case's ``one_evaluation_scheme`` rows (SPEC 9), which
+  the tests reproduce; its relaxed digger positions differ from the reference
+  scheme's by up to ~4e-5 d_s.
+
+FIRE (``relax.method = "fire"``) is energy minimisation with physical masses
+(Bitzek et al., PRL 97, 170201 (2006)) on the elastic forces only; it follows
+a different path to a minimum than the damped dynamics, so the digger keeps a
+different share of each push (SPEC 5).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxdig.physics.compose import Model
+from jaxdig.physics.terms import Bodies, Params
+from jaxdig.status import Status
+
+# FIRE constants (Bitzek et al. 2006); dt_start is the scene's relax.dt.
+FIRE_N_MIN = 5
+FIRE_F_INC = 1.1
+FIRE_F_DEC = 0.5
+FIRE_ALPHA_START = 0.1
+FIRE_F_ALPHA = 0.99
+FIRE_DT_MAX_FACTOR = 10.0
+
+# A mean kinetic energy per body above this (eps) means the integration blew
+# up: no push of the model comes anywhere near it.
+DIVERGENCE_KE = 1e3
+
+
+class Dynamics(NamedTuple):
+    """Per-realisation integration state.
+
+    Attributes:
+      pos, vel: grains [N, 2]; dpos, dvel: digger [2].
+      acc, dacc: accelerations of the last force evaluation (the one-eval
+        scheme's cached ``a``; the digger's in ``dacc``).
+      pe, ke: mean potential and kinetic energy per body (eps).
+      fire_dt, fire_alpha, fire_npos: FIRE's adaptive step, mixing and count of
+        steps with positive power (unused by Verlet).
+    """
+    pos: jax.Array
+    vel: jax.Array
+    dpos: jax.Array
+    dvel: jax.Array
+    acc: jax.Array
+    dacc: jax.Array
+    pe: jax.Array
+    ke: jax.Array
+    fire_dt: jax.Array
+    fire_alpha: jax.Array
+    fire_npos: jax.Array
+
+
+class Relaxer(NamedTuple):
+    init: Callable
+    step: Callable
+
+
+def _masses(diam, p: Params):
+    return diam ** 2, p.digger_mass
+
+
+def kinetic_energy(vel, dvel, diam, p: Params):
+    """Mean kinetic energy per body, digger included."""
+    m, md = _masses(diam, p)
+    total = 0.5 * jnp.sum(m[:, None] * vel ** 2) + 0.5 * md * jnp.sum(dvel ** 2)
+    return total / (diam.shape[0] + 1)
+
+
+def _bodies(dyn: Dynamics, diam) -> Bodies:
+    return Bodies(dyn.pos, dyn.vel, diam, dyn.dpos, dyn.dvel)
+
+
+def _accelerations(model: Model, b: Bodies, nbr_idx, p: Params):
+    f = model.forces(b, nbr_idx, p)
+    m, md = _masses(b.diam, p)
+    return f.grain_force / m[:, None], f.digger_force / md, f.energy / (b.diam.shape[0] + 1)
+
+
+def _init(model: Model):
+    def init(b: Bodies, nbr_idx, p: Params) -> Dynamics:
+        acc, dacc, pe = _accelerations(model, b, nbr_idx, p)
+        z = jnp.zeros((), b.pos.dtype)
+        return Dynamics(b.pos, b.vel, b.dpos, b.dvel, acc, dacc, pe,
+                        kinetic_energy(b.vel, b.dvel, b.diam, p),
+                        p.dt, jnp.asarray(FIRE_ALPHA_START, b.pos.dtype), jnp.zeros((), jnp.int32))
+    return init
+
+
+def damped_verlet(model: Model, scheme: str = "one-eval") -> Relaxer:
+    """Velocity Verlet for Newton's equations with the full (damped) forces.
+
+    Args:
+      model: the scene's force model (:func:`jaxdig.physics.make_model`).
+      scheme: ``"reference"`` (two evaluations per step) or ``"one-eval"``.
+    """
+    if scheme not in ("reference", "one-eval"):
+        raise ValueError(f"relax.scheme = {scheme!r}: must be reference or one-eval")
+
+    def step(dyn: Dynamics, diam, nbr_idx, p: Params) -> Dynamics:
+        dt = p.dt
+        if scheme == "reference":
+            acc, dacc, _ = _accelerations(model, _bodies(dyn, diam), nbr_idx, p)
+            pos = dyn.pos + dyn.vel * dt + 0.5 * acc * dt ** 2
+            dpos = dyn.dpos + dyn.dvel * dt + 0.5 * dacc * dt ** 2
+            acc2, dacc2, pe = _accelerations(model, Bodies(pos, dyn.vel, diam, dpos, dyn.dvel),
+                                             nbr_idx, p)
+            vel = dyn.vel + 0.5 * (acc + acc2) * dt
+            dvel = dyn.dvel + 0.5 * (dacc + dacc2) * dt
+        else:
+            half = dyn.vel + 0.5 * dyn.acc * dt
+            dhalf = dyn.dvel + 0.5 * dyn.dacc * dt
+            pos = dyn.pos + half * dt
+            dpos = dyn.dpos + dhalf * dt
+            acc2, dacc2, pe = _accelerations(model, Bodies(pos, half, diam, dpos, dhalf), nbr_idx, p)
+            vel = half + 0.5 * acc2 * dt
+            dvel = dhalf + 0.5 * dacc2 * dt
+        return dyn._replace(pos=pos, vel=vel, dpos=dpos, dvel=dvel, acc=acc2, dacc=dacc2,
+                            pe=pe, ke=kinetic_energy(vel, dvel, diam, p))
+
+    return Relaxer(_init(model), step)
+
+
+def fire(model: Model) -> Relaxer:
+    """FIRE minimisation with physical masses on ``model``'s forces (build it
+    with ``make_model(scene, conservative=True)``).
+
+    Each step: a velocity-Verlet move with the adaptive ``fire_dt``, then the
+    FIRE mixing ``v <- (1 - alpha) v + alpha |v| F/|F|`` over all bodies; on
+    uphill motion (power ``F.v < 0``) the velocities are zeroed, the step
+    halved and ``alpha`` reset. ``fire_dt`` never exceeds
+    ``FIRE_DT_MAX_FACTOR * relax.dt``.
+    """
+    def step(dyn: Dynamics, diam, nbr_idx, p: Params) -> Dynamics:
+        dt = dyn.fire_dt
+        m, md = _masses(diam, p)
+        pos = dyn.pos + dyn.vel * dt + 0.5 * dyn.acc * dt ** 2
+        dpos = dyn.dpos + dyn.dvel * dt + 0.5 * dyn.dacc * dt ** 2
+        acc2, dacc2, pe = _accelerations(model, Bodies(pos, dyn.vel, diam, dpos, dyn.dvel), nbr_idx, p)
+        vel = dyn.vel + 0.5 * (dyn.acc + acc2) * dt
+        dvel = dyn.dvel + 0.5 * (dyn.dacc + dacc2) * dt
+        f, fd = acc2 * m[:, None], dacc2 * md
+        power = jnp.sum(f * vel) + jnp.sum(fd * dvel)
+        v_norm = jnp.sqrt(jnp.sum(vel ** 2) + jnp.sum(dvel ** 2))
+        f_norm = jnp.sqrt(jnp.sum(f ** 2) + jnp.sum(fd ** 2))
+        scale = dyn.fire_alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
+        vel = (1 - dyn.fire_alpha) * vel + scale * f
+        dvel = (1 - dyn.fire_alpha) * dvel + scale * fd
+        uphill = power < 0
+        grow = (~uphill) & (dyn.fire_npos >= FIRE_N_MIN)
+        new_dt = jnp.where(uphill, dt * FIRE_F_DEC,
+                           jnp.where(grow, jnp.minimum(dt * FIRE_F_INC, FIRE_DT_MAX_FACTOR * p.dt), dt))
+        alpha = jnp.where(uphill, FIRE_ALPHA_START,
+                          jnp.where(grow, dyn.fire_alpha * FIRE_F_ALPHA, dyn.fire_alpha))
+        npos = jnp.where(uphill, 0, dyn.fire_npos + 1)
+        vel = jnp.where(uphill, 0.0, vel)
+        dvel = jnp.where(uphill, 0.0, dvel)
+        return dyn._replace(pos=pos, vel=vel, dpos=dpos, dvel=dvel, acc=acc2, dacc=dacc2,
+                            pe=pe, ke=kinetic_energy(vel, dvel, diam, p),
+                            fire_dt=new_dt.astype(dt.dtype), fire_alpha=alpha.astype(dt.dtype),
+                            fire_npos=npos.astype(jnp.int32))
+
+    return Relaxer(_init(model), step)
+
+
+def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -> Relaxer:
+    """The relaxer a scene asks for (``relax.method``, ``relax.scheme``)."""
+    if scene.relax.method == "fire":
+        if conservative_model is None:
+            raise ValueError("FIRE needs the conservative model (make_model(scene, conservative=True))")
+        return fire(conservative_model)
+    return damped_verlet(model, scene.relax.scheme)
+
+
+def converged(dyn: Dynamics, p: Params) -> jax.Array:
+    """SPEC 5 stopping rule: mean PE and mean KE per body both below tolerance."""
+    return (dyn.pe < p.tol_pe) & (dyn.ke < p.tol_ke)
+
+
+def health(dyn: Dynamics) -> jax.Array:
+    """Status code of a state: RUNNING, NONFINITE or DIVERGED."""
+    finite = (jnp.all(jnp.isfinite(dyn.pos)) & jnp.all(jnp.isfinite(dyn.vel))
+              & jnp.all(jnp.isfinite(dyn.dpos)) & jnp.isfinite(dyn.pe) & jnp.isfinite(dyn.ke))
+    return jnp.where(~finite, Status.NONFINITE,
+                     jnp.where(dyn.ke > DIVERGENCE_KE, Status.DIVERGED, Status.RUNNING)).astype(jnp.int32)
+
+
+class RelaxResult(NamedTuple):
+    """Outcome of :func:`relax`: the final state, the steps taken and a
+    status (RUNNING means converged; STEP_LIMIT, NONFINITE or DIVERGED)."""
+    dyn: Dynamics
+    steps: jax.Array
+    status: jax.Array
+
+
+def relax_loop(relaxer: Relaxer, model: Model, max_steps: int):
+    """A jit-able loop ``(bodies, nbrs, params) -> (RelaxResult, nbrs)`` that
+    steps until converged, failed or ``max_steps``, keeping the neighbour list
+    current (jax-md's skin rule)."""
+    from jaxdig.physics.compose import overflowed, update_neighbors
+
+    def run(b: Bodies, nbrs, p: Params):
+        dyn = relaxer.init(b, nbrs.idx, p)
+
+        def cond(c):
+            dyn, nbrs, steps, status = c
+            return (status == Status.RUNNING) & ~converged(dyn, p) & (steps < max_steps) \
+                & ~overflowed(nbrs)
+
+        def body(c):
+            dyn, nbrs, steps, _ = c
+            dyn = relaxer.step(dyn, b.diam, nbrs.idx, p)
+            nbrs = update_neighbors(model, nbrs, dyn.pos)
+            return dyn, nbrs, steps + 1, health(dyn)
+
+        dyn, nbrs, steps, status = jax.lax.while_loop(
+            cond, body, (dyn, nbrs, jnp.zeros((), jnp.int32), health(dyn)))
+        status = jnp.where(overflowed(nbrs), Status.NEIGHBOR_OVERFLOW,
+                           jnp.where((status == Status.RUNNING) & ~converged(dyn, p),
+                                     Status.STEP_LIMIT, status))
+        return RelaxResult(dyn, steps, status.astype(jnp.int32)), nbrs
+
+    return run
+
+
+def relax(scene, positions, diameters, digger_position, velocities=None, digger_velocity=None):
+    """Relax one configuration with the scene's relaxer until the SPEC 5
+    tolerances hold (or ``relax.max_steps``); returns a :class:`RelaxResult`.
+
+    Args:
+      scene: the scene (physics, relaxer, tolerances).
+      positions: grain centres [N, 2]; diameters: [N]; digger_position: [2].
+      velocities, digger_velocity: starting velocities (zero if None).
+    """
+    from jaxdig import _backend
+    from jaxdig.physics.compose import allocate_neighbors, make_model, params_from_scene
+
+    dtype = _backend.real_dtype(scene)
+    model = make_model(scene)
+    cons = make_model(scene, conservative=True) if scene.relax.method == "fire" else None
+    relaxer = make_relaxer(scene, model, cons)
+    pos = jnp.asarray(positions, dtype)
+    vel = jnp.zeros_like(pos) if velocities is None else jnp.asarray(velocities, dtype)
+    dvel = jnp.zeros(2, dtype) if digger_velocity is None else jnp.asarray(digger_velocity, dtype)
+    b = Bodies(pos, vel, jnp.asarray(diameters, dtype), jnp.asarray(digger_position, dtype), dvel)
+    capacity = model.capacity
+    run = jax.jit(relax_loop(relaxer, model, scene.relax.max_steps))
+    while True:
+        nbrs = allocate_neighbors(model, pos, capacity)
+        result, nbrs = run(b, nbrs, params_from_scene(scene, dtype))
+        if int(result.status) != Status.NEIGHBOR_OVERFLOW:
+            return result
+        capacity = int(capacity * 1.5) + 1
