@@ -141,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--strategy", choices=STRATEGIES, default="auto",
                      help="how realisations share the device (default: %(default)s)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     run.set_defaults(handler=_cmd_run)
     return parser
 

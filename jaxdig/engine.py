@@ -27,13 +27,14 @@ import json
 import os
 import sys
 import time
+from pathlib import Path
 from typing import Any, NamedTuple, Sequence
 
+from jaxdig import _backend  # x64 and XLA flags before JAX starts
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdig import _backend
 from jaxdig.packing import Packings, make_packings
 from jaxdig.physics import api as physics_api
 from jaxdig.physics.compose import (Model, allocate_neighbors, make_model, needs_rebuild,
@@ -52,6 +53,13 @@ KIND_PUSH, KIND_EJECTION, KIND_INITIAL, KIND_PAD = 0, 1, 2, -1
 
 #: indices of captured grains kept per bump (the count is always exact)
 MAX_CAPTURE_IDS = 8
+
+#: integration steps per loop iteration. A lane that converges inside the
+#: block stops stepping at once (its state is that of the converging step)
+#: and starts its next bump at the end of the block; health checks, bump
+#: transitions and neighbour-list upkeep run once per block. Grains move
+#: ~1e-3 d_s per step, far below the skin/2 rebuild margin.
+UNROLL = 4
 
 
 class Records(NamedTuple):
@@ -200,16 +208,24 @@ def make_program(scene: Scene, *, with_table: bool = False) -> Program:
         def body(c):
             it, L = c
             running = L.status == Status.RUNNING
-            dyn = jax.vmap(relaxer.step)(L.dyn, L.diam, L.nbrs.idx, params)
-            dyn = _where(running, dyn, L.dyn)
-            steps = L.steps + running.astype(jnp.int32)
+
+            def substep(_, carry):
+                dyn, steps, active = carry
+                new = jax.vmap(relaxer.step)(dyn, L.diam, L.nbrs.idx, params)
+                dyn = _where(active, new, dyn)
+                steps = steps + active.astype(jnp.int32)
+                finished = jax.vmap(converged)(dyn, params) | (steps >= max_steps)
+                return dyn, steps, active & ~finished
+
+            dyn, steps, active = jax.lax.fori_loop(
+                0, UNROLL, substep, (L.dyn, L.steps, running), unroll=True)
             h = jax.vmap(health)(dyn)
             conv = jax.vmap(converged)(dyn, params)
             relax_status = jnp.where(h != Status.RUNNING, h,
                                      jnp.where(~conv & (steps >= max_steps), Status.STEP_LIMIT,
                                                Status.RUNNING)).astype(jnp.int32)
-            done = running & (conv | (relax_status != Status.RUNNING))
-            L = L._replace(dyn=dyn, steps=steps, total_steps=L.total_steps + running.astype(jnp.int32))
+            done = running & (~active | (relax_status != Status.RUNNING))
+            L = L._replace(dyn=dyn, steps=steps, total_steps=L.total_steps + steps - L.steps)
             L = jax.lax.cond(
                 jnp.any(done),
                 lambda L: jax.vmap(finish, (0, 0, 0, 0, tbl_axis))(L, done, relax_status, params, table),
@@ -220,7 +236,7 @@ def make_program(scene: Scene, *, with_table: bool = False) -> Program:
                 lambda L: L._replace(nbrs=jax.vmap(lambda n, x: update_neighbors(model, n, x))(
                     L.nbrs, L.dyn.pos)),
                 lambda L: L, L)
-            return it + 1, L
+            return it + UNROLL, L
 
         _, lanes = jax.lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), lanes))
         return lanes
@@ -282,9 +298,12 @@ def default_strategy() -> str:
 
 
 class RunState(NamedTuple):
+    """Host-side progress: the lanes, the neighbour capacity, every lane's
+    bump records so far (``records[field][lane]`` a list of arrays), chunks
+    run and compute time spent."""
     lanes: Lane
     capacity: int
-    records: list
+    records: dict
     chunks: int
     wall_time: float
 
@@ -292,8 +311,8 @@ class RunState(NamedTuple):
 class Engine:
     """Runs the bump protocol of one scene for a set of realisations.
 
-    Most users call :func:`run`; the class exists so notebooks and benchmarks
-    can keep a compiled program and drive it chunk by chunk.
+    Most users call :func:`run`; the class exists so notebooks, benchmarks and
+    the command line can keep a compiled program and drive it chunk by chunk.
     """
 
     def __init__(self, scene: Scene, indices: Sequence[int], seed: int = 0, *,
@@ -323,9 +342,10 @@ class Engine:
         return _stack([allocate_neighbors(model, jnp.asarray(p, self.dtype), capacity)
                        for p in positions])
 
-    def initial_state(self) -> RunState:
+    def initial_state(self, capacity: int | None = None) -> RunState:
+        """Lanes at the start of bump 0 (the packings, at rest)."""
         pk = self.packings
-        capacity = self.program.model.capacity
+        capacity = capacity or self.program.model.capacity
         while True:
             nbrs = self._neighbors(pk.positions, capacity)
             if not bool(jnp.any(jax.vmap(overflowed)(nbrs))):
@@ -334,7 +354,8 @@ class Engine:
         keys = jnp.stack([realisation_key(self.seed, STREAM_PUSH, i) for i in self.indices])
         lanes = self._init(jnp.asarray(pk.positions, self.dtype), jnp.asarray(pk.diameters, self.dtype),
                            jnp.asarray(pk.digger_position, self.dtype), keys, nbrs, self.params)
-        return RunState(lanes, capacity, [], 0, 0.0)
+        records = {f: [[] for _ in self.indices] for f in Records._fields}
+        return RunState(lanes, capacity, records, 0, 0.0)
 
     def with_capacity(self, lanes: Lane, capacity: int) -> Lane:
         """The same lanes with neighbour lists rebuilt at a new capacity."""
@@ -342,7 +363,8 @@ class Engine:
 
     # -- chunks -----------------------------------------------------------
     def advance(self, state: RunState) -> RunState:
-        """Run one chunk; on neighbour overflow grow the lists and repeat it."""
+        """Run one chunk; on neighbour overflow grow the lists and repeat it
+        from the chunk's starting state."""
         t0 = time.perf_counter()
         lanes, capacity = state.lanes, state.capacity
         while True:
@@ -351,18 +373,74 @@ class Engine:
                 break
             capacity = _grow(capacity)
             lanes = self.with_capacity(lanes, capacity)
-        harvested = jax.device_get((out.rec_count, out.rec))
+        counts, rec = jax.device_get((out.rec_count, out.rec))
+        records = {f: [list(v) for v in vals] for f, vals in state.records.items()}
+        for f in Records._fields:
+            col = getattr(rec, f)
+            for r, k in enumerate(counts):
+                if k:
+                    records[f][r].append(np.asarray(col[r][:k]))
         reset = out._replace(rec_count=jnp.zeros_like(out.rec_count))
-        return RunState(reset, capacity, state.records + [harvested], state.chunks + 1,
+        return RunState(reset, capacity, records, state.chunks + 1,
                         state.wall_time + time.perf_counter() - t0)
 
     def running(self, state: RunState) -> bool:
         return bool(jnp.any(state.lanes.status == Status.RUNNING))
 
-    # -- results ----------------------------------------------------------
+    # -- checkpoints ------------------------------------------------------
+    def checkpoint_arrays(self, state: RunState) -> tuple[dict, dict]:
+        """Everything needed to continue ``state`` bit for bit: the lanes'
+        leaves, the records, the packings; and JSON metadata."""
+        arrays: dict[str, np.ndarray] = {}
+        for k, leaf in enumerate(jax.tree_util.tree_leaves(jax.device_get(state.lanes))):
+            arrays[f"lane_{k:03d}"] = np.asarray(leaf)
+        for f in Records._fields:
+            for r, parts in enumerate(state.records[f]):
+                arrays[f"rec_{f}_{r}"] = (np.concatenate(parts) if parts
+                                          else np.zeros((0,) + _record_tail(self, f)))
+        pk = self.packings
+        for name in ("positions", "diameters", "digger_position", "phi", "max_overlap"):
+            arrays[f"packing_{name}"] = np.asarray(getattr(pk, name))
+        meta = {"scene": self.scene.to_dict(), "seed": self.seed, "indices": self.indices,
+                "capacity": state.capacity, "chunks": state.chunks, "wall_time": state.wall_time,
+                "push_table": self.push_table is not None}
+        return arrays, meta
+
+    def restore(self, arrays: dict, meta: dict) -> RunState:
+        """The inverse of :meth:`checkpoint_arrays` (this engine's scene)."""
+        return _restore(self, arrays, meta)
+
     def record(self, state: RunState) -> dict[str, np.ndarray]:
         """The plain-array record :func:`jaxdig.results.to_dataset` reads."""
         return assemble_record(self, state)
+
+
+def _record_tail(engine: Engine, field: str) -> tuple:
+    return {"ejected": (MAX_CAPTURE_IDS,), "digger_position": (2,), "resistance_force": (2,),
+            "resistance_abs": (2,), "push_displacement": (2,)}.get(field, ())
+
+
+def _restore(engine: Engine, arrays: dict, meta: dict) -> RunState:
+    template = engine.initial_state(capacity=int(meta["capacity"]))
+    leaves, treedef = jax.tree_util.tree_flatten(template.lanes)
+    saved = [arrays[f"lane_{k:03d}"] for k in range(len(leaves))]
+    if any(np.shape(a) != np.shape(b) for a, b in zip(saved, leaves)):
+        from jaxdig.errors import JaxdigError
+        raise JaxdigError("checkpoint does not match this scene's state layout")
+    lanes = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(a) for a in saved])
+    records = {f: [[arrays[f"rec_{f}_{r}"]] if len(arrays[f"rec_{f}_{r}"]) else []
+                   for r in range(len(engine.indices))] for f in Records._fields}
+    return RunState(lanes, int(meta["capacity"]), records, int(meta["chunks"]),
+                    float(meta["wall_time"]))
+
+
+def _packings_from(arrays: dict, indices) -> Packings:
+    g = lambda k: arrays[f"packing_{k}"]
+    n = len(indices)
+    return Packings(positions=g("positions"), diameters=g("diameters"),
+                    digger_position=g("digger_position"), phi=g("phi"),
+                    max_overlap=g("max_overlap"), indices=np.asarray(indices),
+                    converged=np.ones(n, bool), steps=np.zeros(n, np.int64))
 
 
 def _grow(capacity: int) -> int:
@@ -370,53 +448,46 @@ def _grow(capacity: int) -> int:
 
 
 def assemble_record(engine: Engine, state: RunState) -> dict[str, np.ndarray]:
-    """Concatenate the chunk records of every lane into padded arrays."""
+    """Concatenate every lane's records into arrays padded to the longest lane
+    (fills: NaN for floats, -1 for integers, bump_kind -1)."""
     lanes = jax.device_get(state.lanes)
     n = len(engine.indices)
-    per_lane: list[dict[str, np.ndarray]] = [dict() for _ in range(n)]
-    fields = Records._fields
-    for counts, rec in state.records:
-        for r in range(n):
-            k = int(counts[r])
-            for f in fields:
-                per_lane[r].setdefault(f, []).append(np.asarray(getattr(rec, f)[r][:k]))
-    cat = [{f: (np.concatenate(d[f]) if d.get(f) else np.asarray(getattr(Records(*[
-        np.zeros((0,) + np.shape(getattr(lanes.rec, g))[2:]) for g in fields]), f)))
-        for f in fields} for d in per_lane]
-    n_bumps = np.array([len(c["bump"]) for c in cat], dtype=np.int64)
+    cat = {f: [np.concatenate(parts) if parts else np.zeros((0,) + _record_tail(engine, f))
+               for parts in state.records[f]] for f in Records._fields}
+    n_bumps = np.array([len(c) for c in cat["bump"]], dtype=np.int64)
     nb = int(n_bumps.max()) if n else 0
 
-    def pad(name, fill, dtype, tail=()):
+    def pad(name, fill, dtype):
+        tail = _record_tail(engine, name)
         out = np.full((n, nb) + tail, fill, dtype=dtype)
-        for r, c in enumerate(cat):
-            out[r, : n_bumps[r]] = c[name]
+        for r, c in enumerate(cat[name]):
+            out[r, : n_bumps[r]] = c
         return out
 
-    kind = pad("kind", KIND_PAD, np.int8)
     pk = engine.packings
     heading = np.asarray(engine.scene.heading_vector)
-    final_dpos = np.asarray(lanes.dyn.dpos)
+    final_dpos = np.asarray(lanes.dyn.dpos, np.float64)
     return {
         "realisation": np.asarray(engine.indices, dtype=np.int64),
         "status": np.asarray(lanes.status, dtype=np.int64),
         "n_bumps": n_bumps,
-        "digger_position": pad("digger_position", np.nan, np.float64, (2,)),
-        "bump_kind": kind,
+        "digger_position": pad("digger_position", np.nan, np.float64),
+        "bump_kind": pad("kind", KIND_PAD, np.int8),
         "n_ejected": pad("n_ejected", -1, np.int64),
-        "ejected_grains": pad("ejected", -1, np.int64, (MAX_CAPTURE_IDS,)),
+        "ejected_grains": pad("ejected", -1, np.int64),
         "n_push": pad("n_push", -1, np.int64),
         "relax_steps": pad("relax_steps", -1, np.int64),
         "pe": pad("pe", np.nan, np.float64),
         "ke": pad("ke", np.nan, np.float64),
-        "resistance_force": pad("resistance_force", np.nan, np.float64, (2,)),
-        "resistance_abs": pad("resistance_abs", np.nan, np.float64, (2,)),
-        "push_displacement": pad("push_displacement", np.nan, np.float64, (2,)),
+        "resistance_force": pad("resistance_force", np.nan, np.float64),
+        "resistance_abs": pad("resistance_abs", np.nan, np.float64),
+        "push_displacement": pad("push_displacement", np.nan, np.float64),
         "relax_status": pad("relax_status", -1, np.int64),
         "initial_positions": np.asarray(pk.positions, np.float64),
         "initial_digger_position": np.asarray(pk.digger_position, np.float64),
         "diameters": np.asarray(pk.diameters, np.float64),
         "final_positions": np.asarray(lanes.dyn.pos, np.float64),
-        "final_digger_position": final_dpos.astype(np.float64),
+        "final_digger_position": final_dpos,
         "eject_count": np.asarray(lanes.eject_count, np.int64),
         "n_push_total": np.asarray(lanes.n_push, np.int64),
         "n_eject_total": np.asarray(lanes.n_eject, np.int64),
@@ -428,42 +499,80 @@ def assemble_record(engine: Engine, state: RunState) -> dict[str, np.ndarray]:
     }
 
 
+def _indices(realisations) -> list[int]:
+    if isinstance(realisations, (int, np.integer)):
+        if realisations < 1:
+            raise ValueError(f"realisations = {realisations}: must be >= 1")
+        return list(range(int(realisations)))
+    out = [int(i) for i in realisations]
+    if not out or min(out) < 0 or len(set(out)) != len(out):
+        raise ValueError("realisations: must be distinct indices >= 0")
+    return out
+
+
 def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
         strategy: str = "auto", max_bumps: int | None = None, progress: bool = False,
-        push_table=None, packings: Packings | None = None):
-    """Run ``realisations`` of the bump protocol of ``scene`` (SPEC 5).
+        push_table=None, packings: Packings | None = None,
+        checkpoint: str | os.PathLike | None = None, resume: bool = False,
+        checkpoint_every: float = 30.0):
+    """Run realisations of the bump protocol of ``scene`` (SPEC 5).
 
     Args:
       scene: the scene.
       realisations: how many (indices 0..R-1), or a list of indices. Each
-        realisation's packing and pushes depend only on (seed, index).
+        realisation's packing and pushes depend only on (seed, index), so
+        member i of an ensemble equals a run of index i alone.
       seed: the ensemble's seed.
       strategy: ``auto``, ``vmap``, ``map`` or ``cores``.
       max_bumps: overrides ``scene.stop.max_bumps``.
-      progress: show a tqdm progress bar.
+      progress: show a tqdm progress bar (ejections, bumps, pushes, steps).
       push_table: optional [R, P, 2] heading-frame push draws used in order
         instead of the random stream (cross-checks).
       packings: optional pre-made packings (default: :func:`make_packings`).
+      checkpoint: a file to save progress to (atomically, every
+        ``checkpoint_every`` seconds of compute and at the end).
+      resume: continue from ``checkpoint`` if it exists.
 
     Returns:
       An ``xarray.Dataset`` (see :mod:`jaxdig.results`).
     """
     from jaxdig import results
+    from jaxdig.errors import JaxdigError
 
     if max_bumps is not None:
         scene = scene.replace({"stop.max_bumps": max_bumps})
-    indices = list(range(realisations)) if isinstance(realisations, (int, np.integer)) \
-        else [int(i) for i in realisations]
+    indices = _indices(realisations)
+    state = None
+    arrays = meta = None
+    if resume and checkpoint is not None and Path(checkpoint).exists():
+        arrays, meta = results.load_checkpoint(checkpoint)
+        if meta.get("scene") != scene.to_dict() or meta.get("seed") != seed \
+                or meta.get("indices") != indices:
+            raise JaxdigError(f"{checkpoint}: checkpoint is of another run (scene, seed or "
+                              f"realisations differ); remove it or change --out")
+        packings = _packings_from(arrays, indices)
     engine = Engine(scene, indices, seed, strategy=strategy, packings=packings,
                     push_table=push_table)
-    state = engine.initial_state()
+    state = engine.restore(arrays, meta) if arrays is not None else engine.initial_state()
     bar = _progress(engine) if progress else None
-    while engine.running(state):
-        state = engine.advance(state)
+    last_save = state.wall_time
+    try:
+        while engine.running(state):
+            state = engine.advance(state)
+            if bar is not None:
+                _update_bar(bar, state)
+            if checkpoint is not None and state.wall_time - last_save >= checkpoint_every:
+                results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
+                last_save = state.wall_time
+    except KeyboardInterrupt:
+        if checkpoint is not None:
+            results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
+        raise
+    finally:
         if bar is not None:
-            _update_bar(bar, state)
-    if bar is not None:
-        bar.close()
+            bar.close()
+    if checkpoint is not None:
+        results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
     return results.to_dataset(engine.record(state), scene, seed=seed,
                               extra_attrs={"strategy": engine.strategy})
 
@@ -472,13 +581,81 @@ def _progress(engine: Engine):
     from tqdm.auto import tqdm
     target = engine.scene.stop.max_ejections * len(engine.indices)
     return tqdm(total=target, unit="ej", desc=f"{engine.scene.name} x{len(engine.indices)}",
-                file=sys.stderr, dynamic_ncols=True)
+                file=sys.stderr, dynamic_ncols=True, mininterval=2.0)
 
 
 def _update_bar(bar, state: RunState):
     lanes = jax.device_get(state.lanes)
-    ej = int(np.sum(np.minimum(lanes.n_eject, bar.total // max(1, len(lanes.n_eject)))))
-    bar.n = ej
+    per_lane = bar.total // max(1, len(lanes.n_eject))
     bar.set_postfix(bumps=int(np.sum(lanes.bump)), pushes=int(np.sum(lanes.n_push)),
                     steps=int(np.sum(lanes.total_steps)), refresh=False)
-    bar.refresh()
+    bar.update(int(np.sum(np.minimum(lanes.n_eject, per_lane))) - bar.n)
+
+
+def run_cli(args) -> int:
+    """``jaxdig run``: run an ensemble and write the results to ``--out``.
+
+    The results file is written once, atomically, at the end; progress is
+    checkpointed to ``OUT.ckpt`` so that ``--resume`` continues an
+    interrupted run (Ctrl-C or kill -9) to the same result. The checkpoint is
+    removed once the results are written.
+    """
+    from jaxdig import results
+    from jaxdig.cli import load_scene_arg
+    from jaxdig.errors import JaxdigError
+
+    scene = load_scene_arg(args.scene)
+    if args.max_bumps is not None:
+        scene = scene.replace({"stop.max_bumps": args.max_bumps})
+    out = Path(args.out)
+    ckpt = out.with_name(out.name + ".ckpt")
+    _check_writable(out)
+    if out.exists() and not args.resume and not getattr(args, "force", False):
+        raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
+    if args.resume and not ckpt.exists():
+        if out.exists():
+            ds = results.load(out)
+            if results.scene_of(ds) != scene:
+                raise JaxdigError(f"{out}: results of another scene ({ds.attrs.get('scene.name')}); "
+                                  f"cannot resume it with scene {scene.name}")
+            print(f"jaxdig: {out} is already complete", file=sys.stderr)
+            return 0
+        raise JaxdigError(f"{ckpt}: no checkpoint to resume from")
+    if not args.quiet:
+        print(f"jaxdig: {scene.name}, {args.realisations} realisations, seed {args.seed}, "
+              f"{scene.n_grains} grains -> {out}", file=sys.stderr)
+    try:
+        ds = run(scene, args.realisations, args.seed, strategy=args.strategy,
+                 progress=not args.quiet, checkpoint=ckpt, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"jaxdig: interrupted; progress saved to {ckpt}. Continue with: "
+              f"jaxdig run --scene {args.scene} --realisations {args.realisations} "
+              f"--seed {args.seed} --out {out} --resume", file=sys.stderr)
+        return 130
+    results.save(ds, out)
+    ckpt.unlink(missing_ok=True)
+    if not args.quiet:
+        _summary(ds)
+    return 0
+
+
+def _check_writable(out: Path) -> None:
+    from jaxdig.errors import JaxdigError
+    directory = out.parent if str(out.parent) else Path(".")
+    if not directory.is_dir():
+        raise JaxdigError(f"{out}: directory {directory} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise JaxdigError(f"{out}: directory {directory} is not writable")
+    if out.exists() and out.is_dir():
+        raise JaxdigError(f"{out}: is a directory")
+
+
+def _summary(ds) -> None:
+    from jaxdig.status import STOP_REASONS
+    print(f"{'realisation':>11} {'bumps':>6} {'pushes':>7} {'ejected':>7} {'travel/D_d':>10}  stop",
+          file=sys.stderr)
+    d = float(ds.attrs.get("scene.digger.diameter", 1.0))
+    for r in range(ds.sizes["realisation"]):
+        print(f"{int(ds.realisation[r]):>11} {int(ds.n_bumps[r]):>6} {int(ds.n_push_total[r]):>7} "
+              f"{int(ds.n_eject_total[r]):>7} {float(ds.travel[r]) / d:>10.3f}  "
+              f"{STOP_REASONS.get(int(ds.status[r]), '?')}", file=sys.stderr)

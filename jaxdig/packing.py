@@ -56,16 +56,20 @@ import numpy as np
 from jax_md import minimize, space
 
 from jaxdig import _backend
-from jaxdig.physics.compose import make_model, params_from_scene
+from jaxdig.physics.compose import (allocate_neighbors, make_model, make_space,
+                                    needs_rebuild, params_from_scene, rebuild_neighbors,
+                                    update_neighbors)
 from jaxdig.physics.terms import Bodies
-from jaxdig.scene import Scene
+from jaxdig.scene import Contact, Digger, Grains, Numerics, Scene
 
-__all__ = ["Packings", "PackingOptions", "make_packings", "packing_key", "thinning_split",
-           "PACKING_STREAM"]
+__all__ = ["Packings", "PackingOptions", "make_packings", "packing_key", "packing_capacity",
+           "thinning_split", "phi_2d", "PACKING_STREAM"]
 
 #: The random stream of the seed that packings draw from.
 PACKING_STREAM = 1
 METHODS = ("fire", "lbfgs")
+STRATEGIES = ("map", "vmap")
+NEIGHBORS = ("list", "all-pairs")
 
 
 @dataclass(frozen=True)
@@ -74,34 +78,55 @@ class PackingOptions:
     recompiles.
 
     Attributes:
-      method: ``"fire"`` (jax-md's FIRE) or ``"lbfgs"`` (optax L-BFGS with a
-        zoom line search).
+      method: ``"lbfgs"`` (optax L-BFGS with a zoom line search; the
+        default, about 3 times faster here) or ``"fire"`` (jax-md's FIRE, unit
+        masses).
+      strategy: how realisations share the compiled call: ``"map"`` (one after
+        the other, ``lax.map``; each stops when it is done, and a realisation
+        is bit for bit the same whatever else is in the call) or ``"vmap"``
+        (in lock-step, every lane runs as many steps as the slowest; the
+        batched arithmetic can differ from a lone run in the last bits, and
+        the minimisation amplifies that into a different packing).
+      neighbors: ``"list"`` (the scene's dense jax-md neighbour list, rebuilt
+        by the skin rule) or ``"all-pairs"``.
       growth_steps: growth stages from ``phi_start`` to the final diameters.
       phi_start: area fraction of the first stage (capped at the final one).
       stage_force_tol: an intermediate stage ends when every grain's force
         (``|grad E|``, eps/d_s) is below this.
       final_force_tol: the same for the last stage; below jamming the energy
         reaches exactly zero before this.
-      max_stage_steps: iterations cap of an intermediate stage.
-      max_final_steps: iterations cap of the last stage.
-      dt_max: FIRE's largest time step (grains have unit mass here).
+      max_stage_steps: iteration cap of an intermediate stage.
+      max_final_steps: iteration cap of the last stage.
+      dt_max: FIRE's largest time step.
+      capacity: neighbour slots per grain; 0 chooses from the scene
+        (:func:`packing_capacity`). It grows by half on an overflow.
     """
-    method: str = "fire"
+    method: str = "lbfgs"
+    strategy: str = "map"
+    neighbors: str = "list"
     growth_steps: int = 10
     phi_start: float = 0.3
-    stage_force_tol: float = 1e-3
+    stage_force_tol: float = 1e-2
     final_force_tol: float = 1e-12
     max_stage_steps: int = 2_000
     max_final_steps: int = 50_000
     dt_max: float = 0.4
+    capacity: int = 0
 
     def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"method = {self.method!r}: must be one of {', '.join(METHODS)}")
+        for name, allowed in (("method", METHODS), ("strategy", STRATEGIES),
+                              ("neighbors", NEIGHBORS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be one of "
+                                 f"{', '.join(allowed)}")
         if self.growth_steps < 1:
             raise ValueError(f"growth_steps = {self.growth_steps!r}: must be >= 1")
         if not 0 < self.phi_start < 1:
             raise ValueError(f"phi_start = {self.phi_start!r}: must be in (0, 1)")
+        if min(self.max_stage_steps, self.max_final_steps) < 1:
+            raise ValueError("max_stage_steps, max_final_steps: must be >= 1")
+        if self.capacity < 0:
+            raise ValueError(f"capacity = {self.capacity!r}: must be >= 0")
 
 
 class Packings(NamedTuple):
@@ -118,6 +143,7 @@ class Packings(NamedTuple):
       indices: realisation indices [n].
       converged: [n] True where the last stage met ``final_force_tol``.
       steps: minimiser iterations [n], all stages together.
+      stage_steps: iterations of each growth stage [n, growth_steps].
       base_positions: the packing before thinning [n, N_base, 2], or None.
       base_diameters: its diameters [n, N_base], or None.
       base_phi: its ``phi_2D`` [n], or None.
@@ -131,6 +157,7 @@ class Packings(NamedTuple):
     indices: np.ndarray
     converged: np.ndarray
     steps: np.ndarray
+    stage_steps: np.ndarray
     base_positions: np.ndarray | None = None
     base_diameters: np.ndarray | None = None
     base_phi: np.ndarray | None = None
@@ -184,29 +211,28 @@ def _base_diameters(scene: Scene) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------
-# minimisers: (start(pos, diam) -> state, step(state, diam) -> (state, pos,
-# force), restart(state) -> state)
+# minimisers: start(pos, diam, nbr_idx) -> state; step(state, diam, nbr_idx)
+# -> (state, pos, force); restart(state) -> state (a new growth stage)
 # --------------------------------------------------------------------------
 
 def _fire(energy, opts: PackingOptions):
-    dt_start = 0.1 * opts.dt_max / 0.4
+    dt_start = 0.25 * opts.dt_max
     alpha_start = 0.1
     init, apply = minimize.fire_descent(energy, space.free()[1], dt_start=dt_start,
                                         dt_max=opts.dt_max, alpha_start=alpha_start)
 
-    def start(pos, diam):
-        return init(pos, diam=diam)
+    def start(pos, diam, nbr_idx):
+        return init(pos, diam=diam, nbr_idx=nbr_idx)
 
-    def step(state, diam):
-        state = apply(state, diam=diam)
+    def step(state, diam, nbr_idx):
+        state = apply(state, diam=diam, nbr_idx=nbr_idx)
         return state, state.position, state.force
 
     def restart(state):
-        # the stored force is the previous stage's; the first step of the new
-        # stage starts from rest, so it only nudges, then uses fresh forces
-        dt = state.dt
+        # The stored force is the previous stage's; the new stage starts from
+        # rest, so that force only nudges the first step, then fresh ones act.
         return state.set(momentum=jnp.zeros_like(state.momentum),
-                         dt=jnp.full_like(dt, dt_start),
+                         dt=jnp.full_like(state.dt, dt_start),
                          alpha=jnp.full_like(state.alpha, alpha_start),
                          n_pos=jnp.zeros_like(state.n_pos))
 
@@ -218,17 +244,16 @@ def _lbfgs(energy, opts: PackingOptions):
 
     opt = optax.lbfgs()
 
-    def start(pos, diam):
+    def start(pos, diam, nbr_idx):
         return pos, opt.init(pos)
 
-    def step(state, diam):
+    def step(state, diam, nbr_idx):
         x, s = state
-        fn = lambda y: energy(y, diam=diam)
+        fn = lambda y: energy(y, diam=diam, nbr_idx=nbr_idx)
         value, grad = optax.value_and_grad_from_state(fn)(x, state=s)
         updates, s = opt.update(grad, s, x, value=value, grad=grad, value_fn=fn)
         x = optax.apply_updates(x, updates)
-        new_grad = optax.tree_utils.tree_get(s, "grad")
-        return (x, s), x, -new_grad
+        return (x, s), x, -optax.tree_utils.tree_get(s, "grad")
 
     def restart(state):
         x, _ = state
@@ -238,52 +263,102 @@ def _lbfgs(energy, opts: PackingOptions):
 
 
 # --------------------------------------------------------------------------
-# the compiled preparation of one realisation
+# the compiled preparation
 # --------------------------------------------------------------------------
 
-def _preparation_scene(scene: Scene) -> Scene:
-    """The scene whose energy the growth minimises: elastic terms only, and a
-    full digger disk (a recess would let grains settle in it)."""
-    return scene.replace({"digger.recess": 0.0, "contact.b_n": 0.0, "contact.b_t": 0.0,
-                          "contact.mu": 0.0, "contact.digger_damping": False})
+def _growth_scene(scene: Scene) -> Scene:
+    """The scene of the base packing, with everything the growth does not
+    read set to defaults: scenes that share a base packing (``paper-0.762``,
+    ``-0.686``, ``-0.610``) share one compiled growth. Its energy has the
+    elastic terms only, with a full digger disk (a recess would let grains
+    settle in it)."""
+    g, c, nu = scene.grains, scene.container, scene.numerics
+    return Scene(
+        name="packing", container=c,
+        grains=Grains(size_ratio=g.size_ratio, small_fraction=g.small_fraction,
+                      count=scene.n_base_grains),
+        digger=Digger(diameter=scene.digger.diameter, recess=0.0, start=scene.digger_start),
+        contact=Contact(eps=scene.contact.eps, b_n=0.0, b_t=0.0, mu=0.0),
+        numerics=Numerics(dtype=nu.dtype, skin=nu.skin, capacity=nu.capacity))
 
 
-@functools.lru_cache(maxsize=16)
-def _compiled(scene: Scene, opts: PackingOptions):
+def packing_capacity(scene: Scene) -> int:
+    """Neighbour slots per grain for the growth, from the scene alone.
+
+    The list holds pairs closer than ``size_ratio + skin``. The random start
+    is a Poisson cloud of centres (mean count ``mu`` in that disk), so the
+    capacity is ``mu + 7 sqrt(mu)``; at least the count of a hexagonal patch
+    of small grains, the densest end state.
+    """
+    r_list = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
+    area = math.pi * r_list ** 2
+    mu = scene.n_base_grains / scene.free_area * area
+    hexagonal = 2 / math.sqrt(3) * area + 4
+    return int(math.ceil(max(mu + 7 * math.sqrt(mu), hexagonal)))
+
+
+def _overlap_fn(scene: Scene):
+    """``(pos [N, 2], diam [N]) -> the largest overlap``, over all pairs, the
+    full digger disk and (with walls) the container walls; 0 if none."""
     dtype = _backend.real_dtype(scene)
-    prep = _preparation_scene(scene)
-    model = make_model(prep)
-    params = params_from_scene(prep, dtype)
-    displacement = model.displacement
+    displacement = make_space(scene)[0]
     box = jnp.asarray(scene.box, dtype)
     dpos = jnp.asarray(scene.digger_start, dtype)
     radius = scene.digger.diameter / 2
-    periodic = scene.periodic
+    pair_disp = jax.vmap(jax.vmap(displacement, (None, 0)), (0, None))
+    digger_disp = jax.vmap(displacement, (0, None))
 
-    d_final_np = _base_diameters(scene)
+    def max_overlap(pos, diam):
+        dr = pair_disp(pos, pos)
+        pair = 0.5 * (diam[:, None] + diam[None, :]) - jnp.sqrt(jnp.sum(dr * dr, axis=-1))
+        worst = jnp.max(jnp.where(jnp.eye(pos.shape[0], dtype=bool), -jnp.inf, pair))
+        dd = digger_disp(pos, dpos)
+        worst = jnp.maximum(worst, jnp.max(radius + 0.5 * diam - jnp.sqrt(jnp.sum(dd * dd, -1))))
+        if not scene.periodic:
+            half = 0.5 * diam[:, None]
+            worst = jnp.maximum(worst, jnp.max(jnp.maximum(half - pos, half - (box - pos))))
+        return jnp.maximum(worst, 0.0)
+
+    return max_overlap
+
+
+@functools.lru_cache(maxsize=16)
+def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
+    """``keys [n] -> dict of [n, ...] arrays``: placement and growth of the
+    base packing of each key, jitted."""
+    dtype = _backend.real_dtype(gscene)
+    model = make_model(gscene)
+    params = params_from_scene(gscene, dtype)
+    displacement = model.displacement
+    box = jnp.asarray(gscene.box, dtype)
+    dpos = jnp.asarray(gscene.digger_start, dtype)
+    radius = gscene.digger.diameter / 2
+    periodic = gscene.periodic
+
+    d_final_np = _base_diameters(gscene)
     n_base = d_final_np.shape[0]
     d_final = jnp.asarray(d_final_np, dtype)
-    phi_base = float(phi_2d(scene, d_final_np))
-    phi0 = min(opts.phi_start, phi_base)
-    scales = jnp.asarray(np.sqrt(np.linspace(phi0 / phi_base, 1.0, opts.growth_steps)), dtype)
-    last_stage = opts.growth_steps - 1
-
-    # all-pairs "neighbour list": row i holds every j != i
-    others = (np.arange(n_base)[:, None] + 1 + np.arange(n_base - 1)[None, :]) % n_base
-    nbr_idx = jnp.asarray(np.sort(others, axis=1), jnp.int32)
+    phi_base = float(phi_2d(gscene, d_final_np))
+    n_stages = opts.growth_steps
+    scales = np.sqrt(np.linspace(min(opts.phi_start, phi_base) / phi_base, 1.0, n_stages))
+    scales = jnp.asarray(scales, dtype)
+    # float32 cannot resolve forces much below this
+    floor = 1e3 * float(jnp.finfo(dtype).eps)
+    stage_tol = max(opts.stage_force_tol, floor)
+    final_tol = max(opts.final_force_tol, floor)
     zeros = jnp.zeros((n_base, 2), dtype)
     dzero = jnp.zeros(2, dtype)
 
-    def energy(pos, diam):
+    def energy(pos, diam, nbr_idx):
         return model.forces(Bodies(pos, zeros, diam, dpos, dzero), nbr_idx, params).energy
 
     start, step, restart = (_fire if opts.method == "fire" else _lbfgs)(energy, opts)
 
-    digger_dist = jax.vmap(lambda p: space.distance(displacement(p, dpos)))
-
     def place(key):
-        """Uniform centres outside the digger (and the walls' reach)."""
-        lo = jnp.zeros((n_base, 2), dtype) if periodic else 0.5 * d_final[:, None] * jnp.ones(2, dtype)
+        """Uniform centres, each its final radius clear of the digger disk
+        (and of the walls), by rejection."""
+        half = 0.5 * d_final[:, None] * jnp.ones(2, dtype)
+        lo = jnp.zeros_like(half) if periodic else half
         hi = box - lo
 
         def one(k, lo_i, hi_i, d_i):
@@ -291,78 +366,95 @@ def _compiled(scene: Scene, opts: PackingOptions):
                 u = jax.random.uniform(jax.random.fold_in(k, attempt), (2,), dtype)
                 return lo_i + (hi_i - lo_i) * u
 
-            def outside(p):
-                return space.distance(displacement(p, dpos)) >= radius + 0.5 * d_i
-
-            def cond(c):
-                attempt, p = c
-                return (~outside(p)) & (attempt < 10_000)
+            def inside_digger(p):
+                return space.distance(displacement(p, dpos)) < radius + 0.5 * d_i
 
             def body(c):
                 attempt, _ = c
                 return attempt + 1, draw(attempt + 1)
 
-            return jax.lax.while_loop(cond, body, (0, draw(0)))[1]
+            return jax.lax.while_loop(
+                lambda c: inside_digger(c[1]) & (c[0] < 10_000), body, (0, draw(0)))[1]
 
-        keys = jax.random.split(key, n_base)
-        return jax.vmap(one)(keys, lo, hi, d_final)
+        return jax.vmap(one)(jax.random.split(key, n_base), lo, hi, d_final)
+
+    if opts.neighbors == "list":
+        # The template fixes the capacity and, for big scenes, the cell-list
+        # size, from a placement that depends on the scene alone.
+        template = allocate_neighbors(model, jax.jit(place)(jax.random.PRNGKey(0)), capacity)
+        build = lambda pos: rebuild_neighbors(model, template, pos)
+        update = lambda nbrs, pos: update_neighbors(model, nbrs, pos)
+        # a force from a list that the step has outgrown may miss contacts
+        valid = lambda nbrs, pos: ~needs_rebuild(model, nbrs, pos)
+        indices = lambda nbrs: nbrs.idx
+        overflow = lambda nbrs: jnp.asarray(nbrs.did_buffer_overflow, bool)
+    else:
+        others = (np.arange(n_base)[:, None] + 1 + np.arange(n_base - 1)[None, :]) % n_base
+        all_pairs = jnp.asarray(np.sort(others, axis=1), jnp.int32)
+        build = lambda pos: ()
+        update = lambda nbrs, pos: ()
+        valid = lambda nbrs, pos: jnp.bool_(True)
+        indices = lambda nbrs: all_pairs
+        overflow = lambda nbrs: jnp.bool_(False)
 
     def grow(pos0):
+        """All growth stages in one loop: minimise, and on convergence (or at
+        the stage's step cap) scale the diameters up and start afresh."""
         def body(c):
-            state, stage, n_stage, n_total, _, _ = c
-            state, _, force = step(state, d_final * scales[stage])
+            state, nbrs, stage, n_stage, stage_steps, _, _ = c
+            state, pos, force = step(state, d_final * scales[stage], indices(nbrs))
             fmax = jnp.sqrt(jnp.max(jnp.sum(force * force, axis=-1)))
-            last = stage == last_stage
-            ok = fmax <= jnp.where(last, opts.final_force_tol, opts.stage_force_tol)
+            last = stage == n_stages - 1
+            ok = (fmax <= jnp.where(last, final_tol, stage_tol)) & valid(nbrs, pos)
+            nbrs = update(nbrs, pos)
             cap = jnp.where(last, opts.max_final_steps, opts.max_stage_steps)
             stage_end = ok | (n_stage + 1 >= cap)
             advance = stage_end & ~last
             state = jax.tree.map(lambda a, b: jnp.where(advance, a, b), restart(state), state)
-            return (state, stage + advance, jnp.where(advance, 0, n_stage + 1), n_total + 1,
-                    stage_end & last, ok & last)
+            stage_steps = stage_steps.at[stage].add(1)
+            done = (stage_end & last) | overflow(nbrs)
+            return (state, nbrs, stage + advance, jnp.where(advance, 0, n_stage + 1),
+                    stage_steps, done, ok & last)
 
-        c0 = (start(pos0, d_final * scales[0]), jnp.int32(0), jnp.int32(0), jnp.int32(0),
-              jnp.bool_(False), jnp.bool_(False))
-        state, _, _, n_total, _, converged = jax.lax.while_loop(lambda c: ~c[4], body, c0)
+        nbrs = build(pos0)
+        c0 = (start(pos0, d_final * scales[0], indices(nbrs)), nbrs, jnp.int32(0),
+              jnp.int32(0), jnp.zeros(n_stages, jnp.int32), jnp.bool_(False), jnp.bool_(False))
+        state, nbrs, _, _, stage_steps, _, converged = jax.lax.while_loop(
+            lambda c: ~c[5], body, c0)
         pos = state.position if opts.method == "fire" else state[0]
-        return pos, n_total, converged
+        return pos, stage_steps, converged, overflow(nbrs)
 
-    def max_overlap(pos, diam):
-        n = pos.shape[0]
-        dr = jax.vmap(jax.vmap(displacement, (None, 0)), (0, None))(pos, pos)
-        r = jnp.sqrt(jnp.sum(dr * dr, axis=-1))
-        pair = 0.5 * (diam[:, None] + diam[None, :]) - r
-        worst = jnp.max(jnp.where(jnp.eye(n, dtype=bool), -jnp.inf, pair)) if n > 1 else -jnp.inf
-        worst = jnp.maximum(worst, jnp.max(radius + 0.5 * diam - digger_dist(pos)))
-        if not periodic:
-            half = 0.5 * diam[:, None]
-            worst = jnp.maximum(worst, jnp.max(jnp.maximum(half - pos, half - (box - pos))))
-        return jnp.maximum(worst, 0.0)
-
-    thin = scene.grains.thin_fraction > 0
-    n_small_base = _n_small_base(scene)
-    remove_small, remove_large = thinning_split(scene) if thin else (0, 0)
-
-    def keep(key):
-        ks, kl = jax.random.split(key)
-        small = jax.random.permutation(ks, n_small_base)[remove_small:]
-        large = n_small_base + jax.random.permutation(kl, n_base - n_small_base)[remove_large:]
-        return jnp.concatenate([jnp.sort(small), jnp.sort(large)])
+    max_overlap = _overlap_fn(gscene)
 
     def one(key):
-        pos, n_total, converged = grow(place(jax.random.fold_in(key, 0)))
+        pos, stage_steps, converged, overflowed = grow(place(jax.random.fold_in(key, 0)))
         if periodic:
             pos = jnp.mod(pos, box)
-        out = {"base_positions": pos, "steps": n_total, "converged": converged}
-        if thin:
-            kept = keep(jax.random.fold_in(key, 1))
-            out["kept"] = kept
-            pos, diam = pos[kept], d_final[kept]
-        else:
-            diam = d_final
-        out["positions"], out["diameters"] = pos, diam
-        out["max_overlap"] = max_overlap(pos, diam)
-        return out
+        return {"positions": pos, "stage_steps": stage_steps, "converged": converged,
+                "overflow": overflowed, "max_overlap": max_overlap(pos, d_final)}
+
+    if opts.strategy == "map":
+        return jax.jit(lambda keys: jax.lax.map(one, keys))
+    return jax.jit(jax.vmap(one))
+
+
+@functools.lru_cache(maxsize=16)
+def _thinner(scene: Scene):
+    """``(keys [n], base positions [n, N_base, 2]) -> dict``: the random
+    removal of thinning (same split for every key), jitted."""
+    dtype = _backend.real_dtype(scene)
+    n_base, n_small = scene.n_base_grains, _n_small_base(scene)
+    remove_small, remove_large = thinning_split(scene)
+    d_base = jnp.asarray(_base_diameters(scene), dtype)
+    max_overlap = _overlap_fn(scene)
+
+    def one(key, base):
+        ks, kl = jax.random.split(jax.random.fold_in(key, 1))
+        small = jax.random.permutation(ks, n_small)[remove_small:]
+        large = n_small + jax.random.permutation(kl, n_base - n_small)[remove_large:]
+        kept = jnp.concatenate([jnp.sort(small), jnp.sort(large)])
+        pos = base[kept]
+        return {"kept": kept, "positions": pos, "max_overlap": max_overlap(pos, d_base[kept])}
 
     return jax.jit(jax.vmap(one))
 
@@ -383,6 +475,12 @@ def make_packings(scene: Scene, n: int | None = None, seed: int = 0, *,
     Returns:
       :class:`Packings` with ``scene.n_grains`` grains per realisation; for a
       thinned scene also the base packing and the indices kept.
+
+    Example:
+      >>> from jaxdig.scene import preset
+      >>> p = make_packings(preset("tiny"), 2, seed=0)
+      >>> p.positions.shape, bool(p.max_overlap.max() < 1e-6)
+      ((2, 77, 2), True)
     """
     if indices is None:
         if n is None:
@@ -395,17 +493,35 @@ def make_packings(scene: Scene, n: int | None = None, seed: int = 0, *,
         raise ValueError("make_packings: realisation indices must be in [0, 2^31)")
     options = options or PackingOptions()
     keys = jax.vmap(lambda i: packing_key(seed, i))(jnp.asarray(idx, jnp.uint32))
-    out = jax.device_get(_compiled(scene, options)(keys))
+
+    gscene = _growth_scene(scene)
+    capacity = options.capacity or packing_capacity(gscene)
+    for _ in range(6):
+        grown = jax.device_get(_grower(gscene, options, capacity)(keys))
+        if not np.any(grown["overflow"]):
+            break
+        capacity = int(math.ceil(1.5 * capacity))
+    else:
+        raise RuntimeError(f"make_packings: the neighbour list still overflows with "
+                           f"{capacity} slots per grain")
+
     n_real = idx.size
-    dpos = np.broadcast_to(np.asarray(scene.digger_start, np.float64), (n_real, 2)).copy()
-    diam = np.asarray(out["diameters"])
+    diam_base = np.broadcast_to(_base_diameters(scene), (n_real, scene.n_base_grains)).copy()
+    stage_steps = np.asarray(grown["stage_steps"])
     result = dict(
-        positions=np.asarray(out["positions"]), diameters=diam, digger_position=dpos,
-        phi=phi_2d(scene, diam), max_overlap=np.asarray(out["max_overlap"]),
-        indices=idx, converged=np.asarray(out["converged"]), steps=np.asarray(out["steps"]),
+        positions=np.asarray(grown["positions"]), diameters=diam_base,
+        digger_position=np.tile(np.asarray(scene.digger_start, np.float64), (n_real, 1)),
+        phi=phi_2d(scene, diam_base), max_overlap=np.asarray(grown["max_overlap"]),
+        indices=idx, converged=np.asarray(grown["converged"]),
+        steps=stage_steps.sum(axis=1), stage_steps=stage_steps,
     )
-    if "kept" in out:
-        base_d = np.broadcast_to(_base_diameters(scene), (n_real, scene.n_base_grains)).copy()
-        result.update(base_positions=np.asarray(out["base_positions"]), base_diameters=base_d,
-                      base_phi=phi_2d(scene, base_d), kept=np.asarray(out["kept"]))
+    if scene.grains.thin_fraction > 0:
+        thinned = jax.device_get(_thinner(scene)(keys, grown["positions"]))
+        kept = np.asarray(thinned["kept"])
+        diam = np.take_along_axis(diam_base, kept, axis=1)
+        result.update(
+            base_positions=result["positions"], base_diameters=diam_base,
+            base_phi=result["phi"], kept=kept, positions=np.asarray(thinned["positions"]),
+            diameters=diam, phi=phi_2d(scene, diam),
+            max_overlap=np.asarray(thinned["max_overlap"]))
     return Packings(**result)

@@ -141,6 +141,8 @@ VARIABLES: dict[str, tuple] = {
     "n_push_total": (("realisation",), "int32", "1", "total pushes N_push^tot", None, {}),
     "n_eject_total": (("realisation",), "int32", "1",
                       "total grains ejected N_eject^tot", None, {}),
+    "total_steps": (("realisation",), "int64", "steps",
+                    "integration steps over all relaxations", None, {}),
     "travel": (("realisation",), "float64", "d_s",
                "final displacement of the digger along its heading", None, {}),
     "packing_phi": (("realisation",), "float64", "1",

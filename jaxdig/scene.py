@@ -549,14 +549,17 @@ def _paper(name: str, **changes) -> Scene:
 
 
 def _tiny() -> Scene:
+    # Larger pushes (sigma 0.02 D_d), a larger step and loose tolerances so a laptop
+    # sees ejections within seconds; not a physics scene.
     return Scene(
         name="tiny",
         container=Container(length=16.0, width=12.0),
         grains=Grains(phi=0.70),
-        digger=Digger(diameter=6.0, recess=1.5, start=(5.6, 6.0)),
-        relax=Relax(tol_pe=1e-8, tol_ke=1e-8, max_steps=200_000),
-        stop=Stop(max_ejections=5, max_travel=1.0, max_bumps=60),
-        numerics=Numerics(chunk_steps=5_000),
+        digger=Digger(diameter=6.0, recess=2.0, start=(5.6, 6.0)),
+        protocol=Protocol(sigma=0.02),
+        relax=Relax(dt=0.1, tol_pe=1e-7, tol_ke=1e-7, max_steps=100_000),
+        stop=Stop(max_ejections=5, max_travel=1.0, max_bumps=40),
+        numerics=Numerics(chunk_steps=4_000),
     )
 
 

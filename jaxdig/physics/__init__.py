@@ -3,6 +3,7 @@
 and the plain-array entry points :func:`evaluate_forces` and
 :func:`potential_energy` for tests and users."""
 
+from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
 from jaxdig.physics.api import evaluate_forces, potential_energy, resistance_force
 from jaxdig.physics.compose import (Forces, Model, allocate_neighbors, make_model, overflowed,
                                     needs_rebuild, params_from_scene, rebuild_neighbors,

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple
 
+from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
 import jax
 import jax.numpy as jnp
 
