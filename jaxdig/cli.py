@@ -16,6 +16,7 @@ called. A user error (a bad scene value, a missing file, a
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -97,10 +98,38 @@ def _cmd_show_scene(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    """Run an ensemble; the engine (and JAX) is imported only here."""
+    """Run an ensemble. The scene, the output path and the resume request
+    are checked first, so a bad argument fails in a fraction of a second and
+    before anything is written; the engine (and JAX) is imported only then."""
+    from pathlib import Path
+
+    scene = load_scene_arg(args.scene)
+    if args.max_bumps is not None:
+        scene = scene.replace({"stop.max_bumps": args.max_bumps})
+    out = Path(args.out)
+    ckpt = out.with_name(out.name + ".ckpt")
+    directory = out.parent if str(out.parent) else Path(".")
+    if not directory.is_dir():
+        raise JaxdigError(f"{out}: directory {directory} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise JaxdigError(f"{out}: directory {directory} is not writable")
+    if out.is_dir():
+        raise JaxdigError(f"{out}: is a directory")
+    if out.exists() and not args.resume and not args.force:
+        raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
+    if args.resume and not ckpt.exists():
+        if not out.exists():
+            raise JaxdigError(f"{ckpt}: no checkpoint to resume from")
+        from jaxdig import results
+
+        if results.scene_of(results.load(out)) != scene:
+            raise JaxdigError(f"{out}: results of another scene; cannot resume it with "
+                              f"scene {scene.name}")
+        print(f"jaxdig: {out} is already complete", file=sys.stderr)
+        return 0
     from jaxdig.engine import run_cli
 
-    return run_cli(args)
+    return run_cli(args, scene, out, ckpt)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -56,9 +56,9 @@ MAX_CAPTURE_IDS = 8
 
 #: integration steps per loop iteration. A lane that converges inside the
 #: block stops stepping at once (its state is that of the converging step)
-#: and starts its next bump at the end of the block; health checks, bump
-#: transitions and neighbour-list upkeep run once per block. Grains move
-#: ~1e-3 d_s per step, far below the skin/2 rebuild margin.
+#: and starts its next bump at the end of the block; health checks and bump
+#: transitions run once per block. The neighbour lists are checked after
+#: every step (jax-md's skin/2 rule, behind one cond on "any lane").
 UNROLL = 4
 
 
@@ -121,6 +121,29 @@ class Program(NamedTuple):
 
 
 def make_program(scene: Scene, *, with_table: bool = False) -> Program:
+    """The compiled pieces of ``scene`` (cached by the scene's static part:
+    scenes that differ only in traced values share one program)."""
+    return _make_program(static_part(scene), with_table=with_table)
+
+
+def static_part(scene: Scene) -> Scene:
+    """``scene`` with every traced value (see :class:`Params`) set to a
+    canonical one: what decides the shape of the compiled program. The
+    coefficients whose zero-ness switches a term keep it (1 or 0)."""
+    c = scene.contact
+    on = lambda v: 1.0 if v > 0 else 0.0
+    return scene.replace({
+        "name": "static", "contact.eps": 1.0, "contact.b_n": on(c.b_n), "contact.b_t": on(c.b_t),
+        "contact.mu": on(c.mu), "protocol.alpha_x": 1.0, "protocol.alpha_y": 1.0,
+        "protocol.sigma": 0.01, "protocol.eject_offset": 0.0, "relax.dt": 0.01,
+        "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12, "relax.max_steps": 1,
+        "stop.max_ejections": 1, "stop.max_travel": 1.0, "stop.max_bumps": 1,
+        "digger.heading": 0.0, "digger.mass": 1.0, "digger.start": [],
+    })
+
+
+@functools.lru_cache(maxsize=16)
+def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
     """Build the per-lane functions and the batched chunk loop of a scene.
 
     ``with_table``: pushes come from a per-lane table of heading-frame draws
@@ -134,7 +157,6 @@ def make_program(scene: Scene, *, with_table: bool = False) -> Program:
     capture_fn = capture(dgeom, MAX_CAPTURE_IDS)
     dtype = _backend.real_dtype(scene)
     capacity_c = scene.numerics.record_capacity
-    max_steps = scene.relax.max_steps
     chunk_steps = scene.numerics.chunk_steps
 
     def empty_records(n_grains):
@@ -189,7 +211,7 @@ def make_program(scene: Scene, *, with_table: bool = False) -> Program:
         """Record the relaxed bump; stop the lane or start its next bump."""
         lane_rec = lane._replace(rec=record(lane, relax_status), rec_count=lane.rec_count + 1)
         moved = travel(lane.dyn.dpos, lane.start, p)
-        stop = stop_status(lane.n_eject, moved, lane.bump + 1, scene)
+        stop = stop_status(lane.n_eject, moved, lane.bump + 1, p)
         status = jnp.where(relax_status != Status.RUNNING, relax_status, stop)
         going = next_bump(lane_rec, p, table)
         out = _where(status == Status.RUNNING, going, lane_rec._replace(status=status))
@@ -210,31 +232,31 @@ def make_program(scene: Scene, *, with_table: bool = False) -> Program:
             running = L.status == Status.RUNNING
 
             def substep(_, carry):
-                dyn, steps, active = carry
-                new = jax.vmap(relaxer.step)(dyn, L.diam, L.nbrs.idx, params)
+                dyn, nbrs, steps, active = carry
+                new = jax.vmap(relaxer.step)(dyn, L.diam, nbrs.idx, params)
                 dyn = _where(active, new, dyn)
                 steps = steps + active.astype(jnp.int32)
-                finished = jax.vmap(converged)(dyn, params) | (steps >= max_steps)
-                return dyn, steps, active & ~finished
+                finished = jax.vmap(converged)(dyn, params) | (steps >= params.max_steps)
+                stale = jax.vmap(lambda n, x: needs_rebuild(model, n, x))(nbrs, dyn.pos)
+                nbrs = jax.lax.cond(
+                    jnp.any(stale & active),
+                    lambda n: jax.vmap(lambda n, x: update_neighbors(model, n, x))(n, dyn.pos),
+                    lambda n: n, nbrs)
+                return dyn, nbrs, steps, active & ~finished
 
-            dyn, steps, active = jax.lax.fori_loop(
-                0, UNROLL, substep, (L.dyn, L.steps, running), unroll=True)
+            dyn, nbrs, steps, active = jax.lax.fori_loop(
+                0, UNROLL, substep, (L.dyn, L.nbrs, L.steps, running), unroll=True)
             h = jax.vmap(health)(dyn)
             conv = jax.vmap(converged)(dyn, params)
             relax_status = jnp.where(h != Status.RUNNING, h,
-                                     jnp.where(~conv & (steps >= max_steps), Status.STEP_LIMIT,
+                                     jnp.where(~conv & (steps >= params.max_steps), Status.STEP_LIMIT,
                                                Status.RUNNING)).astype(jnp.int32)
             done = running & (~active | (relax_status != Status.RUNNING))
-            L = L._replace(dyn=dyn, steps=steps, total_steps=L.total_steps + steps - L.steps)
+            L = L._replace(dyn=dyn, nbrs=nbrs, steps=steps,
+                           total_steps=L.total_steps + steps - L.steps)
             L = jax.lax.cond(
                 jnp.any(done),
                 lambda L: jax.vmap(finish, (0, 0, 0, 0, tbl_axis))(L, done, relax_status, params, table),
-                lambda L: L, L)
-            stale = jax.vmap(lambda n, x: needs_rebuild(model, n, x))(L.nbrs, L.dyn.pos)
-            L = jax.lax.cond(
-                jnp.any(stale & (L.status == Status.RUNNING)),
-                lambda L: L._replace(nbrs=jax.vmap(lambda n, x: update_neighbors(model, n, x))(
-                    L.nbrs, L.dyn.pos)),
                 lambda L: L, L)
             return it + UNROLL, L
 
@@ -257,20 +279,25 @@ def _lane_params(scene: Scene, n: int) -> Params:
     return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), p)
 
 
+@functools.lru_cache(maxsize=32)
 def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
+    """The jitted chunk for a strategy (cached: a scene compiles once per
+    strategy and batch shape)."""
     chunk = program.chunk
     if strategy == "vmap":
         return jax.jit(chunk)
+    def mapped(lanes, params, table):
+        def one(args):
+            lane, p, t = args
+            add = lambda tree: jax.tree_util.tree_map(lambda x: x[None], tree)
+            out = chunk(add(lane), add(p), None if t is None else add(t))
+            return jax.tree_util.tree_map(lambda x: x[0], out)
+        return jax.lax.map(one, (lanes, params, table))
+
     if strategy == "map":
-        def mapped(lanes, params, table):
-            def one(args):
-                lane, p, t = args
-                add = lambda tree: jax.tree_util.tree_map(lambda x: x[None], tree)
-                out = chunk(add(lane), add(p), None if t is None else add(t))
-                return jax.tree_util.tree_map(lambda x: x[0], out)
-            return jax.lax.map(one, (lanes, params, table))
         return jax.jit(mapped)
     if strategy == "cores":
+        # each host device runs its share of the lanes one after another
         from jax.sharding import Mesh, PartitionSpec as P
         try:
             from jax import shard_map
@@ -279,10 +306,15 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
         devices = np.array(jax.devices()[: _n_cores_devices(n_lanes)])
         mesh = Mesh(devices, ("lanes",))
         spec = P("lanes")
-        fn = shard_map(chunk, mesh=mesh, in_specs=(spec, spec, spec if with_table else None),
+        fn = shard_map(mapped, mesh=mesh, in_specs=(spec, spec, spec if with_table else None),
                        out_specs=spec)
         return jax.jit(fn)
     raise ValueError(f"strategy = {strategy!r}: must be one of {', '.join(STRATEGIES)}")
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled_init(program: Program):
+    return jax.jit(jax.vmap(program.init_lane))
 
 
 def _n_cores_devices(n_lanes: int) -> int:
@@ -293,8 +325,11 @@ def _n_cores_devices(n_lanes: int) -> int:
 
 
 def default_strategy() -> str:
-    """The strategy the measurements favour on this backend (see README)."""
-    return "vmap"
+    """The strategy the measurements favour on this backend (README,
+    benchmarks/): on CPU ``map`` (vmapped gathers are slower than one lane
+    at a time, and map keeps every lane's arithmetic bit-identical to a run
+    of that lane alone), on an accelerator ``vmap``."""
+    return "map" if jax.default_backend() == "cpu" else "vmap"
 
 
 class RunState(NamedTuple):
@@ -317,7 +352,7 @@ class Engine:
 
     def __init__(self, scene: Scene, indices: Sequence[int], seed: int = 0, *,
                  strategy: str = "auto", packings: Packings | None = None,
-                 push_table=None):
+                 push_table=None, capacity: int | None = None):
         if strategy == "auto":
             strategy = default_strategy()
         if strategy not in STRATEGIES:
@@ -334,7 +369,8 @@ class Engine:
         n = len(self.indices)
         self.params = _lane_params(scene, n)
         self._chunk = _compile(self.program, strategy, n, self.push_table is not None)
-        self._init = jax.jit(jax.vmap(self.program.init_lane))
+        self._init = _compiled_init(self.program)
+        self.capacity = int(capacity) if capacity else self.program.model.capacity
 
     # -- lanes ------------------------------------------------------------
     def _neighbors(self, positions, capacity):
@@ -345,7 +381,7 @@ class Engine:
     def initial_state(self, capacity: int | None = None) -> RunState:
         """Lanes at the start of bump 0 (the packings, at rest)."""
         pk = self.packings
-        capacity = capacity or self.program.model.capacity
+        capacity = capacity or self.capacity
         while True:
             nbrs = self._neighbors(pk.positions, capacity)
             if not bool(jnp.any(jax.vmap(overflowed)(nbrs))):
@@ -398,9 +434,9 @@ class Engine:
             for r, parts in enumerate(state.records[f]):
                 arrays[f"rec_{f}_{r}"] = (np.concatenate(parts) if parts
                                           else np.zeros((0,) + _record_tail(self, f)))
-        pk = self.packings
-        for name in ("positions", "diameters", "digger_position", "phi", "max_overlap"):
-            arrays[f"packing_{name}"] = np.asarray(getattr(pk, name))
+        for name, value in self.packings._asdict().items():
+            if value is not None:
+                arrays[f"packing_{name}"] = np.asarray(value)
         meta = {"scene": self.scene.to_dict(), "seed": self.seed, "indices": self.indices,
                 "capacity": state.capacity, "chunks": state.chunks, "wall_time": state.wall_time,
                 "push_table": self.push_table is not None}
@@ -434,13 +470,8 @@ def _restore(engine: Engine, arrays: dict, meta: dict) -> RunState:
                     float(meta["wall_time"]))
 
 
-def _packings_from(arrays: dict, indices) -> Packings:
-    g = lambda k: arrays[f"packing_{k}"]
-    n = len(indices)
-    return Packings(positions=g("positions"), diameters=g("diameters"),
-                    digger_position=g("digger_position"), phi=g("phi"),
-                    max_overlap=g("max_overlap"), indices=np.asarray(indices),
-                    converged=np.ones(n, bool), steps=np.zeros(n, np.int64))
+def _packings_from(arrays: dict) -> Packings:
+    return Packings(**{name: arrays.get(f"packing_{name}") for name in Packings._fields})
 
 
 def _grow(capacity: int) -> int:
@@ -514,7 +545,7 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
         strategy: str = "auto", max_bumps: int | None = None, progress: bool = False,
         push_table=None, packings: Packings | None = None,
         checkpoint: str | os.PathLike | None = None, resume: bool = False,
-        checkpoint_every: float = 30.0):
+        checkpoint_every: float = 30.0, capacity: int | None = None):
     """Run realisations of the bump protocol of ``scene`` (SPEC 5).
 
     Args:
@@ -532,6 +563,8 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
       checkpoint: a file to save progress to (atomically, every
         ``checkpoint_every`` seconds of compute and at the end).
       resume: continue from ``checkpoint`` if it exists.
+      capacity: initial neighbour slots per grain (default from the scene);
+        an overflow grows it and repeats the chunk.
 
     Returns:
       An ``xarray.Dataset`` (see :mod:`jaxdig.results`).
@@ -550,9 +583,9 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
                 or meta.get("indices") != indices:
             raise JaxdigError(f"{checkpoint}: checkpoint is of another run (scene, seed or "
                               f"realisations differ); remove it or change --out")
-        packings = _packings_from(arrays, indices)
+        packings = _packings_from(arrays)
     engine = Engine(scene, indices, seed, strategy=strategy, packings=packings,
-                    push_table=push_table)
+                    push_table=push_table, capacity=capacity)
     state = engine.restore(arrays, meta) if arrays is not None else engine.initial_state()
     bar = _progress(engine) if progress else None
     last_save = state.wall_time
@@ -592,35 +625,17 @@ def _update_bar(bar, state: RunState):
     bar.update(int(np.sum(np.minimum(lanes.n_eject, per_lane))) - bar.n)
 
 
-def run_cli(args) -> int:
-    """``jaxdig run``: run an ensemble and write the results to ``--out``.
+def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
+    """``jaxdig run`` after :mod:`jaxdig.cli` has checked its arguments: run
+    the ensemble and write the results to ``out``.
 
     The results file is written once, atomically, at the end; progress is
-    checkpointed to ``OUT.ckpt`` so that ``--resume`` continues an
-    interrupted run (Ctrl-C or kill -9) to the same result. The checkpoint is
-    removed once the results are written.
+    checkpointed to ``ckpt`` so that ``--resume`` continues an interrupted run
+    (Ctrl-C or kill -9) to the same result. The checkpoint is removed once
+    the results are written.
     """
     from jaxdig import results
-    from jaxdig.cli import load_scene_arg
-    from jaxdig.errors import JaxdigError
 
-    scene = load_scene_arg(args.scene)
-    if args.max_bumps is not None:
-        scene = scene.replace({"stop.max_bumps": args.max_bumps})
-    out = Path(args.out)
-    ckpt = out.with_name(out.name + ".ckpt")
-    _check_writable(out)
-    if out.exists() and not args.resume and not getattr(args, "force", False):
-        raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
-    if args.resume and not ckpt.exists():
-        if out.exists():
-            ds = results.load(out)
-            if results.scene_of(ds) != scene:
-                raise JaxdigError(f"{out}: results of another scene ({ds.attrs.get('scene.name')}); "
-                                  f"cannot resume it with scene {scene.name}")
-            print(f"jaxdig: {out} is already complete", file=sys.stderr)
-            return 0
-        raise JaxdigError(f"{ckpt}: no checkpoint to resume from")
     if not args.quiet:
         print(f"jaxdig: {scene.name}, {args.realisations} realisations, seed {args.seed}, "
               f"{scene.n_grains} grains -> {out}", file=sys.stderr)
@@ -637,17 +652,6 @@ def run_cli(args) -> int:
     if not args.quiet:
         _summary(ds)
     return 0
-
-
-def _check_writable(out: Path) -> None:
-    from jaxdig.errors import JaxdigError
-    directory = out.parent if str(out.parent) else Path(".")
-    if not directory.is_dir():
-        raise JaxdigError(f"{out}: directory {directory} does not exist")
-    if not os.access(directory, os.W_OK):
-        raise JaxdigError(f"{out}: directory {directory} is not writable")
-    if out.exists() and out.is_dir():
-        raise JaxdigError(f"{out}: is a directory")
 
 
 def _summary(ds) -> None:

@@ -14,13 +14,14 @@ realisation of a scene, following SPEC section 2:
    ``growth_steps`` stages from ``phi(s) = phi_start`` to ``s = 1``, linearly in
    ``phi``. After each growth step the elastic energy (SPEC 3: grain-grain and
    grain-digger ``eps/2 (1 - r/d)^2``, walls ``eps/2 (1 - 2h/d)^2``) is
-   minimised with the digger held fixed, by FIRE (default) or L-BFGS. An
+   minimised with the digger held fixed, by L-BFGS (default) or FIRE. An
    intermediate stage ends when the largest force is below
    ``stage_force_tol``, the last one when it is below ``final_force_tol``;
    below jamming that is a state with (numerically) no overlap at all.
    Every stage has a step cap, so a target near or above jamming still
-   returns, with its residual overlaps reported in ``max_overlap`` and
-   ``converged`` False.
+   returns, its residual overlaps reported in ``max_overlap`` (``converged``
+   is False where a cap ended the last stage; a jammed state that meets the
+   force tolerance with overlaps left is converged, its overlaps reported).
 3. **Thinning** (``grains.thin_fraction > 0``, the paper's 0.686 and 0.610
    scenes). The growth makes a base packing at ``phi / (1 - thin_fraction)``
    (``scene.n_base_grains`` grains), then ``N_base - scene.n_grains`` grains
@@ -39,12 +40,13 @@ Randomness: realisation ``i`` uses the key
 ``fold_in(fold_in(PRNGKey(seed), 1), i)`` (stream 1 of the seed; the engine uses
 others), so its packing depends on ``(seed, i)`` only, never on which other
 realisations are made in the same call. All realisations are made in one
-compiled, vmapped call.
+compiled call (``lax.map`` over them by default, ``vmap`` on request:
+:class:`PackingOptions`); the neighbour list's capacity comes from the scene
+alone, and an overflow redoes the call with a larger one.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -53,6 +55,7 @@ from typing import NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 from jax_md import minimize, space
 
 from jaxdig import _backend
@@ -240,8 +243,6 @@ def _fire(energy, opts: PackingOptions):
 
 
 def _lbfgs(energy, opts: PackingOptions):
-    import optax
-
     opt = optax.lbfgs()
 
     def start(pos, diam, nbr_idx):
@@ -271,7 +272,10 @@ def _growth_scene(scene: Scene) -> Scene:
     read set to defaults: scenes that share a base packing (``paper-0.762``,
     ``-0.686``, ``-0.610``) share one compiled growth. Its energy has the
     elastic terms only, with a full digger disk (a recess would let grains
-    settle in it)."""
+    settle in it). It computes in float64 whatever the scene's dtype: a
+    preparation is a one-off, and float32 cannot resolve the zero-overlap
+    state (its force floor of ~1e-5 leaves overlaps of ~1e-3 d_s at the soft
+    grain-digger contact)."""
     g, c, nu = scene.grains, scene.container, scene.numerics
     return Scene(
         name="packing", container=c,
@@ -279,7 +283,7 @@ def _growth_scene(scene: Scene) -> Scene:
                       count=scene.n_base_grains),
         digger=Digger(diameter=scene.digger.diameter, recess=0.0, start=scene.digger_start),
         contact=Contact(eps=scene.contact.eps, b_n=0.0, b_t=0.0, mu=0.0),
-        numerics=Numerics(dtype=nu.dtype, skin=nu.skin, capacity=nu.capacity))
+        numerics=Numerics(dtype="float64", skin=nu.skin, capacity=nu.capacity))
 
 
 def packing_capacity(scene: Scene) -> int:
@@ -300,7 +304,7 @@ def packing_capacity(scene: Scene) -> int:
 def _overlap_fn(scene: Scene):
     """``(pos [N, 2], diam [N]) -> the largest overlap``, over all pairs, the
     full digger disk and (with walls) the container walls; 0 if none."""
-    dtype = _backend.real_dtype(scene)
+    dtype = jnp.float64
     displacement = make_space(scene)[0]
     box = jnp.asarray(scene.box, dtype)
     dpos = jnp.asarray(scene.digger_start, dtype)
@@ -342,10 +346,6 @@ def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
     n_stages = opts.growth_steps
     scales = np.sqrt(np.linspace(min(opts.phi_start, phi_base) / phi_base, 1.0, n_stages))
     scales = jnp.asarray(scales, dtype)
-    # float32 cannot resolve forces much below this
-    floor = 1e3 * float(jnp.finfo(dtype).eps)
-    stage_tol = max(opts.stage_force_tol, floor)
-    final_tol = max(opts.final_force_tol, floor)
     zeros = jnp.zeros((n_base, 2), dtype)
     dzero = jnp.zeros(2, dtype)
 
@@ -405,7 +405,7 @@ def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
             state, pos, force = step(state, d_final * scales[stage], indices(nbrs))
             fmax = jnp.sqrt(jnp.max(jnp.sum(force * force, axis=-1)))
             last = stage == n_stages - 1
-            ok = (fmax <= jnp.where(last, final_tol, stage_tol)) & valid(nbrs, pos)
+            ok = (fmax <= jnp.where(last, opts.final_force_tol, opts.stage_force_tol)) & valid(nbrs, pos)
             nbrs = update(nbrs, pos)
             cap = jnp.where(last, opts.max_final_steps, opts.max_stage_steps)
             stage_end = ok | (n_stage + 1 >= cap)
@@ -442,7 +442,7 @@ def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
 def _thinner(scene: Scene):
     """``(keys [n], base positions [n, N_base, 2]) -> dict``: the random
     removal of thinning (same split for every key), jitted."""
-    dtype = _backend.real_dtype(scene)
+    dtype = jnp.float64
     n_base, n_small = scene.n_base_grains, _n_small_base(scene)
     remove_small, remove_large = thinning_split(scene)
     d_base = jnp.asarray(_base_diameters(scene), dtype)
@@ -465,7 +465,8 @@ def make_packings(scene: Scene, n: int | None = None, seed: int = 0, *,
     """Prepare the initial packings of realisations of ``scene`` (SPEC 2).
 
     Args:
-      scene: the scene (container, grains, digger start, boundary, dtype).
+      scene: the scene (container, grains, digger start, boundary). Packings
+        are computed in float64 whatever its dtype.
       n: make realisations ``0 .. n-1``.
       seed: the ensemble seed; realisation ``i`` uses stream 1 of it
         (:func:`packing_key`), so its packing depends on ``(seed, i)`` only.

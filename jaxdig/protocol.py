@@ -73,11 +73,10 @@ def travel(dpos: jax.Array, start: jax.Array, p: Params) -> jax.Array:
     return (dpos - start) @ p.heading
 
 
-def stop_status(n_eject, travelled, bumps_done, scene) -> jax.Array:
+def stop_status(n_eject, travelled, bumps_done, p: Params) -> jax.Array:
     """SPEC 5 stop rule after a relaxed bump: the first of ``max_ejections``
-    grains ejected, ``max_travel`` D_d along the heading, ``max_bumps`` bumps
+    grains ejected, ``max_travel`` along the heading, ``max_bumps`` bumps
     (bump 0 counted). RUNNING if none applies."""
-    s = scene.stop
-    return jnp.where(n_eject >= s.max_ejections, Status.MAX_EJECTIONS,
-           jnp.where(travelled >= s.max_travel * scene.digger.diameter, Status.MAX_TRAVEL,
-           jnp.where(bumps_done >= s.max_bumps, Status.MAX_BUMPS, Status.RUNNING))).astype(jnp.int32)
+    return jnp.where(n_eject >= p.max_ejections, Status.MAX_EJECTIONS,
+           jnp.where(travelled >= p.max_travel, Status.MAX_TRAVEL,
+           jnp.where(bumps_done >= p.max_bumps, Status.MAX_BUMPS, Status.RUNNING))).astype(jnp.int32)

@@ -205,15 +205,18 @@ def test_run_bad_arguments(argv, capsys):
 
 
 @pytest.fixture
-def fake_engine(monkeypatch):
+def fake_engine(monkeypatch, tmp_path):
     """Replace ``jaxdig.engine`` by a module whose ``run_cli`` records its
-    arguments and then does whatever ``engine.behaviour`` says."""
+    arguments and then does whatever ``engine.behaviour`` says (in a fresh
+    working directory, so the default --out does not exist)."""
+    monkeypatch.chdir(tmp_path)
     engine = types.ModuleType("jaxdig.engine")
     engine.calls = []
     engine.behaviour = lambda args: 0
 
-    def run_cli(args):
+    def run_cli(args, scene, out, ckpt):
         engine.calls.append(args)
+        engine.checked = (scene, out, ckpt)
         return engine.behaviour(args)
 
     engine.run_cli = run_cli
@@ -224,13 +227,16 @@ def fake_engine(monkeypatch):
 def test_run_calls_engine(fake_engine):
     fake_engine.behaviour = lambda args: 3
     status = cli.main(["run", "--scene", "paper-0.610", "--realisations", "4", "--seed", "9",
-                       "--out", "x.nc", "--max-bumps", "12", "--resume", "--strategy", "vmap",
+                       "--out", "x.nc", "--max-bumps", "12", "--strategy", "vmap",
                        "--quiet"])
     assert status == 3
     (args,) = fake_engine.calls
     assert (args.scene, args.realisations, args.seed, args.out, args.max_bumps) == (
         "paper-0.610", 4, 9, "x.nc", 12)
-    assert args.resume and args.quiet and args.strategy == "vmap"
+    assert not args.resume and args.quiet and args.strategy == "vmap"
+    scene, out, ckpt = fake_engine.checked
+    assert scene.name == "paper-0.610" and scene.stop.max_bumps == 12
+    assert str(out) == "x.nc" and str(ckpt) == "x.nc.ckpt"
 
 
 def _raise(exc):

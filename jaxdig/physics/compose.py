@@ -70,6 +70,10 @@ def params_from_scene(scene: Scene, dtype=None) -> Params:
         digger_mass=a(scene.digger_mass), dt=a(rx.dt), tol_pe=a(rx.tol_pe), tol_ke=a(rx.tol_ke),
         push_x=a(pr.alpha_x * sigma), push_y=a(pr.alpha_y * sigma),
         eject_distance=a(d.diameter / 2 + pr.eject_offset),
+        max_steps=jnp.asarray(rx.max_steps, jnp.int32),
+        max_ejections=jnp.asarray(scene.stop.max_ejections, jnp.int32),
+        max_bumps=jnp.asarray(scene.stop.max_bumps, jnp.int32),
+        max_travel=a(scene.stop.max_travel * d.diameter),
     )
 
 
@@ -168,8 +172,9 @@ def allocate_neighbors(model: Model, pos: jax.Array, capacity: int):
     cells = model.to_cells(pos)
     template = model.neighbor_fn.allocate(cells)
     n = pos.shape[0]
-    template = dataclasses.replace(template, max_occupancy=int(capacity),
-                                   idx=jnp.full((n, int(capacity)), n, template.idx.dtype))
+    capacity = min(int(capacity), n)  # jax-md never gives a grain more than N slots
+    template = dataclasses.replace(template, max_occupancy=capacity,
+                                   idx=jnp.full((n, capacity), n, template.idx.dtype))
     return rebuild_neighbors(model, template, pos)
 
 

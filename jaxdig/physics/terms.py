@@ -53,6 +53,9 @@ class Params(NamedTuple):
       push_x, push_y: standard deviations alpha_x sigma and alpha_y sigma of a
         push, along and across the heading (d_s).
       eject_distance: D_d/2 + eject_offset, how far a captured grain moves back.
+      max_steps: step limit of one relaxation (int).
+      max_ejections, max_bumps: stop rule counts (int); max_travel: stop rule
+        travel along the heading (d_s).
     """
     eps: jax.Array
     b_n: jax.Array
@@ -68,6 +71,10 @@ class Params(NamedTuple):
     push_x: jax.Array
     push_y: jax.Array
     eject_distance: jax.Array
+    max_steps: jax.Array
+    max_ejections: jax.Array
+    max_bumps: jax.Array
+    max_travel: jax.Array
 
 
 class Contribution(NamedTuple):

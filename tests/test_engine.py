@@ -1,0 +1,265 @@
+"""The bump protocol and the ensemble engine (SPEC 5-6) on the tiny scene.
+
+Runs are short (a few bumps); compiled programs are shared through the
+engine's caches, so the scene objects here are module-level constants.
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxdig
+from jaxdig import results
+from jaxdig.engine import Engine, run
+from jaxdig.physics import make_model, params_from_scene
+from jaxdig.physics.terms import Bodies, digger_geometry
+from jaxdig.protocol import capture, draw_push, push_digger, stop_status
+from jaxdig.scene import Scene
+from jaxdig.status import Status
+
+TINY = jaxdig.preset("tiny")
+BUMPS = 5
+
+
+@pytest.fixture(scope="module")
+def ensemble():
+    """Three realisations of the tiny scene, a few bumps each."""
+    return run(TINY, 3, seed=0, max_bumps=BUMPS)
+
+
+# --- protocol -------------------------------------------------------------
+
+def _digger_bodies(scene, grain_xy, heading_deg=0.0):
+    scene = scene.replace({"digger.heading": heading_deg})
+    p = params_from_scene(scene)
+    model = make_model(scene)
+    x0 = jnp.asarray(scene.digger_start)
+    e = np.array(scene.heading_vector)
+    e_perp = np.array([-e[1], e[0]])
+    pos = jnp.asarray([x0 + gx * e + gy * e_perp for gx, gy in grain_xy])
+    b = Bodies(pos, jnp.zeros_like(pos), jnp.ones(len(grain_xy)), x0, jnp.zeros(2))
+    return scene, model, p, b
+
+
+@pytest.mark.parametrize("heading", [0.0, 90.0, 37.0])
+def test_capture_moves_exactly_back_along_heading(heading):
+    r, s = TINY.digger.diameter / 2, TINY.digger.recess
+    # on the edges (boundaries count as inside); rotated frames round, so
+    # there the edge points sit 1e-9 inside
+    tiny = 0.0 if heading == 0.0 else 1e-9
+    inside = [(r - s / 2, 0.0), (r - s + tiny, s / 2 - tiny), (r - tiny, -s / 2 + tiny)]
+    outside = [(r - s - 1e-6, 0.0), (r - s / 2, s / 2 + 1e-6), (r + 1e-6, 0.0), (-r + s / 2, 0.0)]
+    scene, model, p, b = _digger_bodies(TINY, inside + outside, heading)
+    cap = capture(digger_geometry(model.displacement, recess=True), 8)(b, p)
+    assert cap.mask.tolist() == [True] * 3 + [False] * 4
+    assert int(cap.count) == 3
+    assert sorted(int(i) for i in cap.ids if i >= 0) == [0, 1, 2]
+    shift = np.asarray(cap.pos - b.pos)
+    expected = -(scene.digger.diameter / 2 + scene.protocol.eject_offset) * np.array(scene.heading_vector)
+    np.testing.assert_allclose(shift[:3], np.broadcast_to(expected, (3, 2)), atol=1e-12)
+    assert np.all(shift[3:] == 0.0)
+
+
+def test_push_draws_have_the_specified_distribution():
+    p = params_from_scene(TINY)
+    keys = jax.random.split(jax.random.PRNGKey(3), 40_000)
+    d = np.asarray(jax.vmap(lambda k: draw_push(k, p))(keys))
+    sigma = TINY.protocol.sigma * TINY.digger.diameter
+    sx, sy = TINY.protocol.alpha_x * sigma, TINY.protocol.alpha_y * sigma
+    n = len(d)
+    assert np.all(d[:, 0] >= 0)
+    # half-normal mean and normal spread, within 4 standard errors
+    mean_x = sx * math.sqrt(2 / math.pi)
+    assert abs(d[:, 0].mean() - mean_x) < 4 * sx * math.sqrt(1 - 2 / math.pi) / math.sqrt(n)
+    assert abs(d[:, 1].mean()) < 4 * sy / math.sqrt(n)
+    assert abs(d[:, 1].std() - sy) < 4 * sy / math.sqrt(2 * n)
+    moved = push_digger(jnp.zeros(2), jnp.asarray([1.0, 2.0]), p._replace(heading=jnp.asarray([0.0, 1.0])))
+    np.testing.assert_allclose(moved, [-2.0, 1.0], atol=1e-15)
+
+
+def test_stop_rule_order():
+    d = TINY.digger.diameter
+    s = TINY.stop
+    p = params_from_scene(TINY)
+    assert int(stop_status(s.max_ejections, 0.0, 1, p)) == Status.MAX_EJECTIONS
+    assert int(stop_status(0, s.max_travel * d, 1, p)) == Status.MAX_TRAVEL
+    assert int(stop_status(0, 0.0, s.max_bumps, p)) == Status.MAX_BUMPS
+    assert int(stop_status(s.max_ejections - 1, s.max_travel * d * 0.99, s.max_bumps - 1, p)) \
+        == Status.RUNNING
+    # ejections take precedence when several fire at once
+    assert int(stop_status(s.max_ejections, s.max_travel * d, s.max_bumps, p)) == Status.MAX_EJECTIONS
+
+
+def test_traced_values_do_not_recompile():
+    from jaxdig.engine import make_program
+    a = make_program(TINY)
+    b = make_program(TINY.replace({"stop.max_bumps": 7, "relax.dt": 0.07, "contact.b_n": 0.3,
+                                   "protocol.sigma": 0.03, "name": "other"}))
+    assert a is b
+    assert make_program(TINY.replace({"contact.b_t": 0.0})) is not a
+
+
+def test_a_grain_in_the_recess_is_ejected_and_that_bump_makes_no_push():
+    scene = TINY.replace({"grains.count": 2, "stop.max_bumps": 3})
+    r, s = scene.digger.diameter / 2, scene.digger.recess
+    x0 = np.array(scene.digger_start)
+    pos = np.array([[x0[0] + r - s / 2, x0[1]], [1.0, 1.0]])
+    pk = jaxdig.make_packings(scene, 1)._replace(
+        positions=pos[None], diameters=np.ones((1, 2)), digger_position=x0[None])
+    ds = run(scene, 1, packings=pk)
+    assert ds.bump_kind.values[0, :3].tolist() == [2, 1, 0]
+    assert ds.n_ejected.values[0, :3].tolist() == [0, 1, 0]
+    assert ds.ejected_grains.values[0, 1, 0] == 0
+    assert ds.n_push.values[0, :3].tolist() == [0, 0, 1]
+    assert np.all(ds.push_displacement.values[0, 1] == 0.0)
+    assert np.all(np.isnan(ds.resistance_force.values[0, :2]))
+    assert np.all(np.isfinite(ds.resistance_force.values[0, 2]))
+    assert int(ds.eject_count.values[0, 0]) == 1
+    # the ejected grain ends behind the digger's centre
+    final = ds.final_positions.values[0, 0]
+    assert final[0] < float(ds.digger_position.values[0, 2, 0])
+
+
+# --- the ensemble ---------------------------------------------------------
+
+def test_dataset_schema_and_bookkeeping(ensemble):
+    ds = ensemble
+    assert ds.sizes["realisation"] == 3
+    for name, dims in {
+        "digger_position": ("realisation", "bump", "xy"), "bump_kind": ("realisation", "bump"),
+        "n_ejected": ("realisation", "bump"), "n_push": ("realisation", "bump"),
+        "relax_steps": ("realisation", "bump"), "resistance_force": ("realisation", "bump", "xy"),
+        "status": ("realisation",), "n_bumps": ("realisation",),
+        "initial_positions": ("realisation", "grain", "xy"), "diameters": ("realisation", "grain"),
+        "final_positions": ("realisation", "grain", "xy"),
+        "initial_digger_position": ("realisation", "xy"),
+    }.items():
+        assert ds[name].dims == dims, name
+    assert np.all(ds.n_bumps.values == BUMPS)
+    assert np.all(ds.status.values == Status.MAX_BUMPS)
+    kinds = ds.bump_kind.values
+    assert np.all(kinds[:, 0] == 2)
+    pushes = np.cumsum(kinds == 0, axis=1)
+    assert np.array_equal(ds.n_push.values, pushes)
+    assert np.array_equal(ds.n_push_total.values, pushes[:, -1])
+    assert np.array_equal(ds.n_eject_total.values, ds.n_ejected.values.sum(1))
+    # relaxed states meet the tolerances
+    assert np.all(ds.pe.values < TINY.relax.tol_pe) and np.all(ds.ke.values < TINY.relax.tol_ke)
+    assert np.all(ds.relax_steps.values > 0)
+    # travel is the heading component of the final displacement
+    moved = ds.digger_position.values[:, -1] - ds.initial_digger_position.values
+    np.testing.assert_allclose(ds.travel.values, moved[:, 0])
+    # pushes are forward
+    push = ds.push_displacement.values[kinds == 0]
+    assert np.all(push[:, 0] >= 0)
+    assert ds.attrs["jaxdig_kind"] == "results"
+    assert json.loads(ds.attrs["scene_json"])["name"] == "tiny"
+
+
+def test_member_i_equals_a_run_of_index_i_alone(ensemble):
+    alone = run(TINY, [1], seed=0, max_bumps=BUMPS)
+    member = ensemble.sel(realisation=[1])
+    for name in ("digger_position", "relax_steps", "pe", "ke", "resistance_force",
+                 "final_positions", "initial_positions", "n_push", "n_ejected"):
+        assert np.array_equal(member[name].values, alone[name].values, equal_nan=True), name
+
+
+def test_strategies_agree(ensemble):
+    vm = run(TINY, 3, seed=0, max_bumps=BUMPS, strategy="vmap")
+    assert np.array_equal(vm.n_push.values, ensemble.n_push.values)
+    np.testing.assert_allclose(vm.digger_position.values, ensemble.digger_position.values,
+                               rtol=0, atol=1e-8)
+
+
+def test_seeds_differ(ensemble):
+    other = run(TINY, 3, seed=1, max_bumps=2)
+    assert not np.allclose(other.initial_positions.values, ensemble.initial_positions.values)
+
+
+def test_netcdf_round_trip(ensemble, tmp_path):
+    path = results.save(ensemble, tmp_path / "run.nc")
+    back = results.load(path)
+    for name in ensemble.data_vars:
+        assert np.array_equal(back[name].values, ensemble[name].values,
+                              equal_nan=back[name].dtype.kind == "f"), name
+    assert results.scene_of(back) == TINY.replace({"stop.max_bumps": BUMPS})
+
+
+def test_resume_equals_uninterrupted(ensemble, tmp_path):
+    scene = TINY.replace({"stop.max_bumps": BUMPS, "numerics.chunk_steps": 1000})
+    engine = Engine(scene, [0, 1, 2], seed=0)
+    state = engine.initial_state()
+    for _ in range(3):
+        state = engine.advance(state)
+    ckpt = tmp_path / "run.ckpt"
+    results.save_checkpoint(ckpt, *engine.checkpoint_arrays(state))
+    resumed = run(scene, 3, seed=0, checkpoint=ckpt, resume=True)
+    straight = run(scene, 3, seed=0)
+    for name in ("digger_position", "relax_steps", "final_positions", "n_push", "pe"):
+        assert np.array_equal(resumed[name].values, straight[name].values, equal_nan=True), name
+    # a smaller chunk does not change the physics
+    np.testing.assert_array_equal(straight.digger_position.values, ensemble.digger_position.values)
+
+
+def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):
+    scene = TINY.replace({"stop.max_bumps": 2})
+    ckpt = tmp_path / "a.ckpt"
+    run(scene, 1, checkpoint=ckpt)
+    with pytest.raises(jaxdig.errors.JaxdigError, match="another run"):
+        run(scene, 1, seed=5, checkpoint=ckpt, resume=True)
+
+
+def test_neighbour_overflow_recovers_to_the_same_result(ensemble):
+    ds = run(TINY, 3, seed=0, max_bumps=BUMPS, capacity=2)
+    assert np.all(ds.status.values == Status.MAX_BUMPS)
+    assert np.array_equal(ds.n_push.values, ensemble.n_push.values)
+    np.testing.assert_allclose(ds.digger_position.values, ensemble.digger_position.values,
+                               rtol=0, atol=1e-9)
+
+
+# --- command line ---------------------------------------------------------
+
+def _cli(*args, cwd):
+    env = dict(os.environ)
+    return subprocess.run([sys.executable, "-m", "jaxdig.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_cli_run_on_tiny(tmp_path):
+    out = tmp_path / "tiny.nc"
+    p = _cli("run", "--realisations", "2", "--max-bumps", "3", "--out", str(out), "--quiet",
+             cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    ds = results.load(out)
+    assert ds.sizes["realisation"] == 2 and np.all(ds.n_bumps.values == 3)
+    assert not (tmp_path / "tiny.nc.ckpt").exists()
+    before = out.read_bytes()
+    again = _cli("run", "--realisations", "2", "--max-bumps", "3", "--out", str(out), cwd=tmp_path)
+    assert again.returncode == 2 and "exists" in again.stderr
+    assert len(again.stderr.strip().splitlines()) == 1
+    other = _cli("run", "--scene", "paper-0.762", "--realisations", "2", "--out", str(out),
+                 "--resume", cwd=tmp_path)
+    assert other.returncode == 2 and "another scene" in other.stderr
+    assert out.read_bytes() == before
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("--scene", "no-such-scene"), "no-such-scene"),
+    (("--scene", "missing.toml"), "missing.toml"),
+    (("--out", "/nonexistent-dir/x.nc"), "/nonexistent-dir"),
+    (("--resume", "--out", "never.nc"), "no checkpoint"),
+])
+def test_cli_run_errors(tmp_path, args, needle):
+    p = _cli("run", *args, cwd=tmp_path)
+    assert p.returncode == 2
+    assert needle in p.stderr
+    assert "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1

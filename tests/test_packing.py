@@ -1,0 +1,256 @@
+"""Packings (SPEC 2): grain counts, phi_2D, no overlaps, reproducibility.
+
+The packings are checked against independent numpy geometry (pair distances,
+digger and wall clearances), not against the module's own overlap measure.
+Compiled growths are shared through module-scope fixtures: the tiny scene and
+its thinned variant share one base packing and one compilation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from jaxdig import packing as P
+from jaxdig.packing import PackingOptions, make_packings, thinning_split
+from jaxdig.scene import preset
+
+TOL = 1e-6  # d_s: "numerically no overlaps"
+
+
+# --------------------------------------------------------------------------
+# independent geometry
+# --------------------------------------------------------------------------
+
+def phi_formula(scene, diam):
+    """SPEC 2: sum pi d^2/4 over (L W - pi D_d^2/4)."""
+    L, W = scene.box
+    return np.sum(np.pi * np.asarray(diam) ** 2 / 4) / (L * W - np.pi * scene.digger.diameter ** 2 / 4)
+
+
+def phi_step(scene):
+    """How far phi moves when one small grain becomes a large one."""
+    return (scene.grains.size_ratio ** 2 - 1) * math.pi / 4 / scene.free_area
+
+
+def overlaps(scene, pos, diam):
+    """Largest grain-grain, grain-digger and grain-wall overlaps (numpy)."""
+    pos, diam = np.asarray(pos, np.float64), np.asarray(diam, np.float64)
+    box = np.asarray(scene.box)
+    dr = pos[:, None, :] - pos[None, :, :]
+    if scene.periodic:
+        dr -= box * np.round(dr / box)
+    r = np.sqrt(np.sum(dr ** 2, -1))
+    pair = 0.5 * (diam[:, None] + diam[None, :]) - r
+    np.fill_diagonal(pair, -np.inf)
+    dd = pos - np.asarray(scene.digger_start)
+    if scene.periodic:
+        dd -= box * np.round(dd / box)
+    digger = scene.digger.diameter / 2 + diam / 2 - np.sqrt(np.sum(dd ** 2, -1))
+    if scene.periodic:
+        wall = np.array([-np.inf])
+    else:
+        wall = np.maximum(diam[:, None] / 2 - pos, diam[:, None] / 2 - (box - pos))
+    return pair.max(), digger.max(), wall.max()
+
+
+def assert_valid(scene, p, tol=TOL):
+    for k in range(p.positions.shape[0]):
+        gg, gd, gw = overlaps(scene, p.positions[k], p.diameters[k])
+        assert gg < tol and gd < tol and gw < tol, (k, gg, gd, gw)
+        assert p.max_overlap[k] == pytest.approx(max(gg, gd, gw, 0.0), abs=1e-12)
+    assert np.all(p.max_overlap < tol)
+
+
+# --------------------------------------------------------------------------
+# shared packings
+# --------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def tiny():
+    return preset("tiny")
+
+
+@pytest.fixture(scope="module")
+def tiny_thinned(tiny):
+    # base phi 0.63 / 0.9 = 0.70: the same 77-grain base packing as "tiny"
+    scene = tiny.replace({"grains.phi": 0.63, "grains.thin_fraction": 0.1})
+    assert scene.n_base_grains == tiny.n_grains
+    return scene
+
+
+@pytest.fixture(scope="module")
+def packs(tiny):
+    return make_packings(tiny, 3, seed=0)
+
+
+@pytest.fixture(scope="module")
+def singles(tiny):
+    return [make_packings(tiny, indices=[i], seed=0) for i in range(3)]
+
+
+# --------------------------------------------------------------------------
+# tiny scene
+# --------------------------------------------------------------------------
+
+def test_shapes_and_counts(tiny, packs):
+    n, N = 3, tiny.n_grains
+    assert packs.positions.shape == (n, N, 2)
+    assert packs.diameters.shape == (n, N)
+    assert packs.digger_position.shape == (n, 2)
+    assert packs.phi.shape == packs.max_overlap.shape == packs.steps.shape == (n,)
+    assert packs.stage_steps.shape == (n, PackingOptions().growth_steps)
+    np.testing.assert_array_equal(packs.indices, [0, 1, 2])
+    np.testing.assert_array_equal(packs.digger_position, np.tile(tiny.digger_start, (n, 1)))
+    assert packs.positions.dtype == np.float64
+    assert packs.base_positions is None and packs.kept is None
+    for d in packs.diameters:
+        assert np.sum(d == 1.0) == tiny.n_small
+        assert np.sum(d == tiny.grains.size_ratio) == N - tiny.n_small
+
+
+def test_phi_matches_spec_formula(tiny, packs):
+    for k in range(3):
+        assert packs.phi[k] == pytest.approx(phi_formula(tiny, packs.diameters[k]), rel=1e-14)
+    # with fixed diameters phi moves in grain-sized steps around the target
+    assert abs(packs.phi[0] - tiny.grains.phi) < tiny.mean_grain_area / 2 / tiny.free_area
+
+
+def test_no_overlaps_and_converged(tiny, packs):
+    assert_valid(tiny, packs)
+    assert packs.converged.all()
+    assert np.all(packs.steps == packs.stage_steps.sum(axis=1))
+
+
+def test_grains_outside_digger_and_inside_walls(tiny, packs):
+    L, W = tiny.box
+    r = packs.diameters / 2
+    x, y = packs.positions[..., 0], packs.positions[..., 1]
+    assert np.all((x >= r - TOL) & (x <= L - r + TOL) & (y >= r - TOL) & (y <= W - r + TOL))
+    gap = np.linalg.norm(packs.positions - np.asarray(tiny.digger_start), axis=-1)
+    assert np.all(gap >= tiny.digger.diameter / 2 + r - TOL)
+
+
+def test_realisation_depends_only_on_seed_and_index(tiny, packs, singles):
+    for i, single in enumerate(singles):
+        np.testing.assert_array_equal(single.positions[0], packs.positions[i])
+        np.testing.assert_array_equal(single.indices, [i])
+        assert single.steps[0] == packs.steps[i]
+    picked = make_packings(tiny, indices=[2, 0, 1], seed=0)
+    np.testing.assert_array_equal(picked.positions, packs.positions[[2, 0, 1]])
+    np.testing.assert_array_equal(picked.indices, [2, 0, 1])
+
+
+def test_reproducible_and_seeds_differ(tiny, packs):
+    again = make_packings(tiny, 3, seed=0)
+    np.testing.assert_array_equal(again.positions, packs.positions)
+    other = make_packings(tiny, 3, seed=1)
+    assert_valid(tiny, other)
+    for k in range(3):
+        assert not np.allclose(other.positions[k], packs.positions[k])
+    assert not np.allclose(packs.positions[0], packs.positions[1])
+
+
+def test_second_call_does_not_recompile(tiny, packs):
+    gscene = P._growth_scene(tiny)
+    grower = P._grower(gscene, PackingOptions(), P.packing_capacity(gscene))
+    before = grower._cache_size()
+    make_packings(tiny, 3, seed=7)
+    assert grower._cache_size() == before
+
+
+def test_thinning(tiny, tiny_thinned, packs):
+    p = make_packings(tiny_thinned, 3, seed=0)
+    N, n_base = tiny_thinned.n_grains, tiny_thinned.n_base_grains
+    assert p.positions.shape == (3, N, 2) and p.kept.shape == (3, N)
+    assert p.base_positions.shape == (3, n_base, 2)
+    # the base packing is the unthinned scene's packing of the same seed
+    np.testing.assert_array_equal(p.base_positions, packs.positions)
+    remove_small, remove_large = thinning_split(tiny_thinned)
+    assert remove_small + remove_large == n_base - N
+    n_small_base = int(np.sum(p.base_diameters[0] == 1.0))
+    for k in range(3):
+        assert np.all(np.diff(p.kept[k]) > 0)
+        np.testing.assert_array_equal(p.positions[k], p.base_positions[k][p.kept[k]])
+        np.testing.assert_array_equal(p.diameters[k], p.base_diameters[k][p.kept[k]])
+        assert np.sum(p.diameters[k] == 1.0) == n_small_base - remove_small
+    assert len({tuple(k) for k in p.kept}) == 3  # grains removed at random
+    assert p.phi[0] == pytest.approx(phi_formula(tiny_thinned, p.diameters[0]), rel=1e-14)
+    assert abs(p.phi[0] - tiny_thinned.grains.phi) <= phi_step(tiny_thinned) / 2 + 1e-12
+    assert_valid(tiny_thinned, p)
+
+
+def test_periodic(tiny):
+    scene = tiny.replace({"container.boundary": "periodic"})
+    p = make_packings(scene, 2, seed=0)
+    assert np.all((p.positions >= 0) & (p.positions < np.asarray(scene.box)))
+    assert_valid(scene, p)
+
+
+def test_count_scene_and_dense_target_return(tiny):
+    """grains.count fixes N and phi is only reported; a target above
+    jamming returns within the step caps, its overlaps reported."""
+    scene = tiny.replace({"grains.count": 96})
+    opts = PackingOptions(max_stage_steps=50, max_final_steps=300)
+    p = make_packings(scene, 2, seed=0, options=opts)
+    assert p.positions.shape == (2, 96, 2)
+    assert p.phi[0] == pytest.approx(phi_formula(scene, p.diameters[0]), rel=1e-14)
+    assert p.phi[0] > 0.85
+    assert np.all(p.steps <= 9 * 50 + 300)
+    assert np.all(np.isfinite(p.positions)) and np.all(p.max_overlap > TOL)
+    for k in range(2):
+        assert p.max_overlap[k] == pytest.approx(
+            max(*overlaps(scene, p.positions[k], p.diameters[k]), 0.0), abs=1e-12)
+
+
+def test_paper_split():
+    assert thinning_split(preset("paper-0.686")) == (13, 13)
+    assert thinning_split(preset("paper-0.610")) == (26, 26)
+
+
+def test_options_validated():
+    with pytest.raises(ValueError, match="method"):
+        PackingOptions(method="newton")
+    with pytest.raises(ValueError, match="growth_steps"):
+        PackingOptions(growth_steps=0)
+    with pytest.raises(ValueError, match="n or indices"):
+        make_packings(preset("tiny"))
+
+
+# --------------------------------------------------------------------------
+# the paper's scenes (262 grains before thinning)
+# --------------------------------------------------------------------------
+
+def _check_paper(name, p):
+    scene = preset(name)
+    assert p.positions.shape[1] == scene.n_grains
+    # with d_s = 1 and d_L = 1.6667 fixed, paper-0.610's closest phi with
+    # N = 210 is 0.6112; the others land within 1e-3
+    tol = 1e-3 if name != "paper-0.610" else phi_step(scene) / 2
+    assert np.all(np.abs(p.phi - scene.grains.phi) < tol), p.phi
+    assert p.converged.all()
+    assert_valid(scene, p)
+
+
+# about 25 s on two cores, most of it compiling (the three walled scenes share
+# one compiled growth)
+@pytest.mark.parametrize("name", ["paper-0.762", "paper-0.686", "paper-0.610", "paper-0.762-pbc"])
+def test_paper_scenes(name):
+    _check_paper(name, make_packings(preset(name), 2, seed=0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["fire", "lbfgs"])
+@pytest.mark.parametrize("neighbors", ["list", "all-pairs"])
+def test_methods_and_neighbour_modes(tiny, method, neighbors):
+    p = make_packings(tiny, 2, seed=3, options=PackingOptions(method=method, neighbors=neighbors))
+    assert p.converged.all()
+    assert_valid(tiny, p)
+
+
+@pytest.mark.slow
+def test_neighbour_overflow_grows_capacity(tiny):
+    p = make_packings(tiny, 2, seed=0, options=PackingOptions(capacity=4))
+    assert_valid(tiny, p)

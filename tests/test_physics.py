@@ -1,0 +1,605 @@
+"""The force model (SPEC 3-4) against physics: analytic contact, wall, recess,
+damping and drag forces; the worked case (SPEC 9); Newton's third law; forces
+as minus the energy gradient; the neighbour list against all pairs; only the
+effects a scene calls for in the traced program; no recompilation.
+
+Everything runs in float64 on a handful of grains. Scenes are module
+constants, so each compiles once (``physics.api`` caches per scene).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import jaxdig
+from jaxdig import _backend  # noqa: F401  (x64 before JAX starts)
+import jax
+import jax.extend
+import jax.numpy as jnp
+
+from jaxdig.physics import (Bodies, allocate_neighbors, make_model, overflowed,
+                            params_from_scene)
+from jaxdig.physics import api
+from jaxdig.scene import Contact, Container, Digger, Grains, Scene
+
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "small_walled_case.json"
+if not REFERENCE.exists():
+    REFERENCE = Path("/work/shared/reference/small_walled_case.json")
+
+SMALL, LARGE = 1.0, 1.6667
+TIGHT = dict(rtol=0, atol=1e-12)
+
+# --------------------------------------------------------------------------
+# scenes (module constants: one compile each)
+# --------------------------------------------------------------------------
+
+EPS = 2.5          # not 1, so a missing eps factor shows
+R, S = 3.0, 2.0    # digger radius and recess side of the walled scenes
+X0 = np.array([20.0, 12.0])
+
+ELASTIC = Scene(
+    name="elastic", container=Container(30.0, 24.0, "walls"), grains=Grains(count=2),
+    digger=Digger(diameter=2 * R, recess=S, start=tuple(X0)),
+    contact=Contact(eps=EPS, b_n=0.0, b_t=0.0, mu=0.0))
+
+B_N, B_T, MU = 0.3, 0.7, 1.7
+DAMPED = ELASTIC.replace({"contact.b_n": B_N, "contact.b_t": B_T})
+DAMPED_DIGGER = DAMPED.replace({"contact.digger_damping": True})
+DRAG = ELASTIC.replace({"contact.mu": MU})
+
+# periodic, a wider recess (2.5 > d_s + d_s/2 + ...) so grains can sit inside
+# the square without touching its walls
+PBC_R, PBC_S = 3.0, 2.5
+PBC = Scene(
+    name="pbc", container=Container(12.0, 11.0, "periodic"), grains=Grains(count=40),
+    digger=Digger(diameter=2 * PBC_R, recess=PBC_S, start=(6.0, 5.5), heading=30.0),
+    contact=Contact(eps=1.3, b_n=B_N, b_t=B_T, mu=0.0, digger_damping=True))
+
+
+def _frame(heading_deg):
+    a = math.radians(heading_deg)
+    e = np.array([math.cos(a), math.sin(a)])
+    return e, np.array([-e[1], e[0]])
+
+
+def _in_frame(X, heading_deg, xp, yp):
+    """Lab position of the point (x', y') of the digger frame."""
+    e, ep = _frame(heading_deg)
+    return np.asarray(X) + xp * e + yp * ep
+
+
+def _forces(scene, pos, diam, dpos=X0, vel=None, dvel=None):
+    """Public API, as numpy: grain forces, digger force, potential energy."""
+    pos = np.atleast_2d(np.asarray(pos, float))
+    gf, df = jaxdig.evaluate_forces(scene, pos, vel, diam, dpos, dvel)
+    pe = jaxdig.potential_energy(scene, pos, None, diam, dpos)
+    return np.asarray(gf), np.asarray(df), float(pe)
+
+
+def all_pairs(n):
+    """A dense neighbour list holding every j != i: [N, N-1]."""
+    return jnp.asarray([[j for j in range(n) if j != i] for i in range(n)], jnp.int32)
+
+
+def _random_config(scene, n, seed, margin=0.0):
+    rng = np.random.default_rng(seed)
+    L, W = scene.box
+    pos = rng.uniform([margin, margin], [L - margin, W - margin], (n, 2))
+    diam = np.where(rng.random(n) < 0.5, SMALL, LARGE)
+    vel = rng.normal(0.0, 0.3, (n, 2))
+    return pos, diam, vel
+
+
+# --------------------------------------------------------------------------
+# 1. analytic forces
+# --------------------------------------------------------------------------
+
+def test_pair_force_is_linear_in_overlap_and_equal_and_opposite():
+    """Small-large pair: f = eps delta / d_ij^2 n_ij, energy eps/2 (delta/d_ij)^2."""
+    d_ij = 0.5 * (SMALL + LARGE)
+    r = 1.21
+    n = np.array([math.cos(0.7), math.sin(0.7)])     # from grain 1 (large) to grain 0
+    p1 = np.array([6.0, 8.0])
+    pos = np.stack([p1 + r * n, p1])
+    gf, df, pe = _forces(ELASTIC, pos, [SMALL, LARGE])
+    delta = d_ij - r
+    expected = EPS * delta / d_ij ** 2 * n
+    np.testing.assert_allclose(gf[0], expected, **TIGHT)
+    np.testing.assert_allclose(gf[1], -expected, **TIGHT)
+    np.testing.assert_allclose(df, 0.0, **TIGHT)
+    assert pe == pytest.approx(0.5 * EPS * (delta / d_ij) ** 2, rel=1e-12)
+
+
+def test_separated_pair_feels_nothing():
+    pos = np.array([[6.0, 8.0], [6.0 + 0.5 * (SMALL + LARGE) + 1e-9, 8.0]])
+    gf, df, pe = _forces(ELASTIC, pos, [SMALL, LARGE])
+    assert np.all(gf == 0) and np.all(df == 0) and pe == 0
+
+
+WALLS = [  # (centre, inward normal), h = 0.6 from the wall
+    ((0.6, 10.0), (1.0, 0.0)),
+    ((30.0 - 0.6, 10.0), (-1.0, 0.0)),
+    ((8.0, 0.6), (0.0, 1.0)),
+    ((8.0, 24.0 - 0.6), (0.0, -1.0)),
+]
+
+
+@pytest.mark.parametrize("centre,normal", WALLS, ids=["x=0", "x=L", "y=0", "y=W"])
+def test_grain_against_each_wall(centre, normal):
+    """Mirror-image wall: eps (d - 2h)/d^2 along the inward normal,
+    energy eps/2 (1 - 2h/d)^2 (SPEC 3)."""
+    h, d = 0.6, LARGE
+    gf, df, pe = _forces(ELASTIC, [centre], [d])
+    np.testing.assert_allclose(gf[0], EPS * (d - 2 * h) / d ** 2 * np.asarray(normal), **TIGHT)
+    np.testing.assert_allclose(df, 0.0, **TIGHT)
+    assert pe == pytest.approx(0.5 * EPS * (1 - 2 * h / d) ** 2, rel=1e-12)
+
+
+def test_walls_superpose_in_a_corner():
+    h1, h2, d = 0.5, 0.7, LARGE
+    gf, _, pe = _forces(ELASTIC, [(30.0 - h1, h2)], [d])
+    np.testing.assert_allclose(gf[0], EPS / d ** 2 * np.array([-(d - 2 * h1), d - 2 * h2]), **TIGHT)
+    assert pe == pytest.approx(0.5 * EPS * ((1 - 2 * h1 / d) ** 2 + (1 - 2 * h2 / d) ** 2), rel=1e-12)
+
+
+def test_grain_just_off_the_wall_feels_nothing():
+    gf, _, pe = _forces(ELASTIC, [(0.5 * SMALL + 1e-9, 10.0)], [SMALL])
+    assert np.all(gf == 0) and pe == 0
+
+
+def test_digger_against_a_wall():
+    """The digger feels the wall law like any disk (SPEC 3 [choice])."""
+    h, D = R - 0.4, 2 * R
+    _, df, pe = _forces(ELASTIC, [(8.0, 8.0)], [SMALL], dpos=(h, 12.0))
+    np.testing.assert_allclose(df, [EPS * (D - 2 * h) / D ** 2, 0.0], **TIGHT)
+    assert pe == pytest.approx(0.5 * EPS * (1 - 2 * h / D) ** 2, rel=1e-12)
+
+
+def _disk(xp, yp, d, radius):
+    """Local-frame elastic force of a disk of contact radius ``radius``."""
+    r = math.hypot(xp, yp)
+    d_c = d / 2 + radius
+    delta = max(d_c - r, 0.0)
+    return EPS * delta / d_c ** 2 * np.array([xp, yp]) / r, 0.5 * EPS * (delta / d_c) ** 2
+
+
+def _wall(h, d, normal):
+    gap = max(d - 2 * h, 0.0)
+    return EPS * gap / d ** 2 * np.asarray(normal, float), 0.5 * EPS * (gap / d) ** 2
+
+
+def _digger_case(name):
+    """(x', y', d, expected local force, expected energy) of one grain
+    against the digger (R = 3, s = 2), from SPEC 4 alone."""
+    if name == "side, radius R":          # well away from the recess
+        xp, yp, d = (R + LARGE / 2 - 0.2) * math.cos(2.2), (R + LARGE / 2 - 0.2) * math.sin(2.2), LARGE
+        f, u = _disk(xp, yp, d, R)
+    elif name == "behind, |y'|<s/2":      # |y'| <= s/2 but x' < R - s: not carved
+        xp, yp, d = -(R + 0.4), 0.3, SMALL
+        f, u = _disk(xp, yp, d, R)
+    elif name == "just outside strip":    # |y'| just above s/2: full radius, big overlap
+        xp, yp, d = R - 0.3, S / 2 + 0.05, SMALL
+        f, u = _disk(xp, yp, d, R)
+    elif name == "strip, beyond mouth":   # x' > R in the strip: the carved surface R - s is far
+        xp, yp, d = R + 0.1, S / 2 - 0.3, SMALL
+        f, u = np.zeros(2), 0.0
+        assert _disk(xp, yp, d, R)[1] > 0  # an uncarved disk would push it
+    elif name == "square, empty middle":  # inside the square, touching nothing
+        xp, yp, d = R - 0.2, 0.0, SMALL
+        f, u = np.zeros(2), 0.0
+    elif name == "square, bottom":        # bottom wall + carved disk (radius R - s)
+        xp, yp, d = R - S + 0.3, 0.2, SMALL
+        f1, u1 = _disk(xp, yp, d, R - S)
+        f2, u2 = _wall(0.3, d, (1.0, 0.0))
+        assert u1 > 0 and u2 > 0
+        f, u = f1 + f2, u1 + u2
+    elif name == "square, side +":        # side wall y' = +s/2 only
+        xp, yp, d = R - S + 0.8, S / 2 - 0.3, SMALL
+        f, u = _wall(0.3, d, (0.0, -1.0))
+        assert _disk(xp, yp, d, R - S)[1] == 0
+    elif name == "square, side -":        # side wall y' = -s/2 only
+        xp, yp, d = R - S + 0.8, -(S / 2 - 0.3), SMALL
+        f, u = _wall(0.3, d, (0.0, 1.0))
+    elif name == "square, corner":        # bottom and side at once
+        xp, yp, d = R - S + 0.3, S / 2 - 0.2, SMALL
+        f1, u1 = _wall(0.3, d, (1.0, 0.0))
+        f2, u2 = _wall(0.2, d, (0.0, -1.0))
+        f3, u3 = _disk(xp, yp, d, R - S)
+        f, u = f1 + f2 + f3, u1 + u2 + u3
+    else:
+        raise KeyError(name)
+    return xp, yp, d, f, u
+
+
+DIGGER_CASES = ["side, radius R", "behind, |y'|<s/2", "just outside strip", "strip, beyond mouth",
+                "square, empty middle", "square, bottom", "square, side +", "square, side -",
+                "square, corner"]
+HEADED = {0.0: ELASTIC, 90.0: ELASTIC.replace({"digger.heading": 90.0}),
+          30.0: ELASTIC.replace({"digger.heading": 30.0})}
+
+
+@pytest.mark.parametrize("heading", sorted(HEADED))
+@pytest.mark.parametrize("case", DIGGER_CASES)
+def test_grain_against_digger_and_recess(case, heading):
+    """SPEC 4: contact radius R, or R - s in the strip x' >= R - s, |y'| <= s/2;
+    inside the square the recess walls push with the wall law; the digger
+    feels the reaction. Checked in the lab frame for rotated headings."""
+    xp, yp, d, f_local, u = _digger_case(case)
+    e, ep = _frame(heading)
+    gf, df, pe = _forces(HEADED[heading], [_in_frame(X0, heading, xp, yp)], [d])
+    expected = f_local[0] * e + f_local[1] * ep
+    np.testing.assert_allclose(gf[0], expected, **TIGHT)
+    np.testing.assert_allclose(df, -expected, **TIGHT)
+    assert pe == pytest.approx(u, rel=1e-12, abs=1e-15)
+
+
+def test_pair_damping_separates_normal_and_tangential_parts():
+    """SPEC 3: -b_n (v_ij.n) n - b_t (v_ij.t) t on touching grains, with
+    b_n != b_t so the two parts cannot be confused."""
+    d_ij, r = 0.5 * (SMALL + LARGE), 1.2
+    n = np.array([math.cos(-0.4), math.sin(-0.4)])
+    t = np.array([-n[1], n[0]])
+    pos = np.stack([np.array([7.0, 9.0]) + r * n, [7.0, 9.0]])
+    vel = np.array([[0.3, -0.2], [-0.1, 0.5]])
+    v_ij = vel[0] - vel[1]
+    gf, df, _ = _forces(DAMPED, pos, [SMALL, LARGE], vel=vel)
+    damping = gf[0] - EPS * (d_ij - r) / d_ij ** 2 * n
+    assert damping @ n == pytest.approx(-B_N * (v_ij @ n), rel=1e-12)
+    assert damping @ t == pytest.approx(-B_T * (v_ij @ t), rel=1e-12)
+    np.testing.assert_allclose(gf[1], -gf[0], **TIGHT)
+    np.testing.assert_allclose(df, 0.0, **TIGHT)
+
+
+def test_no_damping_without_contact():
+    pos = np.array([[7.0, 9.0], [7.0 + 0.5 * (SMALL + LARGE) + 0.01, 9.0]])
+    gf, _, _ = _forces(DAMPED, pos, [SMALL, LARGE], vel=np.array([[1.0, 0.3], [-1.0, 0.2]]))
+    assert np.all(gf == 0)
+
+
+def test_base_drag_on_grain_and_digger():
+    """-mu v on every body, whatever its mass (SPEC 3)."""
+    v, V = np.array([[0.4, -0.9]]), np.array([0.25, 0.1])
+    gf, df, _ = _forces(DRAG, [(8.0, 8.0)], [LARGE], vel=v, dvel=V)
+    np.testing.assert_allclose(gf, -MU * v, **TIGHT)
+    np.testing.assert_allclose(df, -MU * V, **TIGHT)
+
+
+def _digger_contact_with_velocity(scene):
+    xp, yp, d = (R + 0.3) * math.cos(2.0), (R + 0.3) * math.sin(2.0), SMALL
+    pos = [_in_frame(X0, 0.0, xp, yp)]
+    v, V = np.array([[0.3, -0.4]]), np.array([-0.2, 0.15])
+    gf, df, _ = _forces(scene, pos, [d], vel=v, dvel=V)
+    f_el, _ = _disk(xp, yp, d, R)
+    n = np.array([xp, yp]) / math.hypot(xp, yp)
+    return gf[0], df, f_el, n, v[0] - V
+
+
+def test_digger_contacts_are_undamped_by_default():
+    """SPEC 3 [choice]: no damping on grain-digger contacts unless asked."""
+    gf, df, f_el, _, _ = _digger_contact_with_velocity(DAMPED)
+    np.testing.assert_allclose(gf, f_el, **TIGHT)
+    np.testing.assert_allclose(df, -f_el, **TIGHT)
+
+
+def test_digger_damping_when_switched_on():
+    gf, df, f_el, n, v_rel = _digger_contact_with_velocity(DAMPED_DIGGER)
+    t = np.array([-n[1], n[0]])
+    damping = gf - f_el
+    assert damping @ n == pytest.approx(-B_N * (v_rel @ n), rel=1e-12)
+    assert damping @ t == pytest.approx(-B_T * (v_rel @ t), rel=1e-12)
+    np.testing.assert_allclose(df, -gf, **TIGHT)
+
+
+# --------------------------------------------------------------------------
+# 2. the worked case (SPEC 9)
+# --------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def worked():
+    return json.loads(REFERENCE.read_text())
+
+
+def worked_scene(case, boundary):
+    c, dg = case["contact"], case["digger"]
+    return Scene(
+        name="worked", container=Container(case["container"]["length"], case["container"]["width"],
+                                           boundary),
+        grains=Grains(count=len(case["diameters"])),
+        digger=Digger(diameter=dg["diameter"], recess=dg["recess"], start=tuple(dg["start"]),
+                      heading=dg["heading_degrees"], mass=dg["mass"]),
+        contact=Contact(eps=c["eps"], b_n=c["b_n"], b_t=c["b_t"], mu=c["mu"],
+                        digger_damping=c["digger_damping"]))
+
+
+@pytest.mark.parametrize("boundary", ["walls", "periodic"])
+def test_worked_case_forces_at_initial_state(worked, boundary):
+    scene = worked_scene(worked, boundary)
+    state = worked["forces_at_initial_state"]
+    expected = state[boundary]
+    gf, df = jaxdig.evaluate_forces(scene, worked["initial_positions"], state["velocities"],
+                                    worked["diameters"], worked["digger"]["start"],
+                                    state["digger_velocity"])
+    pe = jaxdig.potential_energy(scene, worked["initial_positions"], state["velocities"],
+                                 worked["diameters"], worked["digger"]["start"])
+    np.testing.assert_allclose(np.asarray(gf), expected["grain_forces"], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(df), expected["digger_force"], rtol=0, atol=1e-10)
+    assert float(pe) == pytest.approx(expected["potential_energy"], rel=0, abs=1e-10)
+
+
+# --------------------------------------------------------------------------
+# 3-5. invariants on random overlapping configurations
+# --------------------------------------------------------------------------
+
+def _recess_grains(scene):
+    """Grains placed in the recess square: against the bottom, against a
+    side, and (with s = 2.5) in its middle touching nothing."""
+    R_, s = scene.digger.diameter / 2, scene.digger.recess
+    X = scene.digger_start
+    pts = [(R_ - s + 0.3, 0.1), (R_ - s + 0.9, s / 2 - 0.3), (R_ - 0.9, 0.0)]
+    return np.array([_in_frame(X, scene.digger.heading, x, y) for x, y in pts]), np.full(3, SMALL)
+
+
+@pytest.fixture(scope="module")
+def pbc_config():
+    pos, diam, vel = _random_config(PBC, 37, seed=3)
+    rpos, rdiam = _recess_grains(PBC)
+    pos, diam = np.concatenate([pos, rpos]), np.concatenate([diam, rdiam])
+    vel = np.random.default_rng(4).normal(0.0, 0.3, pos.shape)
+    return pos, diam, vel
+
+
+def _bodies(pos, vel, diam, dpos, dvel=(0.0, 0.0)):
+    a = lambda x: jnp.asarray(np.asarray(x, float))
+    return Bodies(a(pos), a(vel), a(diam), a(dpos), a(dvel))
+
+
+@pytest.mark.parametrize("digger_damping", [False, True])
+def test_newtons_third_law(pbc_config, digger_damping):
+    """Without drag and walls the internal forces sum to zero, damping,
+    digger contacts and recess walls included."""
+    pos, diam, vel = pbc_config
+    scene = PBC.replace({"contact.digger_damping": digger_damping})
+    model, evaluate = api._compiled(scene)
+    f = evaluate(_bodies(pos, vel, diam, PBC.digger_start, (0.2, -0.1)),
+                 all_pairs(len(pos)), params_from_scene(scene))
+    total = np.sum(np.asarray(f.grain_force), axis=0) + np.asarray(f.digger_force)
+    assert np.max(np.abs(f.grain_force)) > 0.1          # the configuration is loaded
+    np.testing.assert_allclose(total, 0.0, **TIGHT)
+
+
+def _touches_recess_wall(pos, diam, scene):
+    R_, s = scene.digger.diameter / 2, scene.digger.recess
+    e, ep = _frame(scene.digger.heading)
+    dr = pos - np.asarray(scene.digger_start)
+    dr = dr - np.asarray(scene.box) * np.round(dr / np.asarray(scene.box))
+    x, y = dr @ e, dr @ ep
+    inside = (x >= R_ - s) & (x <= R_) & (np.abs(y) <= s / 2)
+    h = np.minimum(np.minimum(x - (R_ - s), s / 2 - y), y + s / 2)
+    return inside & (2 * h < diam)
+
+
+def _energy_grad(model, p):
+    """(forces, -grad E) of ``model`` with a fixed neighbour list, jitted."""
+    @jax.jit
+    def run(b, idx):
+        energy = lambda pos, dpos: model.forces(b._replace(pos=pos, dpos=dpos), idx, p).energy
+        gpos, gdpos = jax.grad(energy, argnums=(0, 1))(b.pos, b.dpos)
+        f = model.forces(b, idx, p)
+        return f.grain_force, f.digger_force, -gpos, -gdpos
+    return run
+
+
+@pytest.fixture(scope="module")
+def energy_grad():
+    """The periodic scene's conservative model (damping and drag left out)."""
+    return _energy_grad(make_model(PBC, conservative=True), params_from_scene(PBC))
+
+
+def test_forces_are_minus_energy_gradient(pbc_config, energy_grad):
+    """F = -grad E for grains and digger, recess carving included, where no
+    grain touches a recess wall (those follow the wall law, next test)."""
+    pos, diam, vel = pbc_config
+    keep = ~_touches_recess_wall(pos, diam, PBC)
+    pos, diam, vel = pos[keep], diam[keep], vel[keep]
+    assert keep.sum() >= 30 and (~keep).sum() >= 2
+    dpos = PBC.digger_start
+    gf, df, mgp, mgd = energy_grad(_bodies(pos, vel, diam, dpos), all_pairs(len(pos)))
+    assert np.linalg.norm(np.asarray(df)) > 0.01 and np.max(np.abs(gf)) > 0.1
+    np.testing.assert_allclose(np.asarray(gf), np.asarray(mgp), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(df), np.asarray(mgd), rtol=0, atol=1e-12)
+
+
+def test_wall_force_is_half_the_wall_energy_gradient(energy_grad):
+    """SPEC 3's wall: force eps (d - 2h)/d^2 but energy eps/2 (1 - 2h/d)^2,
+    whose gradient is twice that force. Checked on a recess side wall (the
+    same law) in the periodic scene: -grad E = 2 F there."""
+    R_, s, d = PBC_R, PBC_S, SMALL
+    pos = np.array([_in_frame(PBC.digger_start, PBC.digger.heading, R_ - s + 0.9, s / 2 - 0.3)])
+    assert _touches_recess_wall(pos, np.array([d]), PBC).all()
+    gf, df, mgp, mgd = energy_grad(_bodies(pos, np.zeros((1, 2)), [d], PBC.digger_start),
+                                   all_pairs(1))
+    e, ep = _frame(PBC.digger.heading)
+    wall = PBC.contact.eps * (d - 2 * 0.3) / d ** 2 * -ep
+    np.testing.assert_allclose(np.asarray(gf)[0], wall, **TIGHT)
+    np.testing.assert_allclose(np.asarray(mgp)[0], 2 * wall, **TIGHT)
+    np.testing.assert_allclose(np.asarray(mgd), -2 * wall, **TIGHT)
+
+
+def test_container_wall_factor_two():
+    """The same factor 2 at a container wall, against the stated energy."""
+    h, d = 0.6, LARGE
+    run = _energy_grad(make_model(ELASTIC), params_from_scene(ELASTIC))
+    gf, _, mgp, _ = run(_bodies([(h, 10.0)], np.zeros((1, 2)), [d], X0), all_pairs(1))
+    np.testing.assert_allclose(np.asarray(gf)[0], [EPS * (d - 2 * h) / d ** 2, 0], **TIGHT)
+    np.testing.assert_allclose(np.asarray(mgp), 2 * np.asarray(gf), **TIGHT)
+
+
+NL_SCENES = {"walls": DAMPED_DIGGER.replace({"container.length": 14.0, "container.width": 12.0,
+                                             "digger.start": [7.0, 6.0], "grains.count": 50}),
+             "periodic": PBC}
+
+
+@functools.lru_cache(maxsize=None)
+def _nl_setup(name):
+    scene = NL_SCENES[name]
+    pos, diam, vel = _random_config(scene, 50, seed=7, margin=0.3)
+    if not scene.periodic:
+        # a grain pressed past the wall still finds its neighbour
+        pos[:2], diam[:2] = [[-0.2, 4.0], [0.6, 4.3]], [LARGE, SMALL]
+    model, evaluate = api._compiled(scene)
+    b = _bodies(pos, vel, diam, scene.digger_start, (0.1, 0.2))
+    return scene, model, evaluate, b
+
+
+@pytest.fixture(scope="module", params=sorted(NL_SCENES))
+def nl_case(request):
+    return _nl_setup(request.param)
+
+
+def test_neighbour_list_equals_all_pairs(nl_case):
+    scene, model, evaluate, b = nl_case
+    p = params_from_scene(scene)
+    nbrs = allocate_neighbors(model, b.pos, model.capacity)
+    assert not bool(overflowed(nbrs))
+    f_nl = evaluate(b, nbrs.idx, p)
+    f_all = evaluate(b, all_pairs(b.pos.shape[0]), p)
+    assert np.max(np.abs(f_all.grain_force)) > 0.1
+    for a, c in zip(f_nl, f_all):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), **TIGHT)
+
+
+def test_periodic_forces_ignore_unwrapping():
+    """Positions are stored unwrapped: whole-box shifts change nothing."""
+    scene, model, evaluate, b = _nl_setup("periodic")
+    p = params_from_scene(scene)
+    shift = np.random.default_rng(0).integers(-3, 4, b.pos.shape) * np.asarray(scene.box)
+    moved = b._replace(pos=b.pos + shift, dpos=b.dpos + 2 * np.asarray(scene.box))
+    f0 = evaluate(b, allocate_neighbors(model, b.pos, model.capacity).idx, p)
+    f1 = evaluate(moved, allocate_neighbors(model, moved.pos, model.capacity).idx, p)
+    for a, c in zip(f0, f1):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), **TIGHT)
+
+
+def test_small_neighbour_list_reports_overflow(nl_case):
+    scene, model, _, b = nl_case
+    assert bool(overflowed(allocate_neighbors(model, b.pos, 2)))
+
+
+# --------------------------------------------------------------------------
+# 6. only the effects a scene calls for are traced
+# --------------------------------------------------------------------------
+
+def _scopes(scene, *, conservative=False):
+    """Equation count per top-level named scope of the traced force function."""
+    model = make_model(scene, conservative=conservative)
+    n = 5
+    b = Bodies(jnp.zeros((n, 2)), jnp.zeros((n, 2)), jnp.ones(n), jnp.zeros(2), jnp.zeros(2))
+    jaxpr = jax.make_jaxpr(model.forces)(b, all_pairs(n), params_from_scene(scene))
+    counts: dict[str, int] = {}
+
+    def walk(jp, prefix):
+        for eqn in jp.eqns:
+            stack = "/".join(s for s in (prefix, str(eqn.source_info.name_stack)) if s)
+            top = stack.split("/")[0]
+            counts[top] = counts.get(top, 0) + 1
+            for v in eqn.params.values():
+                for sub in (v if isinstance(v, (list, tuple)) else [v]):
+                    if isinstance(sub, jax.extend.core.ClosedJaxpr):
+                        walk(sub.jaxpr, stack)
+                    elif isinstance(sub, jax.extend.core.Jaxpr):
+                        walk(sub, stack)
+
+    walk(jaxpr.jaxpr, "")
+    return model, counts
+
+
+def test_default_scene_traces_every_effect_but_digger_damping():
+    model, scopes = _scopes(DAMPED.replace({"contact.mu": MU}))
+    assert model.term_names == ("grain_elastic", "grain_damping", "digger_elastic",
+                                "container_walls", "base_drag")
+    assert set(model.term_names) <= set(scopes)
+    assert "digger_damping" not in scopes
+
+
+def test_digger_damping_traced_when_switched_on():
+    model, scopes = _scopes(DAMPED_DIGGER)
+    assert "digger_damping" in scopes and "digger_damping" in model.term_names
+    # asked for, but without any damping coefficient it has nothing to do
+    model, scopes = _scopes(ELASTIC.replace({"contact.digger_damping": True}))
+    assert "digger_damping" not in scopes and "digger_damping" not in model.term_names
+
+
+def test_periodic_scene_has_no_walls():
+    model, scopes = _scopes(PBC)
+    assert "container_walls" not in scopes and "container_walls" not in model.term_names
+
+
+def test_undamped_undragged_scene_has_only_elastic_terms():
+    model, scopes = _scopes(ELASTIC)
+    assert model.term_names == ("grain_elastic", "digger_elastic", "container_walls")
+    assert not {"grain_damping", "digger_damping", "base_drag"} & set(scopes)
+
+
+def test_conservative_model_drops_velocity_terms():
+    scene = DAMPED_DIGGER.replace({"contact.mu": MU})
+    model, scopes = _scopes(scene, conservative=True)
+    assert model.term_names == ("grain_elastic", "digger_elastic", "container_walls")
+    assert not {"grain_damping", "digger_damping", "base_drag"} & set(scopes)
+
+
+def test_absent_tangential_and_recess_parts_shrink_the_program():
+    _, both = _scopes(DAMPED)
+    _, normal_only = _scopes(DAMPED.replace({"contact.b_t": 0.0}))
+    _, tangential_only = _scopes(DAMPED.replace({"contact.b_n": 0.0}))
+    assert normal_only["grain_damping"] < both["grain_damping"]
+    assert tangential_only["grain_damping"] < both["grain_damping"]
+    _, no_recess = _scopes(ELASTIC.replace({"digger.recess": 0.0}))
+    _, recess = _scopes(ELASTIC)
+    assert no_recess["digger_elastic"] < recess["digger_elastic"]
+
+
+# --------------------------------------------------------------------------
+# 8. no recompilation on a second call
+# --------------------------------------------------------------------------
+
+def test_new_values_do_not_recompile(pbc_config):
+    pos, diam, vel = pbc_config
+    model, evaluate = api._compiled(PBC)
+    idx = all_pairs(len(pos))
+    p = params_from_scene(PBC)
+    f1 = evaluate(_bodies(pos, vel, diam, PBC.digger_start), idx, p)
+    size = evaluate._cache_size()
+    # new coefficients, as a changed scene gives them: same shapes and dtypes
+    p2 = params_from_scene(PBC.replace({"contact.eps": 2.0, "contact.b_n": 0.1,
+                                        "digger.diameter": 5.5, "digger.heading": 90.0}))
+    f2 = evaluate(_bodies(pos + 0.1, -vel, diam, (5.0, 5.0)), idx, p2)
+    assert evaluate._cache_size() == size
+    assert not np.allclose(np.asarray(f1.grain_force), np.asarray(f2.grain_force))
+    # an equal scene, built anew, finds the same compiled function
+    assert api._compiled(Scene.from_dict(PBC.to_dict()))[1] is evaluate
+
+
+def test_params_are_traced_not_baked_in(pbc_config):
+    """A trace counter: new coefficient values reuse the one trace."""
+    pos, diam, vel = pbc_config
+    model = make_model(PBC)
+    traces = []
+
+    @jax.jit
+    def evaluate(b, idx, p):
+        traces.append(1)
+        return model.forces(b, idx, p)
+
+    idx = all_pairs(len(pos))
+    p = params_from_scene(PBC)
+    b = _bodies(pos, vel, diam, PBC.digger_start)
+    evaluate(b, idx, p)
+    for eps in (0.5, 3.0):
+        evaluate(b._replace(pos=b.pos * 1.01), idx, p._replace(eps=jnp.asarray(eps, jnp.float64)))
+    assert len(traces) == 1 and evaluate._cache_size() == 1

@@ -1,0 +1,295 @@
+"""Relaxation (SPEC 5) against physics: energy conservation of undamped
+Verlet, restitution of a damped head-on collision against the spring-dashpot
+value, convergence and status codes of :func:`jaxdig.relax.relax`, and (slow)
+bump 0 of the worked case (SPEC 9) for both schemes.
+
+All in float64 on a few grains. The integrator tests step
+:func:`jaxdig.relax.damped_verlet` directly under ``lax.scan`` /
+``fori_loop`` with a fixed all-pairs neighbour list; ``dt`` and the damping
+coefficients are traced parameters, so one compile serves several values.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import jaxdig
+from jaxdig import _backend  # noqa: F401  (x64 before JAX starts)
+import jax
+import jax.numpy as jnp
+
+from jaxdig.physics import Bodies, make_model, params_from_scene
+from jaxdig.relax import damped_verlet, relax
+from jaxdig.scene import Contact, Container, Digger, Grains, Relax, Scene
+from jaxdig.status import Status
+
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "small_walled_case.json"
+if not REFERENCE.exists():
+    REFERENCE = Path("/work/shared/reference/small_walled_case.json")
+
+SCHEMES = ("reference", "one-eval")
+
+
+def all_pairs(n):
+    return jnp.asarray([[j for j in range(n) if j != i] for i in range(n)], jnp.int32)
+
+
+def _f64(x):
+    return jnp.asarray(np.asarray(x, float))
+
+
+# --------------------------------------------------------------------------
+# energy conservation without damping
+# --------------------------------------------------------------------------
+# A compressed triangular crystal of equal small grains in a periodic box,
+# the digger (D = d_s, no recess, mass 1) sitting on one lattice site: every
+# body is a small grain and every contact is the conservative elastic law.
+# The thermal motion is far smaller than the overlap, so no contact opens or
+# closes (contact events are not smooth and would cost Verlet its
+# conservation); the test checks that this holds.
+
+SPACING, NX, NY = 0.95, 6, 6
+SITES = np.array([[(i + 0.5 * (j % 2)) * SPACING, j * SPACING * math.sqrt(3) / 2]
+                  for j in range(NY) for i in range(NX)]) + 0.1
+CRYSTAL = Scene(
+    name="crystal",
+    container=Container(NX * SPACING, NY * SPACING * math.sqrt(3) / 2, "periodic"),
+    # grains.count only sizes packings, which this test does not make; the
+    # overlapping crystal is denser than any packing a scene may ask for
+    grains=Grains(count=1, size_ratio=1.0),
+    digger=Digger(diameter=1.0, recess=0.0, start=tuple(SITES[0])),
+    contact=Contact(b_n=0.0, b_t=0.0, mu=0.0))
+N_STEPS = 10_000
+
+
+@pytest.fixture(scope="module")
+def crystal_run():
+    """``run(scheme, dt) -> (E0, E(t) [N_STEPS], most contacts open at once)``
+    for the crystal with fixed random thermal velocities."""
+    model = make_model(CRYSTAL)
+    p0 = params_from_scene(CRYSTAL)
+    n = len(SITES) - 1
+    idx = all_pairs(n)
+    vel = np.random.default_rng(1).normal(0.0, 0.01, (n + 1, 2))
+    vel -= vel.mean(axis=0)                                # no drift of the centre of mass
+    b = Bodies(_f64(SITES[1:]), _f64(vel[1:]), jnp.ones(n), _f64(SITES[0]), _f64(vel[0]))
+    bonds = np.array([(i, j) for i in range(n + 1) for j in range(i + 1, n + 1)
+                      if np.linalg.norm(_min_image(SITES[i] - SITES[j])) < 1.0])
+
+    def make(scheme):
+        relaxer = damped_verlet(model, scheme)
+
+        @jax.jit
+        def run(dt):
+            p = p0._replace(dt=dt)
+            dyn0 = relaxer.init(b, idx, p)
+
+            def body(dyn, _):
+                dyn = relaxer.step(dyn, b.diam, idx, p)
+                everyone = jnp.concatenate([dyn.dpos[None], dyn.pos])
+                dr = everyone[bonds[:, 0]] - everyone[bonds[:, 1]]
+                dr = dr - jnp.asarray(CRYSTAL.box) * jnp.round(dr / jnp.asarray(CRYSTAL.box))
+                opened = jnp.sum(jnp.linalg.norm(dr, axis=1) >= 1.0)
+                return dyn, ((dyn.pe + dyn.ke) * (n + 1), opened)
+
+            _, (energy, opened) = jax.lax.scan(body, dyn0, None, length=N_STEPS)
+            return (dyn0.pe + dyn0.ke) * (n + 1), energy, jnp.max(opened)
+        return run
+
+    runs = {s: make(s) for s in SCHEMES}
+
+    def run(scheme, dt):
+        return runs[scheme](jnp.asarray(dt, jnp.float64))
+    return run, len(bonds)
+
+
+def _min_image(dr):
+    box = np.asarray(CRYSTAL.box)
+    return dr - box * np.round(dr / box)
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_undamped_verlet_conserves_energy(crystal_run, scheme):
+    """Total KE + PE: no drift (window means at the start and the end of
+    1e4 steps at the SPEC dt = 0.05 agree to 1e-6) and bounded O(dt^2)
+    fluctuations (halving dt divides them by about 4)."""
+    run, n_bonds = crystal_run
+    assert n_bonds == 3 * len(SITES)                       # six contacts per body
+    e0, energy, opened = run(scheme, 0.05)
+    e0, energy = float(e0), np.asarray(energy)
+    assert int(opened) == 0
+    window = N_STEPS // 10
+    drift = abs(energy[-window:].mean() - energy[:window].mean()) / e0
+    assert drift < 1e-6
+    wobble = np.max(np.abs(energy - e0)) / e0
+    assert wobble < 1e-4
+
+    e0_half, energy_half, opened = run(scheme, 0.025)   # new dt: same compile
+    wobble_half = np.max(np.abs(np.asarray(energy_half) - float(e0_half))) / float(e0_half)
+    assert int(opened) == 0
+    assert 3.0 < wobble / wobble_half < 5.5
+
+
+# --------------------------------------------------------------------------
+# restitution of a damped head-on collision
+# --------------------------------------------------------------------------
+# Two small grains (m = 1, k = eps/d^2 = 1) meet head on; inside the contact
+# the relative overlap obeys m_eff delta'' = -k delta - b_n delta' with
+# m_eff = 1/2, a damped oscillator whose half period ends the contact:
+# e = exp(-pi zeta / sqrt(1 - zeta^2)), zeta = b_n / (2 sqrt(k m_eff)),
+# contact time pi / omega_d.
+
+PAIR = Scene(
+    name="pair", container=Container(20.0, 20.0, "periodic"), grains=Grains(count=2),
+    digger=Digger(diameter=2.0, recess=0.0, start=(15.0, 15.0)),
+    contact=Contact(eps=1.0, b_n=0.4, b_t=0.0, mu=0.0))
+
+
+@pytest.fixture(scope="module")
+def collide():
+    """``collide(scheme, b_n, dt) -> (restitution, contact time)``."""
+    model = make_model(PAIR)
+    p0 = params_from_scene(PAIR)
+    idx = all_pairs(2)
+    v0 = 0.1
+    # they touch at t = 0: the damping force switches on at a step boundary
+    b = Bodies(_f64([[5.0, 10.0], [6.0, 10.0]]), _f64([[v0 / 2, 0.0], [-v0 / 2, 0.0]]),
+               jnp.ones(2), _f64([15.0, 15.0]), jnp.zeros(2))
+
+    def make(scheme):
+        relaxer = damped_verlet(model, scheme)
+
+        @jax.jit
+        def run(b_n, dt, n_steps):
+            p = p0._replace(b_n=b_n, dt=dt)
+
+            def body(_, carry):
+                dyn, touching = carry
+                dyn = relaxer.step(dyn, b.diam, idx, p)
+                return dyn, touching + (dyn.pe > 0)
+            dyn, touching = jax.lax.fori_loop(0, n_steps, body, (relaxer.init(b, idx, p), 0))
+            return (dyn.vel[1, 0] - dyn.vel[0, 0]) / v0, touching * dt
+        return run
+
+    runs = {s: make(s) for s in SCHEMES}
+
+    def run(scheme, b_n, dt):
+        e, t_c = runs[scheme](jnp.asarray(b_n, jnp.float64), jnp.asarray(dt, jnp.float64),
+                              int(round(5.0 / dt)))
+        return float(e), float(t_c)
+    return run
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("b_n", [0.2, 0.4, 0.8])
+def test_restitution_of_head_on_collision(collide, scheme, b_n):
+    k, m_eff = 1.0, 0.5
+    zeta = b_n / (2 * math.sqrt(k * m_eff))
+    e_exact = math.exp(-math.pi * zeta / math.sqrt(1 - zeta ** 2))
+    t_exact = math.pi / math.sqrt(k / m_eff * (1 - zeta ** 2))
+    dt = 0.002
+    e, t_c = collide(scheme, b_n, dt)
+    assert abs(e - e_exact) < 1e-3
+    assert abs(t_c - t_exact) <= 1.5 * dt
+    # the contact's damping switches off mid-step: a first-order error that
+    # shrinks with dt
+    e_fine, _ = collide(scheme, b_n, dt / 2)
+    assert abs(e_fine - e_exact) < abs(e - e_exact)
+
+
+# --------------------------------------------------------------------------
+# relax(): convergence and status codes
+# --------------------------------------------------------------------------
+
+SMALL_WALLED = Scene(
+    name="small-walled", container=Container(12.0, 10.0, "walls"), grains=Grains(count=14),
+    digger=Digger(diameter=4.0, recess=1.0, start=(5.0, 5.0)),
+    relax=Relax(max_steps=200_000))
+
+
+@pytest.fixture(scope="module")
+def overlapping():
+    """14 grains thrown around the digger: overlapping each other, the
+    digger and the walls, one in the recess."""
+    rng = np.random.default_rng(5)
+    pos = rng.uniform([0.5, 0.5], [11.5, 9.5], (13, 2))
+    pos = np.concatenate([pos, [[5.0 + 2.0 - 0.6, 5.0]]])     # in the recess square
+    diam = np.where(np.arange(14) % 2 == 0, 1.0, 1.6667)
+    diam[-1] = 1.0
+    return pos, diam
+
+
+def _check_converged(scene, result, pos0, diam):
+    n = len(diam)
+    assert int(result.status) == Status.RUNNING
+    assert 0 < int(result.steps) < scene.relax.max_steps
+    assert float(result.dyn.pe) < scene.relax.tol_pe
+    assert float(result.dyn.ke) < scene.relax.tol_ke
+    # the carried PE is the model's energy of the final state
+    pe = jaxdig.potential_energy(scene, result.dyn.pos, None, diam, result.dyn.dpos)
+    assert float(pe) / (n + 1) == pytest.approx(float(result.dyn.pe), rel=1e-6, abs=1e-18)
+    pe0 = jaxdig.potential_energy(scene, pos0, None, diam, scene.digger_start)
+    assert float(pe0) / (n + 1) > 1e3 * scene.relax.tol_pe     # there was something to relax
+
+
+def test_relax_converges(overlapping):
+    pos, diam = overlapping
+    result = relax(SMALL_WALLED, pos, diam, SMALL_WALLED.digger_start)
+    _check_converged(SMALL_WALLED, result, pos, diam)
+
+
+def test_fire_converges(overlapping):
+    pos, diam = overlapping
+    scene = SMALL_WALLED.replace({"relax.method": "fire"})
+    result = relax(scene, pos, diam, scene.digger_start)
+    _check_converged(scene, result, pos, diam)
+
+
+def test_step_limit_is_reported(overlapping):
+    pos, diam = overlapping
+    scene = SMALL_WALLED.replace({"relax.max_steps": 5})
+    result = relax(scene, pos, diam, scene.digger_start)
+    assert int(result.status) == Status.STEP_LIMIT
+    assert int(result.steps) == 5
+
+
+# --------------------------------------------------------------------------
+# the worked case, bump 0 (SPEC 9): ~1.2 million steps at tol 1e-20
+# --------------------------------------------------------------------------
+
+def _worked_bump0(scheme):
+    case = json.loads(REFERENCE.read_text())
+    c, dg, rx = case["contact"], case["digger"], case["relax"]
+    scene = Scene(
+        name="worked",
+        container=Container(case["container"]["length"], case["container"]["width"],
+                            case["container"]["boundary"]),
+        grains=Grains(count=len(case["diameters"])),
+        digger=Digger(diameter=dg["diameter"], recess=dg["recess"], start=tuple(dg["start"]),
+                      heading=dg["heading_degrees"], mass=dg["mass"]),
+        contact=Contact(eps=c["eps"], b_n=c["b_n"], b_t=c["b_t"], mu=c["mu"],
+                        digger_damping=c["digger_damping"]),
+        relax=Relax(scheme=scheme, dt=rx["dt"], tol_pe=rx["tol_pe"], tol_ke=rx["tol_ke"],
+                    max_steps=5_000_000))
+    result = relax(scene, case["initial_positions"], case["diameters"], dg["start"])
+    key = "reference_scheme" if scheme == "reference" else "one_evaluation_scheme"
+    expected = case["expected"][key][0]
+    assert expected["bump"] == 0 and expected["captured"] == 0
+    assert int(result.status) == Status.RUNNING
+    np.testing.assert_allclose(np.asarray(result.dyn.dpos), expected["digger_position"],
+                               rtol=0, atol=1e-8)
+
+
+@pytest.mark.slow
+def test_worked_case_bump0_reference_scheme():
+    _worked_bump0("reference")
+
+
+@pytest.mark.slow
+def test_worked_case_bump0_one_eval_scheme():
+    _worked_bump0("one-eval")
