@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import importlib
 
+from jaxdig import _xla_flags  # noqa: F401  (XLA CPU flags, before anything imports JAX)
+
 __all__ = [
     "Scene", "SceneError", "preset", "preset_names", "load_scene",
     "make_packings", "Packings", "evaluate_forces", "potential_energy",

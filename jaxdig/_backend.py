@@ -6,20 +6,7 @@ it is imported; a scene asks for ``float32`` explicitly through
 ``numerics.dtype``.
 """
 
-import os
-import sys
-
-# XLA's CPU thread pool costs more than it gives on the small arrays of one
-# packing; the ``cores`` strategy instead runs one host device per core.
-# These flags only take effect if jaxdig is imported before JAX starts; set
-# JAXDIG_XLA_FLAGS=0 to leave XLA_FLAGS alone.
-CPU_FLAGS = ("--xla_cpu_multi_thread_eigen=false", "intra_op_parallelism_threads=1")
-if "jax" not in sys.modules and os.environ.get("JAXDIG_XLA_FLAGS", "1") != "0":
-    flags = os.environ.get("XLA_FLAGS", "")
-    extra = [f for f in CPU_FLAGS if f.split("=")[0] not in flags]
-    if "xla_force_host_platform_device_count" not in flags:
-        extra.append(f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
-    os.environ["XLA_FLAGS"] = " ".join([flags] + extra).strip()
+from jaxdig import _xla_flags  # noqa: F401  (before JAX starts)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

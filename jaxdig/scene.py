@@ -259,7 +259,7 @@ class Numerics:
     compiled chunk between host check-ins; ``record_capacity``: bumps a lane can
     record within one chunk. Changing any of these recompiles."""
     dtype: str = "float64"
-    skin: float = 0.5
+    skin: float = 0.3
     capacity: float = 1.5
     chunk_steps: int = 20_000
     record_capacity: int = 64

@@ -124,6 +124,16 @@ def test_no_overlaps_and_converged(tiny, packs):
     assert np.all(packs.steps == packs.stage_steps.sum(axis=1))
 
 
+def test_zero_energy_under_the_scene_model(tiny, packs):
+    """The growth uses a full digger disk; the scene's own model (recess,
+    walls) sees no contact either, so the engine starts at rest."""
+    from jaxdig.physics import potential_energy
+    for k in range(3):
+        e = potential_energy(tiny, packs.positions[k], None, packs.diameters[k],
+                             packs.digger_position[k])
+        assert float(e) < 1e-16
+
+
 def test_grains_outside_digger_and_inside_walls(tiny, packs):
     L, W = tiny.box
     r = packs.diameters / 2

@@ -145,7 +145,8 @@ def test_walls_superpose_in_a_corner():
     h1, h2, d = 0.5, 0.7, LARGE
     gf, _, pe = _forces(ELASTIC, [(30.0 - h1, h2)], [d])
     np.testing.assert_allclose(gf[0], EPS / d ** 2 * np.array([-(d - 2 * h1), d - 2 * h2]), **TIGHT)
-    assert pe == pytest.approx(0.5 * EPS * ((1 - 2 * h1 / d) ** 2 + (1 - 2 * h2 / d) ** 2), rel=1e-12)
+    expected_pe = 0.5 * EPS * ((1 - 2 * h1 / d) ** 2 + (1 - 2 * h2 / d) ** 2)
+    assert pe == pytest.approx(expected_pe, rel=1e-12)
 
 
 def test_grain_just_off_the_wall_feels_nothing():
@@ -178,10 +179,14 @@ def _digger_case(name):
     """(x', y', d, expected local force, expected energy) of one grain
     against the digger (R = 3, s = 2), from SPEC 4 alone."""
     if name == "side, radius R":          # well away from the recess
-        xp, yp, d = (R + LARGE / 2 - 0.2) * math.cos(2.2), (R + LARGE / 2 - 0.2) * math.sin(2.2), LARGE
+        d = LARGE
+        xp, yp = (R + d / 2 - 0.2) * math.cos(2.2), (R + d / 2 - 0.2) * math.sin(2.2)
         f, u = _disk(xp, yp, d, R)
     elif name == "behind, |y'|<s/2":      # |y'| <= s/2 but x' < R - s: not carved
         xp, yp, d = -(R + 0.4), 0.3, SMALL
+        f, u = _disk(xp, yp, d, R)
+    elif name == "below strip":           # x' just below R - s: the full radius R
+        xp, yp, d = R - S - 0.05, 0.3, SMALL
         f, u = _disk(xp, yp, d, R)
     elif name == "just outside strip":    # |y'| just above s/2: full radius, big overlap
         xp, yp, d = R - 0.3, S / 2 + 0.05, SMALL
@@ -198,6 +203,11 @@ def _digger_case(name):
         f1, u1 = _disk(xp, yp, d, R - S)
         f2, u2 = _wall(0.3, d, (1.0, 0.0))
         assert u1 > 0 and u2 > 0
+        f, u = f1 + f2, u1 + u2
+    elif name == "above strip edge":      # x' just above R - s: carved, and the bottom pushes
+        xp, yp, d = R - S + 0.05, -0.4, SMALL
+        f1, u1 = _disk(xp, yp, d, R - S)
+        f2, u2 = _wall(0.05, d, (1.0, 0.0))
         f, u = f1 + f2, u1 + u2
     elif name == "square, side +":        # side wall y' = +s/2 only
         xp, yp, d = R - S + 0.8, S / 2 - 0.3, SMALL
@@ -217,9 +227,9 @@ def _digger_case(name):
     return xp, yp, d, f, u
 
 
-DIGGER_CASES = ["side, radius R", "behind, |y'|<s/2", "just outside strip", "strip, beyond mouth",
-                "square, empty middle", "square, bottom", "square, side +", "square, side -",
-                "square, corner"]
+DIGGER_CASES = ["side, radius R", "behind, |y'|<s/2", "below strip", "just outside strip",
+                "strip, beyond mouth", "square, empty middle", "square, bottom",
+                "above strip edge", "square, side +", "square, side -", "square, corner"]
 HEADED = {0.0: ELASTIC, 90.0: ELASTIC.replace({"digger.heading": 90.0}),
           30.0: ELASTIC.replace({"digger.heading": 30.0})}
 

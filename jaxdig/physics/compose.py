@@ -126,7 +126,7 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
     """
     fx = scene.effects()
     displacement, to_cells, cell_box = make_space(scene)
-    pairs = T.pair_geometry(displacement)
+    pairs = T.pair_geometry(scene.box, scene.periodic)
     dgeom = T.digger_geometry(displacement, recess=fx.recess)
     dcontacts = T.digger_contact_forces(dgeom, recess=fx.recess)
 

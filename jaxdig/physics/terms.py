@@ -104,36 +104,50 @@ def _perp(v: jax.Array) -> jax.Array:
 
 
 class PairGeometry(NamedTuple):
-    """Grain-grain contacts over a dense neighbour list [N, K]."""
-    normal: jax.Array    # n_ij [N, K, 2]
-    overlap: jax.Array   # delta_ij [N, K] (0 where no contact)
-    d_ij: jax.Array      # [N, K]
-    nbr: jax.Array       # neighbour index j, clipped to a valid index [N, K]
-    contact: jax.Array   # H(delta_ij) and a real neighbour [N, K]
+    """Grain-grain contacts over a dense neighbour list, laid out ``[K, N]``
+    (slot-major, so elementwise work vectorises along the grains)."""
+    nx: jax.Array        # n_ij, x component [K, N]
+    ny: jax.Array        # n_ij, y component [K, N]
+    overlap: jax.Array   # delta_ij [K, N] (0 where no contact)
+    d_ij: jax.Array      # [K, N]
+    nbr: jax.Array       # neighbour index j, clipped to a valid index [K, N]
+    contact: jax.Array   # H(delta_ij) and a real neighbour [K, N]
 
 
-def pair_geometry(displacement) -> Callable[[Bodies, jax.Array], PairGeometry]:
+def pair_geometry(box, periodic: bool) -> Callable[[Bodies, jax.Array], PairGeometry]:
     """Geometry of every candidate pair in a dense jax-md neighbour list.
 
-    Padding entries (index N) are masked. Coincident centres get the normal
-    +x for i > j and -x for i < j (antisymmetric, so forces stay equal and
-    opposite).
+    Differences ``r_i - r_j`` are taken per component; in a periodic box
+    each is wrapped to its minimum image with jax-md's
+    ``space.periodic_displacement``. Padding entries (index N) are masked.
+    Coincident centres get the normal +x for i > j and -x for i < j
+    (antisymmetric, so forces stay equal and opposite).
     """
-    # r_i - r_j for every slot (jax-md's map_neighbor returns r_j - r_i)
-    disp = jax.vmap(jax.vmap(displacement, (None, 0)))
+    from jax_md import space
+
+    lx, ly = float(box[0]), float(box[1])
 
     def geometry(b: Bodies, nbr_idx: jax.Array) -> PairGeometry:
         n_grains = b.pos.shape[0]
-        real = nbr_idx < n_grains
-        j = jnp.where(real, nbr_idx, 0)
-        dr = disp(b.pos, b.pos[j])
-        i = jnp.arange(n_grains)[:, None]
-        fallback = jnp.where((i > j)[..., None], 1.0, -1.0) * jnp.array([1.0, 0.0], b.pos.dtype)
-        r, n = _unit(dr, fallback)
-        d_ij = 0.5 * (b.diam[:, None] + b.diam[j])
-        delta = d_ij - r
+        idx = nbr_idx.T
+        real = idx < n_grains
+        j = jnp.where(real, idx, 0)
+        px, py = b.pos[:, 0], b.pos[:, 1]
+        dx = px[None, :] - px[j]
+        dy = py[None, :] - py[j]
+        if periodic:
+            dx = space.periodic_displacement(jnp.asarray(lx, dx.dtype), dx)
+            dy = space.periodic_displacement(jnp.asarray(ly, dy.dtype), dy)
+        r2 = dx * dx + dy * dy
+        apart = r2 > 0
+        inv_r = jnp.where(apart, jax.lax.rsqrt(jnp.where(apart, r2, 1.0)), 0.0)
+        i = jnp.arange(n_grains)[None, :]
+        nx = jnp.where(apart, dx * inv_r, jnp.where(i > j, 1.0, -1.0))
+        ny = dy * inv_r
+        d_ij = 0.5 * (b.diam[None, :] + b.diam[j])
+        delta = d_ij - r2 * inv_r
         contact = real & (delta > 0)
-        return PairGeometry(n, jnp.where(contact, delta, 0.0), d_ij, j, contact)
+        return PairGeometry(nx, ny, jnp.where(contact, delta, 0.0), d_ij, j, contact)
 
     return geometry
 
@@ -143,13 +157,13 @@ def grain_elastic(geometry) -> Term:
 
     ``f_ij = eps / d_ij^2 * delta_ij * H(delta_ij) * n_ij``, energy
     ``eps/2 (1 - r_ij/d_ij)^2`` per contact. Every pair appears twice in the
-    dense list (once per grain), so each row sums its own forces without a
+    dense list (once per grain), so each grain sums its own forces without a
     scatter and the energy is halved.
     """
     def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
         g = geometry(b, nbr_idx)
         mag = p.eps * g.overlap / g.d_ij ** 2
-        force = jnp.sum(mag[..., None] * g.normal, axis=1)
+        force = jnp.stack([jnp.sum(mag * g.nx, axis=0), jnp.sum(mag * g.ny, axis=0)], axis=-1)
         energy = 0.25 * p.eps * jnp.sum((g.overlap / g.d_ij) ** 2)
         return Contribution(force, jnp.zeros(2, b.pos.dtype), energy)
     return term
@@ -158,20 +172,25 @@ def grain_elastic(geometry) -> Term:
 def grain_damping(geometry, *, normal: bool, tangential: bool) -> Term:
     """Inelastic damping between touching grains (SPEC 3), from the relative
     velocity ``v_ij = v_i - v_j``: ``-b_n H(delta) (v_ij . n) n`` and
-    ``-b_t H(delta) (v_ij . t) t``. Only the parts the scene asks for are
-    built."""
+    ``-b_t H(delta) (v_ij . t) t`` with ``t = (-n_y, n_x)``. Only the parts
+    the scene asks for are built."""
     def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
         g = geometry(b, nbr_idx)
-        v_ij = b.vel[:, None, :] - b.vel[g.nbr]
-        h = g.contact[..., None]
-        f = jnp.zeros_like(v_ij)
+        vx, vy = b.vel[:, 0], b.vel[:, 1]
+        dvx = vx[None, :] - vx[g.nbr]
+        dvy = vy[None, :] - vy[g.nbr]
+        fx = jnp.zeros_like(dvx)
+        fy = jnp.zeros_like(dvy)
         if normal:
-            f = f - p.b_n * jnp.sum(v_ij * g.normal, -1, keepdims=True) * g.normal
+            vn = p.b_n * (dvx * g.nx + dvy * g.ny)
+            fx, fy = fx - vn * g.nx, fy - vn * g.ny
         if tangential:
-            t = _perp(g.normal)
-            f = f - p.b_t * jnp.sum(v_ij * t, -1, keepdims=True) * t
-        return Contribution(jnp.sum(jnp.where(h, f, 0.0), axis=1),
-                            jnp.zeros(2, b.pos.dtype), jnp.zeros((), b.pos.dtype))
+            vt = p.b_t * (dvy * g.nx - dvx * g.ny)
+            fx, fy = fx + vt * g.ny, fy - vt * g.nx
+        fx = jnp.where(g.contact, fx, 0.0)
+        fy = jnp.where(g.contact, fy, 0.0)
+        force = jnp.stack([jnp.sum(fx, axis=0), jnp.sum(fy, axis=0)], axis=-1)
+        return Contribution(force, jnp.zeros(2, b.pos.dtype), jnp.zeros((), b.pos.dtype))
     return term
 
 

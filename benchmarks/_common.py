@@ -1,0 +1,42 @@
+"""Shared helpers of the benchmark programs: machine description and the
+JSON + Markdown tables they write under ``benchmarks/results/``."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from importlib.metadata import version
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def machine_info() -> dict:
+    def v(name):
+        try:
+            return version(name)
+        except Exception:
+            return "n/a"
+    import jax
+    return {
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "machine": platform.machine(), "processor": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(), "python": platform.python_version(),
+        "backend": jax.default_backend(), "devices": len(jax.devices()),
+        "jax": v("jax"), "jax-md": v("jax-md"), "jaxdig": v("jaxdig"),
+        "XLA_FLAGS": os.environ.get("XLA_FLAGS", ""),
+    }
+
+
+def write_tables(name: str, rows: list[dict], meta: dict) -> None:
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{name}.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    cols = list(rows[0]) if rows else []
+    fmt = lambda x: f"{x:.4g}" if isinstance(x, float) else str(x)
+    lines = [f"# {name}", ""] + [f"- {k}: {fmt(v)}" for k, v in meta.items()] + [""]
+    lines += ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for r in rows]
+    (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {RESULTS / name}.json and .md")
