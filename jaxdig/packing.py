@@ -180,28 +180,8 @@ def phi_2d(scene: Scene, diameters) -> np.ndarray:
 
 
 def thinning_split(scene: Scene) -> tuple[int, int]:
-    """How many (small, large) grains thinning removes from the base packing.
-
-    The total is ``N_base - scene.n_grains``. Of the splits within 3 of the
-    proportional one, the one whose ``phi_2D`` is closest to ``grains.phi``
-    (ties: the one nearer proportional); with ``grains.count`` set, the
-    proportional split.
-    """
-    g = scene.grains
-    n_base = scene.n_base_grains
-    n_small = _n_small_base(scene)
-    n_large = n_base - n_small
-    removed = n_base - scene.n_grains
-    proportional = int(round(removed * n_small / n_base)) if n_base else 0
-    lo, hi = max(0, removed - n_large), min(removed, n_small)
-    proportional = min(max(proportional, lo), hi)
-    if g.count:
-        return proportional, removed - proportional
-    area = lambda ns, nl: math.pi / 4 * (ns + nl * g.size_ratio ** 2) / scene.free_area
-    best = min(range(max(lo, proportional - 3), min(hi, proportional + 3) + 1),
-               key=lambda k: (abs(area(n_small - k, n_large - removed + k) - g.phi),
-                              abs(k - proportional)))
-    return best, removed - best
+    """How many (small, large) grains thinning removes: :meth:`Scene.thinning_split`."""
+    return scene.thinning_split()
 
 
 def _n_small_base(scene: Scene) -> int:

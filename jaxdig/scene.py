@@ -374,7 +374,45 @@ class Scene:
             return g.count
         if g.thin_fraction == 0.0:
             return self.n_base_grains
-        return self.n_base_grains - int(round(g.thin_fraction * self.n_base_grains))
+        return self.n_base_grains - sum(self.thinning_split())
+
+    def thinning_split(self) -> tuple[int, int]:
+        """How many (small, large) grains thinning removes from the base
+        packing (SPEC 2: the paper removes grains at random).
+
+        With ``grains.count`` set: ``N_base - count`` grains, split in
+        proportion. Otherwise the total is ``round(thin_fraction * N_base)``
+        or one more or fewer, and the split within 3 of proportional, whichever
+        brings phi_2D closest to ``grains.phi`` (ties: nearer the nominal
+        count, then nearer proportional). The sizes are fixed, so the nominal
+        count alone can miss phi by more than 1e-3 (paper-0.610 removes 51
+        grains, not 52).
+        """
+        g = self.grains
+        n_base = self.n_base_grains
+        n_small = int(round(g.small_fraction * n_base))
+        n_large = n_base - n_small
+        nominal = (n_base - g.count) if g.count else int(round(g.thin_fraction * n_base))
+        area = lambda ns, nl: math.pi / 4 * (ns + nl * g.size_ratio ** 2) / self.free_area
+
+        def proportional(removed):
+            lo, hi = max(0, removed - n_large), min(removed, n_small)
+            k = int(round(removed * n_small / n_base)) if n_base else 0
+            return min(max(k, lo), hi), lo, hi
+
+        if g.count or g.thin_fraction == 0.0:
+            k, _, _ = proportional(nominal)
+            return k, nominal - k
+        candidates = []
+        for removed in (nominal - 1, nominal, nominal + 1):
+            if not 0 <= removed < n_base:
+                continue
+            k0, lo, hi = proportional(removed)
+            for k in range(max(lo, k0 - 3), min(hi, k0 + 3) + 1):
+                phi = area(n_small - k, n_large - removed + k)
+                candidates.append((abs(phi - g.phi), abs(removed - nominal), abs(k - k0), k, removed))
+        _, _, _, k, removed = min(candidates)
+        return k, removed - k
 
     @property
     def n_small(self) -> int:

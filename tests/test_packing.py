@@ -216,8 +216,14 @@ def test_count_scene_and_dense_target_return(tiny):
 
 
 def test_paper_split():
-    assert thinning_split(preset("paper-0.686")) == (13, 13)
-    assert thinning_split(preset("paper-0.610")) == (26, 26)
+    # the removal closest to the target phi: 25 of 262 (9.5 %) and 51 (19.5 %)
+    assert thinning_split(preset("paper-0.686")) == (11, 14)
+    assert thinning_split(preset("paper-0.610")) == (24, 27)
+    for name in ("paper-0.686", "paper-0.610"):
+        scene = preset(name)
+        ks, kl = thinning_split(scene)
+        phi = math.pi / 4 * ((131 - ks) + (131 - kl) * 1.6667 ** 2) / scene.free_area
+        assert abs(phi - scene.grains.phi) < 1e-3
 
 
 def test_options_validated():
@@ -236,10 +242,9 @@ def test_options_validated():
 def _check_paper(name, p):
     scene = preset(name)
     assert p.positions.shape[1] == scene.n_grains
-    # with d_s = 1 and d_L = 1.6667 fixed, paper-0.610's closest phi with
-    # N = 210 is 0.6112; the others land within 1e-3
-    tol = 1e-3 if name != "paper-0.610" else phi_step(scene) / 2
-    assert np.all(np.abs(p.phi - scene.grains.phi) < tol), p.phi
+    # the removal count is chosen so that phi lands within 1e-3 (SPEC 2)
+    assert np.all(np.abs(p.phi - scene.grains.phi) < 1e-3), p.phi
+    assert np.all(p.max_overlap < 1e-6)
     assert p.converged.all()
     assert_valid(scene, p)
 
@@ -262,5 +267,7 @@ def test_methods_and_neighbour_modes(tiny, method, neighbors):
 
 @pytest.mark.slow
 def test_neighbour_overflow_grows_capacity(tiny):
-    p = make_packings(tiny, 2, seed=0, options=PackingOptions(capacity=4))
+    misses = P._grower.cache_info().misses
+    p = make_packings(tiny, 2, seed=0, options=PackingOptions(capacity=10))
+    assert P._grower.cache_info().misses - misses >= 2  # overflowed, redone
     assert_valid(tiny, p)

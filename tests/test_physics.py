@@ -53,8 +53,8 @@ DAMPED = ELASTIC.replace({"contact.b_n": B_N, "contact.b_t": B_T})
 DAMPED_DIGGER = DAMPED.replace({"contact.digger_damping": True})
 DRAG = ELASTIC.replace({"contact.mu": MU})
 
-# periodic, a wider recess (2.5 > d_s + d_s/2 + ...) so grains can sit inside
-# the square without touching its walls
+# periodic, rotated, with a recess wide enough (s = 2.5 > d_s) for a small
+# grain to sit inside the square touching none of its walls
 PBC_R, PBC_S = 3.0, 2.5
 PBC = Scene(
     name="pbc", container=Container(12.0, 11.0, "periodic"), grains=Grains(count=40),

@@ -51,6 +51,7 @@ def make_record(seed: int = 0) -> dict[str, np.ndarray]:
         "n_push_total": np.zeros(R, np.int64),
         "n_eject_total": np.zeros(R, np.int64),
         "travel": rng.uniform(0, 6, R),
+        "total_steps": rng.integers(0, 10**6, R),
         "packing_phi": np.full(R, 0.70),
         "packing_max_overlap": np.full(R, 1e-9),
         "wall_time": np.float64(12.5),

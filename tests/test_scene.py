@@ -137,8 +137,8 @@ def test_paper_0762_has_262_grains():
 
 
 @pytest.mark.parametrize("name,phi,count", [
-    ("paper-0.686", 0.686, 236),
-    ("paper-0.610", 0.610, 210),
+    ("paper-0.686", 0.686, 237),
+    ("paper-0.610", 0.610, 211),
 ])
 def test_thinned_presets(name, phi, count):
     scene = preset(name)
@@ -251,7 +251,7 @@ def test_flat_and_json_views():
     scene = preset("tiny")
     flat = scene.flat()
     assert flat["name"] == "tiny"
-    assert flat["relax.dt"] == 0.05
+    assert flat["relax.dt"] == scene.relax.dt == 0.1
     assert flat["digger.start"] == [5.6, 6.0]
     assert len(flat) == 1 + sum(len(dataclasses.fields(cls)) for cls in SECTIONS.values())
     assert Scene.from_dict(json.loads(json.dumps(scene.to_json_dict()))) == scene
