@@ -166,6 +166,23 @@ class Packings(NamedTuple):
     base_phi: np.ndarray | None = None
     kept: np.ndarray | None = None
 
+    @classmethod
+    def from_arrays(cls, positions, diameters, digger_position, scene: Scene | None = None,
+                    indices=None) -> "Packings":
+        """Wrap given configurations ([n, N, 2], [n, N], [n, 2]) as packings
+        (hand-made or external starting states); phi is computed when a
+        scene is given, otherwise NaN; the overlap is not measured (NaN)."""
+        positions = np.asarray(positions, np.float64)
+        diameters = np.asarray(diameters, np.float64)
+        n = positions.shape[0]
+        phi = phi_2d(scene, diameters) if scene is not None else np.full(n, np.nan)
+        return cls(positions=positions, diameters=diameters,
+                   digger_position=np.asarray(digger_position, np.float64), phi=phi,
+                   max_overlap=np.full(n, np.nan),
+                   indices=np.arange(n) if indices is None else np.asarray(indices),
+                   converged=np.ones(n, bool), steps=np.zeros(n, np.int64),
+                   stage_steps=np.zeros((n, 0), np.int64))
+
 
 def packing_key(seed: int, index) -> jax.Array:
     """The key of realisation ``index``'s packing: stream 1 of ``seed``."""

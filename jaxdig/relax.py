@@ -38,6 +38,7 @@ different share of each push (SPEC 5).
 
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple
 
 from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
@@ -267,21 +268,29 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
       velocities, digger_velocity: starting velocities (zero if None).
     """
     from jaxdig import _backend
-    from jaxdig.physics.compose import allocate_neighbors, make_model, params_from_scene
+    from jaxdig.physics.compose import allocate_neighbors, params_from_scene
 
     dtype = _backend.real_dtype(scene)
-    model = make_model(scene)
-    cons = make_model(scene, conservative=True) if scene.relax.method == "fire" else None
-    relaxer = make_relaxer(scene, model, cons)
+    model, run = _compiled_relax(scene)
     pos = jnp.asarray(positions, dtype)
     vel = jnp.zeros_like(pos) if velocities is None else jnp.asarray(velocities, dtype)
     dvel = jnp.zeros(2, dtype) if digger_velocity is None else jnp.asarray(digger_velocity, dtype)
     b = Bodies(pos, vel, jnp.asarray(diameters, dtype), jnp.asarray(digger_position, dtype), dvel)
     capacity = model.capacity
-    run = jax.jit(relax_loop(relaxer, model, scene.relax.max_steps))
     while True:
         nbrs = allocate_neighbors(model, pos, capacity)
         result, nbrs = run(b, nbrs, params_from_scene(scene, dtype))
         if int(result.status) != Status.NEIGHBOR_OVERFLOW:
             return result
         capacity = int(capacity * 1.5) + 1
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled_relax(scene):
+    """The scene's model and jitted relaxation loop (compiled once per scene;
+    the step limit is static here)."""
+    from jaxdig.physics.compose import make_model
+
+    model = make_model(scene)
+    cons = make_model(scene, conservative=True) if scene.relax.method == "fire" else None
+    return model, jax.jit(relax_loop(make_relaxer(scene, model, cons), model, scene.relax.max_steps))

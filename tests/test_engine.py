@@ -112,8 +112,7 @@ def test_a_grain_in_the_recess_is_ejected_and_that_bump_makes_no_push():
     r, s = scene.digger.diameter / 2, scene.digger.recess
     x0 = np.array(scene.digger_start)
     pos = np.array([[x0[0] + r - s / 2, x0[1]], [1.0, 1.0]])
-    pk = jaxdig.make_packings(scene, 1)._replace(
-        positions=pos[None], diameters=np.ones((1, 2)), digger_position=x0[None])
+    pk = jaxdig.Packings.from_arrays(pos[None], np.ones((1, 2)), x0[None], scene)
     ds = run(scene, 1, packings=pk)
     assert ds.bump_kind.values[0, :3].tolist() == [2, 1, 0]
     assert ds.n_ejected.values[0, :3].tolist() == [0, 1, 0]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from typing import Callable, NamedTuple
 
 import jax
@@ -170,7 +171,10 @@ def allocate_neighbors(model: Model, pos: jax.Array, capacity: int):
     """A dense neighbour list for ``pos`` [N, 2] with exactly ``capacity``
     slots per grain (static, so every lane of a batch shares it)."""
     cells = model.to_cells(pos)
-    template = model.neighbor_fn.allocate(cells)
+    with warnings.catch_warnings():
+        # jax-md 0.2.29 scatters int64 into int32 while pruning under x64
+        warnings.filterwarnings("ignore", "scatter inputs have incompatible types", FutureWarning)
+        template = model.neighbor_fn.allocate(cells)
     n = pos.shape[0]
     capacity = min(int(capacity), n)  # jax-md never gives a grain more than N slots
     template = dataclasses.replace(template, max_occupancy=capacity,
