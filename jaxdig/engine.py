@@ -297,18 +297,32 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
     if strategy == "map":
         return jax.jit(mapped)
     if strategy == "cores":
-        # each host device runs its share of the lanes one after another
+        # every host device runs its share of the lanes one after another;
+        # the batch is padded with finished copies of lane 0 to a multiple of
+        # the device count, so every lane runs the same program whatever the
+        # ensemble size
         from jax.sharding import Mesh, PartitionSpec as P
         try:
             from jax import shard_map
         except ImportError:  # older jax
             from jax.experimental.shard_map import shard_map
-        devices = np.array(jax.devices()[: _n_cores_devices(n_lanes)])
-        mesh = Mesh(devices, ("lanes",))
+        devices = jax.devices()
+        pad = (-n_lanes) % len(devices)
         spec = P("lanes")
-        fn = shard_map(mapped, mesh=mesh, in_specs=(spec, spec, spec if with_table else None),
-                       out_specs=spec)
-        return jax.jit(fn)
+        sharded = shard_map(mapped, mesh=Mesh(np.array(devices), ("lanes",)),
+                            in_specs=(spec, spec, spec if with_table else None), out_specs=spec)
+
+        def padded(lanes, params, table):
+            if pad:
+                extend = lambda x: jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)])
+                done = jnp.concatenate([lanes.status, jnp.full(pad, Status.MAX_BUMPS, jnp.int32)])
+                lanes = jax.tree_util.tree_map(extend, lanes)._replace(status=done)
+                params = jax.tree_util.tree_map(extend, params)
+                table = None if table is None else extend(table)
+            out = sharded(lanes, params, table)
+            return jax.tree_util.tree_map(lambda x: x[:n_lanes], out)
+
+        return jax.jit(padded)
     raise ValueError(f"strategy = {strategy!r}: must be one of {', '.join(STRATEGIES)}")
 
 
@@ -317,19 +331,15 @@ def _compiled_init(program: Program):
     return jax.jit(jax.vmap(program.init_lane))
 
 
-def _n_cores_devices(n_lanes: int) -> int:
-    n = len(jax.devices())
-    while n > 1 and n_lanes % n:
-        n -= 1
-    return n
-
-
 def default_strategy() -> str:
-    """The strategy the measurements favour on this backend (README,
-    benchmarks/): on CPU ``map`` (vmapped gathers are slower than one lane
-    at a time, and map keeps every lane's arithmetic bit-identical to a run
-    of that lane alone), on an accelerator ``vmap``."""
-    return "map" if jax.default_backend() == "cpu" else "vmap"
+    """The strategy the measurements favour (benchmarks/engine_strategies.py,
+    README): on a CPU with several host devices ``cores`` (each core runs its
+    share of the lanes one after another: the fastest CPU option that keeps
+    every lane bit-identical to a run of that lane alone), on one CPU device
+    ``map``, on an accelerator ``vmap``."""
+    if jax.default_backend() != "cpu":
+        return "vmap"
+    return "cores" if len(jax.devices()) > 1 else "map"
 
 
 class RunState(NamedTuple):

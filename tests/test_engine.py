@@ -31,8 +31,9 @@ BUMPS = 5
 
 @pytest.fixture(scope="module")
 def ensemble():
-    """Three realisations of the tiny scene, a few bumps each."""
-    return run(TINY, 3, seed=0, max_bumps=BUMPS)
+    """Four realisations of the tiny scene, a few bumps each (the default
+    strategy splits them over the host devices)."""
+    return run(TINY, 4, seed=0, max_bumps=BUMPS)
 
 
 # --- protocol -------------------------------------------------------------
@@ -131,7 +132,7 @@ def test_a_grain_in_the_recess_is_ejected_and_that_bump_makes_no_push():
 
 def test_dataset_schema_and_bookkeeping(ensemble):
     ds = ensemble
-    assert ds.sizes["realisation"] == 3
+    assert ds.sizes["realisation"] == 4
     for name, dims in {
         "digger_position": ("realisation", "bump", "xy"), "bump_kind": ("realisation", "bump"),
         "n_ejected": ("realisation", "bump"), "n_push": ("realisation", "bump"),
@@ -163,23 +164,25 @@ def test_dataset_schema_and_bookkeeping(ensemble):
     assert json.loads(ds.attrs["scene_json"])["name"] == "tiny"
 
 
-def test_member_i_equals_a_run_of_index_i_alone(ensemble):
-    alone = run(TINY, [1], seed=0, max_bumps=BUMPS)
-    member = ensemble.sel(realisation=[1])
+@pytest.mark.parametrize("index", [1, 3])
+def test_member_i_equals_a_run_of_index_i_alone(ensemble, index):
+    alone = run(TINY, [index], seed=0, max_bumps=BUMPS)
+    member = ensemble.sel(realisation=[index])
     for name in ("digger_position", "relax_steps", "pe", "ke", "resistance_force",
                  "final_positions", "initial_positions", "n_push", "n_ejected"):
         assert np.array_equal(member[name].values, alone[name].values, equal_nan=True), name
 
 
 def test_strategies_agree(ensemble):
-    vm = run(TINY, 3, seed=0, max_bumps=BUMPS, strategy="vmap")
+    assert ensemble.attrs["strategy"] == "cores"
+    vm = run(TINY, 4, seed=0, max_bumps=BUMPS, strategy="vmap")
     assert np.array_equal(vm.n_push.values, ensemble.n_push.values)
     np.testing.assert_allclose(vm.digger_position.values, ensemble.digger_position.values,
                                rtol=0, atol=1e-8)
 
 
 def test_seeds_differ(ensemble):
-    other = run(TINY, 3, seed=1, max_bumps=2)
+    other = run(TINY, 4, seed=1, max_bumps=2)
     assert not np.allclose(other.initial_positions.values, ensemble.initial_positions.values)
 
 
@@ -194,14 +197,14 @@ def test_netcdf_round_trip(ensemble, tmp_path):
 
 def test_resume_equals_uninterrupted(ensemble, tmp_path):
     scene = TINY.replace({"stop.max_bumps": BUMPS, "numerics.chunk_steps": 1000})
-    engine = Engine(scene, [0, 1, 2], seed=0)
+    engine = Engine(scene, [0, 1, 2, 3], seed=0)
     state = engine.initial_state()
     for _ in range(3):
         state = engine.advance(state)
     ckpt = tmp_path / "run.ckpt"
     results.save_checkpoint(ckpt, *engine.checkpoint_arrays(state))
-    resumed = run(scene, 3, seed=0, checkpoint=ckpt, resume=True)
-    straight = run(scene, 3, seed=0)
+    resumed = run(scene, 4, seed=0, checkpoint=ckpt, resume=True)
+    straight = run(scene, 4, seed=0)
     for name in ("digger_position", "relax_steps", "final_positions", "n_push", "pe"):
         assert np.array_equal(resumed[name].values, straight[name].values, equal_nan=True), name
     # a smaller chunk does not change the physics
@@ -217,7 +220,7 @@ def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):
 
 
 def test_neighbour_overflow_recovers_to_the_same_result(ensemble):
-    ds = run(TINY, 3, seed=0, max_bumps=BUMPS, capacity=2)
+    ds = run(TINY, 4, seed=0, max_bumps=BUMPS, capacity=2)
     assert np.all(ds.status.values == Status.MAX_BUMPS)
     assert np.array_equal(ds.n_push.values, ensemble.n_push.values)
     np.testing.assert_allclose(ds.digger_position.values, ensemble.digger_position.values,
