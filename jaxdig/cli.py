@@ -171,6 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="how realisations share the device (default: %(default)s)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--force", action="store_true", help="overwrite an existing --out file")
+    run.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
+                     help="compute time between checkpoints (default: %(default)s)")
     run.set_defaults(handler=_cmd_run)
     return parser
 

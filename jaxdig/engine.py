@@ -651,7 +651,8 @@ def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
               f"{scene.n_grains} grains -> {out}", file=sys.stderr)
     try:
         ds = run(scene, args.realisations, args.seed, strategy=args.strategy,
-                 progress=not args.quiet, checkpoint=ckpt, resume=args.resume)
+                 progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
+                 checkpoint_every=args.checkpoint_every)
     except KeyboardInterrupt:
         print(f"jaxdig: interrupted; progress saved to {ckpt}. Continue with: "
               f"jaxdig run --scene {args.scene} --realisations {args.realisations} "

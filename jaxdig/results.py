@@ -396,16 +396,27 @@ def save(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     """
     path = Path(path)
     out = _encodable(ds, path)
-    tmp = _temp_file(path, "results")
-    try:
+
+    def write(tmp):
         out.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
+
+    return _atomic_write(path, "results", write)
+
+
+def _atomic_write(path: Path, what: str, write) -> Path:
+    """Run ``write(tmp)`` on a temporary file beside ``path``, then rename it
+    over ``path``; on any failure remove the temporary file, leave ``path``
+    as it was, and turn OS errors into one-line :class:`JaxdigError`."""
+    tmp = _temp_file(path, what)
+    try:
+        write(tmp)
         os.replace(tmp, path)
     except BaseException as exc:
         _remove_quietly(tmp)
         if isinstance(exc, OSError):
-            raise JaxdigError(f"{path}: cannot write results ({_reason(exc)})") from None
+            raise JaxdigError(f"{path}: cannot write {what} ({_reason(exc)})") from None
         raise
     _fsync_dir(path.parent)
     return path
@@ -534,20 +545,13 @@ def save_checkpoint(path: str | os.PathLike, arrays: Mapping[str, np.ndarray],
         raise ValueError(f"checkpoint meta is not JSON-serialisable ({exc})") from None
     payload[_META_KEY] = np.array(text)
 
-    tmp = _temp_file(path, "checkpoint")
-    try:
+    def write(tmp):
         with open(tmp, "wb") as f:
             np.savez(f, **payload)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        _remove_quietly(tmp)
-        if isinstance(exc, OSError):
-            raise JaxdigError(f"{path}: cannot write checkpoint ({_reason(exc)})") from None
-        raise
-    _fsync_dir(path.parent)
-    return path
+
+    return _atomic_write(path, "checkpoint", write)
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

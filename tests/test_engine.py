@@ -253,6 +253,35 @@ def test_cli_run_on_tiny(tmp_path):
     assert out.read_bytes() == before
 
 
+def test_cli_kill_9_and_resume_ends_identical(tmp_path):
+    """SIGKILL a run once it has checkpointed; --resume must finish with the
+    results of an uninterrupted run."""
+    import signal
+    import time
+
+    args = ["run", "--realisations", "2", "--max-bumps", "8", "--quiet", "--checkpoint-every", "0"]
+    straight = tmp_path / "straight.nc"
+    assert _cli(*args, "--out", str(straight), cwd=tmp_path).returncode == 0
+    out = tmp_path / "killed.nc"
+    ckpt = tmp_path / "killed.nc.ckpt"
+    proc = subprocess.Popen([sys.executable, "-m", "jaxdig.cli", *args, "--out", str(out)],
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    killed = proc.poll() is None
+    if killed:
+        proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not out.exists() or not killed
+    p = _cli(*args, "--out", str(out), "--resume", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    a, b = results.load(straight), results.load(out)
+    for name in ("digger_position", "relax_steps", "final_positions", "n_push", "ke"):
+        assert np.array_equal(a[name].values, b[name].values, equal_nan=True), name
+    assert not ckpt.exists()
+
+
 @pytest.mark.parametrize("args, needle", [
     (("--scene", "no-such-scene"), "no-such-scene"),
     (("--scene", "missing.toml"), "missing.toml"),
