@@ -11,9 +11,9 @@ The dataset (format version :data:`FORMAT_VERSION`)
 ---------------------------------------------------
 Dimensions: ``realisation`` (R), ``bump`` (B, the most bumps any realisation
 recorded; bump 0 is the initial relaxation), ``grain`` (N), ``slot`` (M, the
-most grains captured at one bump), ``xy`` (``"x"``, ``"y"``: lab-frame
-components) and ``heading_axis`` (``"along"``, ``"across"``: components in the
-digger's heading frame, used only by ``push_displacement``).
+most grains captured at one bump) and ``xy`` (``"x"``, ``"y"``: lab-frame
+components, except ``push_displacement``, whose x and y are along and across
+the digger's heading).
 
 Per bump (``realisation, bump[, ...]``), SPEC 5-6: ``digger_position``,
 ``bump_kind``, ``n_ejected``, ``ejected_grains`` (``slot``), ``n_push``,
@@ -117,9 +117,10 @@ VARIABLES: dict[str, tuple] = {
                        "sums over contacts of the absolute x and y components of the "
                        "grains' force on the digger right after the push", np.nan,
                        {"comment": "NaN on bumps that made no push"}),
-    "push_displacement": ((*_PER_BUMP, "heading_axis"), "float64", "d_s",
+    "push_displacement": ((*_PER_BUMP, "xy"), "float64", "d_s",
                           "drawn push of the digger in its heading frame", np.nan,
-                          {"comment": "0 on ejection bumps and on bump 0"}),
+                          {"comment": "x along the heading, y across it (+90 degrees); "
+                                      "0 on ejection bumps and on bump 0"}),
     "relax_status": (_PER_BUMP, "int32", "1",
                      "status of the relaxation after this bump (jaxdig.status.Status code)",
                      _PADDING,
@@ -158,7 +159,6 @@ _COORD_ATTRS = {
     "grain": {"units": "1", "long_name": "grain index"},
     "slot": {"units": "1", "long_name": "slot in the list of grains captured at one bump"},
     "xy": {"long_name": "lab-frame component"},
-    "heading_axis": {"long_name": "component in the digger's heading frame"},
 }
 
 _PADDING_NOTE = (
@@ -212,7 +212,7 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
         "bump": _size(record, "bump_kind", 1),
         "grain": _size(record, "diameters", 1),
         "slot": _size(record, "ejected_grains", 2),
-        "xy": 2, "heading_axis": 2,
+        "xy": 2,
     }
     data_vars = {}
     for name, (dims, dtype, units, long_name, fill, extra) in VARIABLES.items():
@@ -242,8 +242,6 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
         "grain": ("grain", np.arange(sizes["grain"], dtype=np.int32), _COORD_ATTRS["grain"]),
         "slot": ("slot", np.arange(sizes["slot"], dtype=np.int32), _COORD_ATTRS["slot"]),
         "xy": ("xy", np.array(["x", "y"]), _COORD_ATTRS["xy"]),
-        "heading_axis": ("heading_axis", np.array(["along", "across"]),
-                         _COORD_ATTRS["heading_axis"]),
     }
     ds = xr.Dataset(data_vars, coords=coords, attrs=_netcdf_attrs(_global_attrs(scene, seed, sizes, extra_attrs)))
     for var in ds.variables.values():

@@ -104,11 +104,10 @@ def _one_line(exc: pytest.ExceptionInfo, *needles: str) -> None:
 
 def test_dims_and_coords(ds):
     assert dict(ds.sizes) == {"realisation": R, "bump": B, "grain": N, "slot": M,
-                              "xy": 2, "heading_axis": 2}
+                              "xy": 2}
     np.testing.assert_array_equal(ds.realisation, [10, 11, 12])
     np.testing.assert_array_equal(ds.bump, np.arange(B))
     assert list(ds.xy.values) == ["x", "y"]
-    assert list(ds.heading_axis.values) == ["along", "across"]
     for name in ds.coords:
         assert ds[name].attrs["long_name"], name
 
@@ -119,7 +118,7 @@ def test_variable_names_dims_and_dtypes(ds):
         assert ds[name].dims == dims, name
         assert ds[name].dtype == np.dtype(dtype), name
     assert ds.digger_position.dims == ("realisation", "bump", "xy")
-    assert ds.push_displacement.dims == ("realisation", "bump", "heading_axis")
+    assert ds.push_displacement.dims == ("realisation", "bump", "xy")
     assert ds.ejected_grains.dims == ("realisation", "bump", "slot")
     assert ds.wall_time.dims == () and float(ds.wall_time) == 12.5
 
