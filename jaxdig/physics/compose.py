@@ -127,17 +127,16 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
     """
     fx = scene.effects()
     displacement, to_cells, cell_box = make_space(scene)
-    pairs = T.pair_geometry(scene.box, scene.periodic)
     dgeom = T.digger_geometry(displacement, recess=fx.recess)
     dcontacts = T.digger_contact_forces(dgeom, recess=fx.recess)
 
-    active: list[tuple[str, T.Term]] = [("grain_elastic", T.grain_elastic(pairs))]
+    active: list[tuple[str, T.Term]] = [("grain_elastic", T.grain_elastic())]
     if conservative:
         fx = dataclasses.replace(fx, normal_damping=False, tangential_damping=False,
                                  digger_damping=False, drag=False)
     if fx.normal_damping or fx.tangential_damping:
         active.append(("grain_damping", T.grain_damping(
-            pairs, normal=fx.normal_damping, tangential=fx.tangential_damping)))
+            normal=fx.normal_damping, tangential=fx.tangential_damping)))
     active.append(("digger_elastic", T.digger_elastic(dcontacts)))
     if fx.digger_damping:
         active.append(("digger_damping", T.digger_damping(
@@ -147,14 +146,28 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
     if fx.drag:
         active.append(("base_drag", T.base_drag()))
 
+    pairs = T.pair_geometry(scene.box, scene.periodic,
+                            velocities=fx.normal_damping or fx.tangential_damping)
+
     def forces(b: Bodies, nbr_idx: jax.Array, p: Params) -> Forces:
         gf = jnp.zeros_like(b.pos)
         df = jnp.zeros_like(b.dpos)
         energy = jnp.zeros((), b.pos.dtype)
+        with jax.named_scope("pair_geometry"):
+            geometry = pairs(b, nbr_idx)
+        slots = None
         for name, term in active:
             with jax.named_scope(name):
-                c = term(b, nbr_idx, p)
-            gf, df, energy = gf + c.grain_force, df + c.digger_force, energy + c.energy
+                c = term(b, geometry, p)
+            if isinstance(c.grain_force, T.SlotForce):
+                # pair terms are summed per slot, then reduced once
+                slots = c.grain_force if slots is None else T.SlotForce(
+                    slots.x + c.grain_force.x, slots.y + c.grain_force.y)
+            else:
+                gf = gf + c.grain_force
+            df, energy = df + c.digger_force, energy + c.energy
+        if slots is not None:
+            gf = gf + slots.total()
         return Forces(gf, df, energy)
 
     r_cut = max(1.0, scene.grains.size_ratio)

@@ -1,7 +1,9 @@
 """The force terms of the model, one small factory each (SPEC 3-4).
 
-Every factory returns a function ``term(bodies, nbr_idx, params) -> Contribution``
-that adds a force on every grain, a force on the digger and a potential energy.
+Every factory returns a function ``term(bodies, ctx, params) -> Contribution``
+that adds a force on every grain, a force on the digger and a potential energy;
+``ctx`` is the shared :class:`PairGeometry` for grain-grain terms and unused by
+the others.
 The composer (:mod:`jaxdig.physics.compose`) picks only the terms a scene
 calls for, so a term that is off never reaches the compiled program.
 
@@ -78,7 +80,8 @@ class Params(NamedTuple):
 
 
 class Contribution(NamedTuple):
-    """What one term adds: grain forces [N, 2], digger force [2], energy []."""
+    """What one term adds: grain forces [N, 2] (a :class:`SlotForce` for the
+    grain-grain terms), digger force [2], energy []."""
     grain_force: jax.Array
     digger_force: jax.Array
     energy: jax.Array
@@ -105,22 +108,25 @@ def _perp(v: jax.Array) -> jax.Array:
 
 class PairGeometry(NamedTuple):
     """Grain-grain contacts over a dense neighbour list, laid out ``[K, N]``
-    (slot-major, so elementwise work vectorises along the grains)."""
+    (slot-major, so elementwise work vectorises along the grains). Computed
+    once per force evaluation and shared by the pair terms."""
     nx: jax.Array        # n_ij, x component [K, N]
     ny: jax.Array        # n_ij, y component [K, N]
     overlap: jax.Array   # delta_ij [K, N] (0 where no contact)
     d_ij: jax.Array      # [K, N]
-    nbr: jax.Array       # neighbour index j, clipped to a valid index [K, N]
     contact: jax.Array   # H(delta_ij) and a real neighbour [K, N]
+    dvx: jax.Array | None  # relative velocity v_i - v_j, x [K, N] (damped scenes)
+    dvy: jax.Array | None
 
 
-def pair_geometry(box, periodic: bool) -> Callable[[Bodies, jax.Array], PairGeometry]:
+def pair_geometry(box, periodic: bool, *, velocities: bool) -> Callable[[Bodies, jax.Array], PairGeometry]:
     """Geometry of every candidate pair in a dense jax-md neighbour list.
 
-    Differences ``r_i - r_j`` are taken per component; in a periodic box
-    each is wrapped to its minimum image with jax-md's
-    ``space.periodic_displacement``. Padding entries (index N) are masked.
-    Coincident centres get the normal +x for i > j and -x for i < j
+    Each neighbour's position, diameter and (with ``velocities``) velocity is
+    gathered once per evaluation. Differences ``r_i - r_j`` are taken per
+    component; in a periodic box each is wrapped to its minimum image with
+    jax-md's ``space.periodic_displacement``. Padding entries (index N) are
+    masked. Coincident centres get the normal +x for i > j and -x for i < j
     (antisymmetric, so forces stay equal and opposite).
     """
     from jax_md import space
@@ -132,6 +138,8 @@ def pair_geometry(box, periodic: bool) -> Callable[[Bodies, jax.Array], PairGeom
         idx = nbr_idx.T
         real = idx < n_grains
         j = jnp.where(real, idx, 0)
+        # one 1-D gather per component: measured faster on CPU than one
+        # gather of packed rows
         px, py = b.pos[:, 0], b.pos[:, 1]
         dx = px[None, :] - px[j]
         dy = py[None, :] - py[j]
@@ -147,51 +155,58 @@ def pair_geometry(box, periodic: bool) -> Callable[[Bodies, jax.Array], PairGeom
         d_ij = 0.5 * (b.diam[None, :] + b.diam[j])
         delta = d_ij - r2 * inv_r
         contact = real & (delta > 0)
-        return PairGeometry(nx, ny, jnp.where(contact, delta, 0.0), d_ij, j, contact)
+        dvx = b.vel[None, :, 0] - b.vel[:, 0][j] if velocities else None
+        dvy = b.vel[None, :, 1] - b.vel[:, 1][j] if velocities else None
+        return PairGeometry(nx, ny, jnp.where(contact, delta, 0.0), d_ij, contact, dvx, dvy)
 
     return geometry
 
 
-def grain_elastic(geometry) -> Term:
+def grain_elastic() -> Term:
     """Elastic normal force between grains (SPEC 3).
 
     ``f_ij = eps / d_ij^2 * delta_ij * H(delta_ij) * n_ij``, energy
     ``eps/2 (1 - r_ij/d_ij)^2`` per contact. Every pair appears twice in the
-    dense list (once per grain), so each grain sums its own forces without a
-    scatter and the energy is halved.
+    dense list (once per grain), so each grain sums its own slots without a
+    scatter and the energy is halved. ``ctx`` is the :class:`PairGeometry`;
+    the force comes back per slot (:class:`SlotForce`) and the composer sums
+    all pair terms' slots in one reduction.
     """
-    def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
-        g = geometry(b, nbr_idx)
+    def term(b: Bodies, g: PairGeometry, p: Params) -> Contribution:
         mag = p.eps * g.overlap / g.d_ij ** 2
-        force = jnp.stack([jnp.sum(mag * g.nx, axis=0), jnp.sum(mag * g.ny, axis=0)], axis=-1)
         energy = 0.25 * p.eps * jnp.sum((g.overlap / g.d_ij) ** 2)
-        return Contribution(force, jnp.zeros(2, b.pos.dtype), energy)
+        return Contribution(SlotForce(mag * g.nx, mag * g.ny), jnp.zeros(2, b.pos.dtype), energy)
     return term
 
 
-def grain_damping(geometry, *, normal: bool, tangential: bool) -> Term:
+def grain_damping(*, normal: bool, tangential: bool) -> Term:
     """Inelastic damping between touching grains (SPEC 3), from the relative
     velocity ``v_ij = v_i - v_j``: ``-b_n H(delta) (v_ij . n) n`` and
     ``-b_t H(delta) (v_ij . t) t`` with ``t = (-n_y, n_x)``. Only the parts
-    the scene asks for are built."""
-    def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
-        g = geometry(b, nbr_idx)
-        vx, vy = b.vel[:, 0], b.vel[:, 1]
-        dvx = vx[None, :] - vx[g.nbr]
-        dvy = vy[None, :] - vy[g.nbr]
-        fx = jnp.zeros_like(dvx)
-        fy = jnp.zeros_like(dvy)
+    the scene asks for are built. ``ctx`` is the :class:`PairGeometry` (built
+    with velocities); the force comes back per slot."""
+    def term(b: Bodies, g: PairGeometry, p: Params) -> Contribution:
+        fx = jnp.zeros_like(g.dvx)
+        fy = jnp.zeros_like(g.dvy)
         if normal:
-            vn = p.b_n * (dvx * g.nx + dvy * g.ny)
+            vn = p.b_n * (g.dvx * g.nx + g.dvy * g.ny)
             fx, fy = fx - vn * g.nx, fy - vn * g.ny
         if tangential:
-            vt = p.b_t * (dvy * g.nx - dvx * g.ny)
+            vt = p.b_t * (g.dvy * g.nx - g.dvx * g.ny)
             fx, fy = fx + vt * g.ny, fy - vt * g.nx
-        fx = jnp.where(g.contact, fx, 0.0)
-        fy = jnp.where(g.contact, fy, 0.0)
-        force = jnp.stack([jnp.sum(fx, axis=0), jnp.sum(fy, axis=0)], axis=-1)
-        return Contribution(force, jnp.zeros(2, b.pos.dtype), jnp.zeros((), b.pos.dtype))
+        slots = SlotForce(jnp.where(g.contact, fx, 0.0), jnp.where(g.contact, fy, 0.0))
+        return Contribution(slots, jnp.zeros(2, b.pos.dtype), jnp.zeros((), b.pos.dtype))
     return term
+
+
+class SlotForce(NamedTuple):
+    """A pair term's force on grain i from its neighbour in each slot,
+    x and y [K, N]; summed over slots it is the force on each grain."""
+    x: jax.Array
+    y: jax.Array
+
+    def total(self) -> jax.Array:
+        return jnp.stack([jnp.sum(self.x, axis=0), jnp.sum(self.y, axis=0)], axis=-1)
 
 
 class DiggerGeometry(NamedTuple):
