@@ -255,12 +255,15 @@ class Numerics:
 
     ``dtype``: ``float64`` or ``float32``. ``skin``: neighbour-list skin in
     d_s (a list is rebuilt when a grain has moved skin/2). ``capacity``:
-    neighbour-list capacity multiplier. ``chunk_steps``: integration steps per
+    neighbour-list capacity multiplier (slots per grain = capacity x the mean
+    count within the list radius at the densest disk packing; 1.2 gives 10
+    for the paper scenes, whose packings need 8-10; an overflow grows the
+    lists and repeats the chunk). ``chunk_steps``: integration steps per
     compiled chunk between host check-ins; ``record_capacity``: bumps a lane can
     record within one chunk. Changing any of these recompiles."""
     dtype: str = "float64"
     skin: float = 0.3
-    capacity: float = 1.5
+    capacity: float = 1.2
     chunk_steps: int = 20_000
     record_capacity: int = 64
 
