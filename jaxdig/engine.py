@@ -21,9 +21,7 @@ lane each), ``cores`` (lanes split over the host's CPU devices with
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import json
 import os
 import sys
 import time
@@ -159,7 +157,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
     capacity_c = scene.numerics.record_capacity
     chunk_steps = scene.numerics.chunk_steps
 
-    def empty_records(n_grains):
+    def empty_records():
         f = lambda *s: jnp.full((capacity_c,) + s, jnp.nan, dtype)
         i = lambda *s: jnp.full((capacity_c,) + s, -1, jnp.int32)
         return Records(i(), i(), i(), i(MAX_CAPTURE_IDS), i(), i(), f(), f(), f(2), f(2), f(2), f(2), i())
@@ -172,7 +170,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         return Lane(dyn, nbrs, diam, key, dpos, z, z, z, z,
                     jnp.asarray(Status.RUNNING, jnp.int32), jnp.asarray(KIND_INITIAL, jnp.int32),
                     jnp.zeros(2, dtype), z, jnp.full(MAX_CAPTURE_IDS, -1, jnp.int32), nan2, nan2,
-                    jnp.zeros(pos.shape[0], jnp.int32), z, z, empty_records(pos.shape[0]))
+                    jnp.zeros(pos.shape[0], jnp.int32), z, z, empty_records())
 
     def record(lane: Lane, relax_status) -> Records:
         values = Records(lane.bump, lane.kind, lane.n_captured, lane.captured, lane.n_push,

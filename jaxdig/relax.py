@@ -41,7 +41,7 @@ from __future__ import annotations
 import functools
 from typing import Callable, NamedTuple
 
-from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
+from jaxdig import _backend  # x64 and XLA flags before JAX starts
 import jax
 import jax.numpy as jnp
 
@@ -115,7 +115,6 @@ def _accelerations(model: Model, b: Bodies, nbr_idx, p: Params):
 def _init(model: Model):
     def init(b: Bodies, nbr_idx, p: Params) -> Dynamics:
         acc, dacc, pe = _accelerations(model, b, nbr_idx, p)
-        z = jnp.zeros((), b.pos.dtype)
         return Dynamics(b.pos, b.vel, b.dpos, b.dvel, acc, dacc, pe,
                         kinetic_energy(b.vel, b.dvel, b.diam, p),
                         p.dt, jnp.asarray(FIRE_ALPHA_START, b.pos.dtype), jnp.zeros((), jnp.int32))
@@ -267,7 +266,6 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
       positions: grain centres [N, 2]; diameters: [N]; digger_position: [2].
       velocities, digger_velocity: starting velocities (zero if None).
     """
-    from jaxdig import _backend
     from jaxdig.physics.compose import allocate_neighbors, params_from_scene
 
     dtype = _backend.real_dtype(scene)

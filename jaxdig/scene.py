@@ -20,7 +20,6 @@ traced program altogether.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field, fields

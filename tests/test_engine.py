@@ -9,7 +9,6 @@ import math
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +21,6 @@ from jaxdig.engine import Engine, run
 from jaxdig.physics import make_model, params_from_scene
 from jaxdig.physics.terms import Bodies, digger_geometry
 from jaxdig.protocol import capture, draw_push, push_digger, stop_status
-from jaxdig.scene import Scene
 from jaxdig.status import Status
 
 TINY = jaxdig.preset("tiny")

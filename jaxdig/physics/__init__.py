@@ -12,4 +12,4 @@ from jaxdig.physics.terms import Bodies, Params
 
 __all__ = ["Bodies", "Params", "Forces", "Model", "make_model", "params_from_scene",
            "allocate_neighbors", "rebuild_neighbors", "update_neighbors", "needs_rebuild",
-           "evaluate_forces", "potential_energy", "resistance_force"]
+           "overflowed", "evaluate_forces", "potential_energy", "resistance_force"]
