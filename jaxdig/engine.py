@@ -136,7 +136,7 @@ def static_part(scene: Scene) -> Scene:
         "protocol.sigma": 0.01, "protocol.eject_offset": 0.0, "relax.dt": 0.01,
         "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12, "relax.max_steps": 1,
         "stop.max_ejections": 1, "stop.max_travel": 1.0, "stop.max_bumps": 1,
-        "digger.heading": 0.0, "digger.mass": 1.0, "digger.start": [],
+        "digger.heading": 0.0, "digger.mass": 1.0,
     })
 
 

@@ -594,9 +594,12 @@ def _tiny() -> Scene:
     return Scene(
         name="tiny",
         container=Container(length=16.0, width=12.0),
-        grains=Grains(phi=0.70),
+        grains=Grains(phi=0.65),
         digger=Digger(diameter=6.0, recess=2.0, start=(5.6, 6.0)),
-        protocol=Protocol(sigma=0.02),
+        # eject_offset 1: a captured grain lands in the digger's rear half
+        # (at x' = -2 of R = 3), as SPEC 5 intends; the paper's 3 d_s would put
+        # it behind this small digger, into the grains there
+        protocol=Protocol(sigma=0.02, eject_offset=1.0),
         relax=Relax(dt=0.1, tol_pe=1e-7, tol_ke=1e-7, max_steps=100_000),
         stop=Stop(max_ejections=5, max_travel=1.0, max_bumps=40),
         numerics=Numerics(chunk_steps=4_000),

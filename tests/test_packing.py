@@ -75,8 +75,8 @@ def tiny():
 
 @pytest.fixture(scope="module")
 def tiny_thinned(tiny):
-    # base phi 0.63 / 0.9 = 0.70: the same 77-grain base packing as "tiny"
-    scene = tiny.replace({"grains.phi": 0.63, "grains.thin_fraction": 0.1})
+    # base phi 0.585 / 0.9 = 0.65: the same base packing as "tiny"
+    scene = tiny.replace({"grains.phi": 0.585, "grains.thin_fraction": 0.1})
     assert scene.n_base_grains == tiny.n_grains
     return scene
 
