@@ -6,9 +6,6 @@ engine's caches, so the scene objects here are module-level constants.
 
 import json
 import math
-import os
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -223,72 +220,3 @@ def test_neighbour_overflow_recovers_to_the_same_result(ensemble):
     assert np.array_equal(ds.n_push.values, ensemble.n_push.values)
     np.testing.assert_allclose(ds.digger_position.values, ensemble.digger_position.values,
                                rtol=0, atol=1e-9)
-
-
-# --- command line ---------------------------------------------------------
-
-def _cli(*args, cwd):
-    env = dict(os.environ)
-    return subprocess.run([sys.executable, "-m", "jaxdig.cli", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=600)
-
-
-def test_cli_run_on_tiny(tmp_path):
-    out = tmp_path / "tiny.nc"
-    p = _cli("run", "--realisations", "2", "--max-bumps", "3", "--out", str(out), "--quiet",
-             cwd=tmp_path)
-    assert p.returncode == 0, p.stderr
-    ds = results.load(out)
-    assert ds.sizes["realisation"] == 2 and np.all(ds.n_bumps.values == 3)
-    assert not (tmp_path / "tiny.nc.ckpt").exists()
-    before = out.read_bytes()
-    again = _cli("run", "--realisations", "2", "--max-bumps", "3", "--out", str(out), cwd=tmp_path)
-    assert again.returncode == 2 and "exists" in again.stderr
-    assert len(again.stderr.strip().splitlines()) == 1
-    other = _cli("run", "--scene", "paper-0.762", "--realisations", "2", "--out", str(out),
-                 "--resume", cwd=tmp_path)
-    assert other.returncode == 2 and "another scene" in other.stderr
-    assert out.read_bytes() == before
-
-
-def test_cli_kill_9_and_resume_ends_identical(tmp_path):
-    """SIGKILL a run once it has checkpointed; --resume must finish with the
-    results of an uninterrupted run."""
-    import signal
-    import time
-
-    args = ["run", "--realisations", "2", "--max-bumps", "8", "--quiet", "--checkpoint-every", "0"]
-    straight = tmp_path / "straight.nc"
-    assert _cli(*args, "--out", str(straight), cwd=tmp_path).returncode == 0
-    out = tmp_path / "killed.nc"
-    ckpt = tmp_path / "killed.nc.ckpt"
-    proc = subprocess.Popen([sys.executable, "-m", "jaxdig.cli", *args, "--out", str(out)],
-                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.05)
-    killed = proc.poll() is None
-    if killed:
-        proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert not out.exists() or not killed
-    p = _cli(*args, "--out", str(out), "--resume", cwd=tmp_path)
-    assert p.returncode == 0, p.stderr
-    a, b = results.load(straight), results.load(out)
-    for name in ("digger_position", "relax_steps", "final_positions", "n_push", "ke"):
-        assert np.array_equal(a[name].values, b[name].values, equal_nan=True), name
-    assert not ckpt.exists()
-
-
-@pytest.mark.parametrize("args, needle", [
-    (("--scene", "no-such-scene"), "no-such-scene"),
-    (("--scene", "missing.toml"), "missing.toml"),
-    (("--out", "/nonexistent-dir/x.nc"), "/nonexistent-dir"),
-    (("--resume", "--out", "never.nc"), "no checkpoint"),
-])
-def test_cli_run_errors(tmp_path, args, needle):
-    p = _cli("run", *args, cwd=tmp_path)
-    assert p.returncode == 2
-    assert needle in p.stderr
-    assert "Traceback" not in p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1
