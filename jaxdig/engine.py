@@ -40,7 +40,7 @@ from jaxdig.physics.compose import (Model, allocate_neighbors, make_model, needs
 from jaxdig.physics.terms import Bodies, Params, digger_geometry
 from jaxdig.protocol import (STREAM_PUSH, capture, draw_push, push_digger,
                              realisation_key, stop_status, travel)
-from jaxdig.relax import Dynamics, converged, health, make_relaxer
+from jaxdig.relax import Dynamics, converged, make_relaxer, outcome
 from jaxdig.scene import Scene
 from jaxdig.status import Status
 
@@ -244,11 +244,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
 
             dyn, nbrs, steps, active = jax.lax.fori_loop(
                 0, UNROLL, substep, (L.dyn, L.nbrs, L.steps, running), unroll=True)
-            h = jax.vmap(health)(dyn)
-            conv = jax.vmap(converged)(dyn, params)
-            relax_status = jnp.where(h != Status.RUNNING, h,
-                                     jnp.where(~conv & (steps >= params.max_steps), Status.STEP_LIMIT,
-                                               Status.RUNNING)).astype(jnp.int32)
+            relax_status = jax.vmap(outcome)(dyn, steps, params)
             done = running & (~active | (relax_status != Status.RUNNING))
             L = L._replace(dyn=dyn, nbrs=nbrs, steps=steps,
                            total_steps=L.total_steps + steps - L.steps)

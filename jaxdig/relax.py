@@ -219,6 +219,16 @@ def health(dyn: Dynamics) -> jax.Array:
                      jnp.where(dyn.ke > DIVERGENCE_KE, Status.DIVERGED, Status.RUNNING)).astype(jnp.int32)
 
 
+def outcome(dyn: Dynamics, steps, p: Params) -> jax.Array:
+    """How a relaxation stands after ``steps`` steps: NONFINITE or DIVERGED
+    if the state is unhealthy, STEP_LIMIT if ``p.max_steps`` steps did not
+    meet the tolerances, RUNNING otherwise (converged or still going)."""
+    h = health(dyn)
+    limit = ~converged(dyn, p) & (steps >= p.max_steps)
+    return jnp.where(h != Status.RUNNING, h,
+                     jnp.where(limit, Status.STEP_LIMIT, Status.RUNNING)).astype(jnp.int32)
+
+
 class RelaxResult(NamedTuple):
     """Outcome of :func:`relax`: the final state, the steps taken and a
     status (RUNNING means converged; STEP_LIMIT, NONFINITE or DIVERGED)."""
@@ -227,10 +237,10 @@ class RelaxResult(NamedTuple):
     status: jax.Array
 
 
-def relax_loop(relaxer: Relaxer, model: Model, max_steps: int):
+def relax_loop(relaxer: Relaxer, model: Model):
     """A jit-able loop ``(bodies, nbrs, params) -> (RelaxResult, nbrs)`` that
-    steps until converged, failed or ``max_steps``, keeping the neighbour list
-    current (jax-md's skin rule)."""
+    steps until converged, failed or ``params.max_steps``, keeping the
+    neighbour list current (jax-md's skin rule)."""
     from jaxdig.physics.compose import overflowed, update_neighbors
 
     def run(b: Bodies, nbrs, p: Params):
@@ -238,20 +248,18 @@ def relax_loop(relaxer: Relaxer, model: Model, max_steps: int):
 
         def cond(c):
             dyn, nbrs, steps, status = c
-            return (status == Status.RUNNING) & ~converged(dyn, p) & (steps < max_steps) \
-                & ~overflowed(nbrs)
+            return (status == Status.RUNNING) & ~converged(dyn, p) & ~overflowed(nbrs)
 
         def body(c):
             dyn, nbrs, steps, _ = c
             dyn = relaxer.step(dyn, b.diam, nbrs.idx, p)
             nbrs = update_neighbors(model, nbrs, dyn.pos)
-            return dyn, nbrs, steps + 1, health(dyn)
+            return dyn, nbrs, steps + 1, outcome(dyn, steps + 1, p)
 
+        steps0 = jnp.zeros((), jnp.int32)
         dyn, nbrs, steps, status = jax.lax.while_loop(
-            cond, body, (dyn, nbrs, jnp.zeros((), jnp.int32), health(dyn)))
-        status = jnp.where(overflowed(nbrs), Status.NEIGHBOR_OVERFLOW,
-                           jnp.where((status == Status.RUNNING) & ~converged(dyn, p),
-                                     Status.STEP_LIMIT, status))
+            cond, body, (dyn, nbrs, steps0, outcome(dyn, steps0, p)))
+        status = jnp.where(overflowed(nbrs), Status.NEIGHBOR_OVERFLOW, status)
         return RelaxResult(dyn, steps, status.astype(jnp.int32)), nbrs
 
     return run
@@ -285,10 +293,9 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
 
 @functools.lru_cache(maxsize=16)
 def _compiled_relax(scene):
-    """The scene's model and jitted relaxation loop (compiled once per scene;
-    the step limit is static here)."""
+    """The scene's model and jitted relaxation loop (compiled once per scene)."""
     from jaxdig.physics.compose import make_model
 
     model = make_model(scene)
     cons = make_model(scene, conservative=True) if scene.relax.method == "fire" else None
-    return model, jax.jit(relax_loop(make_relaxer(scene, model, cons), model, scene.relax.max_steps))
+    return model, jax.jit(relax_loop(make_relaxer(scene, model, cons), model))
