@@ -134,7 +134,7 @@ def static_part(scene: Scene) -> Scene:
         "name": "static", "contact.eps": 1.0, "contact.b_n": on(c.b_n), "contact.b_t": on(c.b_t),
         "contact.mu": on(c.mu), "protocol.alpha_x": 1.0, "protocol.alpha_y": 1.0,
         "protocol.sigma": 0.01, "protocol.eject_offset": 0.0, "relax.dt": 0.01,
-        "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12, "relax.max_steps": 1,
+        "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12, "relax.max_steps": 1, "relax.switch": 1e-8,
         "stop.max_ejections": 1, "stop.max_travel": 1.0, "stop.max_bumps": 1,
         "digger.heading": 0.0, "digger.mass": 1.0,
     })

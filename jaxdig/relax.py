@@ -72,6 +72,8 @@ class Dynamics(NamedTuple):
       pe, ke: mean potential and kinetic energy per body (eps).
       fire_dt, fire_alpha, fire_npos: FIRE's adaptive step, mixing and count of
         steps with positive power (unused by Verlet).
+      phase: the hybrid relaxer's phase, 0 damped dynamics, 1 FIRE (always 0
+        for the other relaxers).
     """
     pos: jax.Array
     vel: jax.Array
@@ -84,6 +86,7 @@ class Dynamics(NamedTuple):
     fire_dt: jax.Array
     fire_alpha: jax.Array
     fire_npos: jax.Array
+    phase: jax.Array
 
 
 class Relaxer(NamedTuple):
@@ -115,9 +118,13 @@ def _accelerations(model: Model, b: Bodies, nbr_idx, p: Params):
 def _init(model: Model):
     def init(b: Bodies, nbr_idx, p: Params) -> Dynamics:
         acc, dacc, pe = _accelerations(model, b, nbr_idx, p)
+        # derived from the lane's data, not constants, so that inside
+        # shard_map they vary over the lanes like the step's outputs
+        zero = jnp.zeros_like(p.dt)
+        izero = jnp.zeros_like(p.max_steps)
         return Dynamics(b.pos, b.vel, b.dpos, b.dvel, acc, dacc, pe,
                         kinetic_energy(b.vel, b.dvel, b.diam, p),
-                        p.dt, jnp.asarray(FIRE_ALPHA_START, b.pos.dtype), jnp.zeros((), jnp.int32))
+                        p.dt, zero + FIRE_ALPHA_START, izero, izero)
     return init
 
 
@@ -197,8 +204,93 @@ def fire(model: Model) -> Relaxer:
     return Relaxer(_init(model), step)
 
 
+#: the hybrid's FIRE phase never steps beyond this (time units at eps = 1):
+#: with unit masses the stiffest contact (two small grains, k = eps/d_s^2)
+#: in a cage of about six has omega ~ 2.5, so Verlet is stable below ~0.8.
+HYBRID_FIRE_DT_MAX = 0.5
+
+
+def hybrid(model: Model) -> Relaxer:
+    """Damped dynamics until the outcome is decided, then FIRE to finish.
+
+    Phase 0 is the one-eval damped velocity Verlet of :func:`damped_verlet`
+    (the physics of SPEC 5). Once mean PE and mean KE per body are both below
+    ``params.switch`` the motion has become slow, overdamped creep along soft
+    modes: the positions are within a small fraction of a contact overlap of
+    where the damped dynamics would end, but the damped dynamics needs tens of
+    thousands of steps to get there (its tail decays by e every ~2,600 steps
+    at dt = 0.05 on paper-0.762). Phase 1 finishes that descent with FIRE
+    (Bitzek et al. 2006) on the elastic forces only.
+
+    In phase 1 every body has unit mass. Base drag, the dominant damping of
+    the model, is the same ``mu`` on every body, so the damped dynamics' slow
+    tail is gradient flow ``mu dx/dt = F`` in which the heavy digger moves as
+    readily as a grain; FIRE with physical masses would instead hold the
+    digger (mass (D_d/d_s)^2) almost still while the grains give way, and keep
+    most of each push. Unit masses follow the gradient flow's direction.
+
+    The switch zeroes the velocities and the cached acceleration, so the first
+    FIRE step leaves the positions where they are and evaluates the elastic
+    forces there (one evaluation per step throughout). The stopping rule is
+    unchanged (SPEC 5: mean PE and KE below tolerance; in phase 1 KE is that
+    of the unit-mass FIRE velocities). The FIRE step grows to at most
+    ``min(10 dt, HYBRID_FIRE_DT_MAX / sqrt(eps))``.
+    """
+    def step(dyn: Dynamics, diam, nbr_idx, p: Params) -> Dynamics:
+        n_bodies = diam.shape[0] + 1
+        fire_on = dyn.phase > 0
+        dt = jnp.where(fire_on, dyn.fire_dt, p.dt)
+        off = lambda c: jnp.where(fire_on, jnp.zeros_like(c), c)
+        q = p._replace(b_n=off(p.b_n), b_t=off(p.b_t), mu=off(p.mu))
+        m, md = _masses(diam, p)
+        m = jnp.where(fire_on, jnp.ones_like(m), m)
+        md = jnp.where(fire_on, jnp.ones_like(md), md)
+        half = dyn.vel + 0.5 * dyn.acc * dt
+        dhalf = dyn.dvel + 0.5 * dyn.dacc * dt
+        pos = dyn.pos + half * dt
+        dpos = dyn.dpos + dhalf * dt
+        f = model.forces(Bodies(pos, half, diam, dpos, dhalf), nbr_idx, q)
+        acc, dacc = f.grain_force / m[:, None], f.digger_force / md
+        pe = f.energy / n_bodies
+        vel = half + 0.5 * acc * dt
+        dvel = dhalf + 0.5 * dacc * dt
+
+        # FIRE mixing (phase 1; unit masses, so acceleration = force)
+        power = jnp.sum(acc * vel) + jnp.sum(dacc * dvel)
+        v_norm = jnp.sqrt(jnp.sum(vel ** 2) + jnp.sum(dvel ** 2))
+        f_norm = jnp.sqrt(jnp.sum(acc ** 2) + jnp.sum(dacc ** 2))
+        scale = dyn.fire_alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
+        uphill = power < 0
+        mix = lambda v, a: jnp.where(uphill, 0.0, (1 - dyn.fire_alpha) * v + scale * a)
+        grow = (~uphill) & (dyn.fire_npos >= FIRE_N_MIN)
+        dt_max = jnp.minimum(FIRE_DT_MAX_FACTOR * p.dt, HYBRID_FIRE_DT_MAX / jnp.sqrt(p.eps))
+        new_dt = jnp.where(uphill, dt * FIRE_F_DEC, jnp.where(grow, jnp.minimum(dt * FIRE_F_INC, dt_max), dt))
+        alpha = jnp.where(uphill, FIRE_ALPHA_START,
+                          jnp.where(grow, dyn.fire_alpha * FIRE_F_ALPHA, dyn.fire_alpha))
+        npos = jnp.where(uphill, 0, dyn.fire_npos + 1)
+        vel = jnp.where(fire_on, mix(vel, acc), vel)
+        dvel = jnp.where(fire_on, mix(dvel, dacc), dvel)
+        ke = jnp.where(fire_on, 0.5 * (jnp.sum(vel ** 2) + jnp.sum(dvel ** 2)) / n_bodies,
+                       kinetic_energy(vel, dvel, diam, p))
+
+        # hand over once the damped dynamics has become slow creep
+        switch = ~fire_on & (pe < p.switch) & (ke < p.switch)
+        zero = lambda x: jnp.where(switch, jnp.zeros_like(x), x)
+        return dyn._replace(
+            pos=pos, vel=zero(vel), dpos=dpos, dvel=zero(dvel), acc=zero(acc), dacc=zero(dacc),
+            pe=pe, ke=zero(ke),
+            fire_dt=jnp.where(switch, p.dt, jnp.where(fire_on, new_dt, dyn.fire_dt)).astype(dt.dtype),
+            fire_alpha=jnp.where(fire_on, alpha, FIRE_ALPHA_START).astype(dt.dtype),
+            fire_npos=jnp.where(fire_on, npos, 0).astype(jnp.int32),
+            phase=jnp.where(switch | fire_on, 1, 0).astype(jnp.int32))
+
+    return Relaxer(_init(model), step)
+
+
 def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -> Relaxer:
     """The relaxer a scene asks for (``relax.method``, ``relax.scheme``)."""
+    if scene.relax.method == "hybrid":
+        return hybrid(model)
     if scene.relax.method == "fire":
         if conservative_model is None:
             raise ValueError("FIRE needs the conservative model (make_model(scene, conservative=True))")

@@ -36,6 +36,10 @@ __all__ = [
 # it by much, and the scene's phi must stay below it.
 PHI_MAX = math.pi / (2.0 * math.sqrt(3.0))
 
+#: Relative spacing of float32 numbers (machine epsilon): positions near x are
+#: resolved to about ``FLOAT32_EPS * x``.
+FLOAT32_EPS = 2.0 ** -23
+
 
 class SceneError(ValueError):
     """A scene value outside its allowed range; the message names the field."""
@@ -203,7 +207,7 @@ class Protocol:
         _set(self, "eject_offset", _range("protocol.eject_offset", self.eject_offset, 0.0, 1e4))
 
 
-RELAX_METHODS = ("verlet", "fire")
+RELAX_METHODS = ("verlet", "fire", "hybrid")
 VERLET_SCHEMES = ("one-eval", "reference")
 
 
@@ -211,18 +215,22 @@ VERLET_SCHEMES = ("one-eval", "reference")
 class Relax:
     """The relaxation after each bump (SPEC 5).
 
-    ``method``: ``verlet`` (damped velocity Verlet, the physical dynamics) or
+    ``method``: ``verlet`` (damped velocity Verlet, the physical dynamics),
     ``fire`` (FIRE energy minimisation with physical masses; a different path
-    to a minimum). ``scheme``: ``reference`` is the authors' two-evaluation
-    step, ``one-eval`` the cheaper one (see ``jaxdig.relax``). ``dt`` the time
-    step; stop when mean PE and mean KE per body are below ``tol_pe`` and
-    ``tol_ke``; ``max_steps`` bounds one relaxation (status ``step_limit``)."""
+    to a minimum) or ``hybrid`` (the damped dynamics until mean PE and KE per
+    body are both below ``switch``, then FIRE finishes the descent; see
+    ``jaxdig.relax.hybrid``). ``scheme``: ``reference`` is the authors'
+    two-evaluation step, ``one-eval`` the cheaper one (see ``jaxdig.relax``).
+    ``dt`` the time step; stop when mean PE and mean KE per body are below
+    ``tol_pe`` and ``tol_ke``; ``max_steps`` bounds one relaxation (status
+    ``step_limit``)."""
     method: str = "verlet"
     scheme: str = "one-eval"
     dt: float = 0.05
     tol_pe: float = 1e-12
     tol_ke: float = 1e-12
     max_steps: int = 1_000_000
+    switch: float = 1e-8
 
     def __post_init__(self):
         _set(self, "method", _choice("relax.method", self.method, RELAX_METHODS))
@@ -231,6 +239,7 @@ class Relax:
         _set(self, "tol_pe", _range("relax.tol_pe", self.tol_pe, 0.0, 1.0, lo_open=True))
         _set(self, "tol_ke", _range("relax.tol_ke", self.tol_ke, 0.0, 1.0, lo_open=True))
         _set(self, "max_steps", _range("relax.max_steps", self.max_steps, 1, 10**9, integer=True))
+        _set(self, "switch", _range("relax.switch", self.switch, 0.0, 1.0, lo_open=True))
 
 
 @dataclass(frozen=True)
@@ -454,6 +463,44 @@ class Scene:
             recess=self.digger.recess > 0,
             drag=c.mu > 0,
         )
+
+    def float32_pe_floor(self) -> float:
+        """About the lowest mean potential energy per body (eps) a float32
+        relaxation of this scene can reach.
+
+        Positions near the far wall are resolved to ``u = FLOAT32_EPS *
+        max(L, W)``. Under base drag a body crawls at ``|F| / mu``, so it stops
+        moving once a step ``|F| dt / mu`` rounds away: forces below
+        ``mu u / (2 dt)`` are never relaxed. The softest contact, a small grain
+        on the digger (stiffness ``eps / d_c^2``, ``d_c = (D_d + d_s) / 2``),
+        then keeps an overlap ``delta = max(u, mu u d_c^2 / (2 eps dt))`` and
+        an energy ``eps/2 (delta/d_c)^2``. FIRE and the hybrid's FIRE phase
+        have no drag, so there ``delta = u``. On the tiny preset this gives
+        1.4e-8, and float32 relaxations measured there stall at mean energies
+        of about 1e-8. Kinetic energy has no such floor.
+        """
+        u = FLOAT32_EPS * max(self.box)
+        d_c = 0.5 * (self.digger.diameter + 1.0)
+        mu = self.contact.mu if self.relax.method == "verlet" else 0.0
+        delta = max(u, mu * u * d_c ** 2 / (2.0 * self.contact.eps * self.relax.dt))
+        return 0.5 * self.contact.eps * (delta / d_c) ** 2
+
+    def precision_problem(self) -> str | None:
+        """A one-line message if ``numerics.dtype = "float32"`` cannot reach
+        ``relax.tol_pe`` (see :meth:`float32_pe_floor`: relaxations would end on
+        their step limit), else None. ``jaxdig run`` refuses such a scene."""
+        if self.numerics.dtype != "float32":
+            return None
+        floor = self.float32_pe_floor()
+        if self.relax.tol_pe >= floor:
+            return None
+        unit = 10.0 ** (math.floor(math.log10(floor)) - 1)
+        enough = math.ceil(floor / unit) * unit  # two digits, rounded up
+        return (f"relax.tol_pe = {self.relax.tol_pe!r}: float32 (numerics.dtype) cannot relax "
+                f"this scene below a mean energy of about {floor:.1e} (dt {self.relax.dt:g}, "
+                f"mu {self.contact.mu:g}, box {max(self.box):g} d_s), so relaxations would end "
+                f"on their step limit; set relax.tol_pe >= {enough:.2g} or numerics.dtype = "
+                f"\"float64\"")
 
     # --- changing and serialising ------------------------------------------
     def replace(self, changes: Mapping[str, Any] | None = None, /, **kwargs) -> "Scene":

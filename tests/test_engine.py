@@ -220,3 +220,27 @@ def test_neighbour_overflow_recovers_to_the_same_result(ensemble):
     assert np.array_equal(ds.n_push.values, ensemble.n_push.values)
     np.testing.assert_allclose(ds.digger_position.values, ensemble.digger_position.values,
                                rtol=0, atol=1e-9)
+
+
+# --- the hybrid relaxer inside the engine ----------------------------------
+
+def test_engine_with_hybrid_relaxer_matches_damped_dynamics_and_saves_steps():
+    """The engine runs the hybrid relaxer (damped dynamics, then FIRE below
+    ``relax.switch``) lane by lane: the first push relaxes to the damped
+    dynamics' digger position within the overlap left at the switch, with
+    far fewer steps. (Later bumps drift apart: the protocol amplifies small
+    differences, which is why benchmarks/accuracy_cost.py compares one-bump
+    errors from common pre-bump states.)"""
+    base = TINY.replace({"relax.tol_pe": 1e-11, "relax.tol_ke": 1e-11})
+    verlet = run(base, 2, seed=3, max_bumps=2)
+    switch = 1e-8
+    hybrid = run(base.replace({"relax.method": "hybrid", "relax.switch": switch}), 2, seed=3,
+                 max_bumps=2)
+    for ds in (verlet, hybrid):
+        assert np.all(np.isfinite(ds.digger_position.isel(bump=slice(0, 2)).values))
+        assert np.all(ds.relax_status.isel(bump=slice(0, 2)).values == Status.RUNNING)
+    err = np.linalg.norm((hybrid.digger_position - verlet.digger_position).isel(bump=1).values, axis=-1)
+    assert np.all(err < math.sqrt(2 * switch * (TINY.n_grains + 1)))
+    steps_v = verlet.relax_steps.isel(bump=1).values
+    steps_h = hybrid.relax_steps.isel(bump=1).values
+    assert np.all(steps_h < 0.7 * steps_v)

@@ -250,6 +250,48 @@ def test_fire_converges(overlapping):
     _check_converged(scene, result, pos, diam)
 
 
+@pytest.fixture(scope="module")
+def verlet_relaxed(overlapping):
+    pos, diam = overlapping
+    return relax(SMALL_WALLED, pos, diam, SMALL_WALLED.digger_start)
+
+
+def test_hybrid_below_tolerance_is_the_damped_dynamics(overlapping, verlet_relaxed):
+    """With a switch level the relaxation never reaches before converging,
+    the hybrid is step for step the one-eval damped Verlet."""
+    pos, diam = overlapping
+    scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-30})
+    result = relax(scene, pos, diam, scene.digger_start)
+    assert int(result.steps) == int(verlet_relaxed.steps)
+    assert int(result.dyn.phase) == 0
+    np.testing.assert_allclose(result.dyn.pos, verlet_relaxed.dyn.pos, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(result.dyn.dpos, verlet_relaxed.dyn.dpos, rtol=0, atol=1e-13)
+
+
+def test_hybrid_approaches_the_damped_dynamics_as_the_switch_drops(overlapping, verlet_relaxed):
+    """The hybrid hands over to FIRE once mean PE and KE per body are below
+    ``switch``. Its relaxed digger then differs from the damped dynamics'
+    by about the remaining contact overlap, which scales as sqrt(switch):
+    the error stays within a few overlaps and falls as the switch drops,
+    while the step count falls far below the damped dynamics'."""
+    pos, diam = overlapping
+    n_bodies = len(diam) + 1
+    errors, steps = [], []
+    for switch in (1e-6, 1e-8, 1e-10):
+        scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": switch})
+        result = relax(scene, pos, diam, scene.digger_start)
+        _check_converged(scene, result, pos, diam)
+        assert int(result.dyn.phase) == 1          # FIRE finished the descent
+        err = float(np.linalg.norm(np.asarray(result.dyn.dpos) - np.asarray(verlet_relaxed.dyn.dpos)))
+        overlap = math.sqrt(2 * switch * n_bodies)  # d_s, the overlap left at the switch
+        assert err < overlap, (switch, err, overlap)
+        errors.append(err)
+        steps.append(int(result.steps))
+    assert errors[0] > errors[-1]
+    assert steps[0] < steps[-1] < int(verlet_relaxed.steps)
+    assert steps[0] < 0.5 * int(verlet_relaxed.steps)
+
+
 def test_step_limit_is_reported(overlapping):
     pos, diam = overlapping
     scene = SMALL_WALLED.replace({"relax.max_steps": 5})

@@ -52,6 +52,8 @@ class Params(NamedTuple):
       digger_mass: the digger's mass.
       dt: integration time step.
       tol_pe, tol_ke: relaxation tolerances on mean PE and KE per body.
+      switch: the hybrid relaxer hands over from the damped dynamics to FIRE
+        once mean PE and KE per body are both below it.
       push_x, push_y: standard deviations alpha_x sigma and alpha_y sigma of a
         push, along and across the heading (d_s).
       eject_distance: D_d/2 + eject_offset, how far a captured grain moves back.
@@ -70,6 +72,7 @@ class Params(NamedTuple):
     dt: jax.Array
     tol_pe: jax.Array
     tol_ke: jax.Array
+    switch: jax.Array
     push_x: jax.Array
     push_y: jax.Array
     eject_distance: jax.Array

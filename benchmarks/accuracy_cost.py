@@ -1,0 +1,210 @@
+"""What accuracy costs in time: every relaxer and setting, from the same
+pre-bump states, against a tight reference (issue 4, benchmark 2).
+
+1. A reference trajectory: ``--realisations`` packings of the scene, each
+   relaxed and then bumped ``--bumps`` times (SPEC 5: capture and eject, or
+   push with the realisation's own push stream), every relaxation by damped
+   velocity Verlet at ``--ref-dt`` to mean PE and KE per body below
+   ``--ref-tol``. This gives >= 200 (pre-bump state, bump) pairs and the
+   reference's relaxed state after each.
+2. Every setting in :data:`SETTINGS` relaxes all of those bumped states (a
+   setting may take a subset, ``n`` in the table). One-bump errors: the
+   relaxed digger's distance from the reference's, and the largest grain
+   displacement from the reference's, mean and max over the bumps.
+3. Time per push: the wall time of the batch (all host CPU devices, the
+   engine's ``cores`` layout) over the bumps; compile time apart.
+
+Writes ``results/accuracy_cost.{json,md}`` and the Pareto plot
+``results/accuracy_cost.png`` (time per push against digger error).
+
+    python benchmarks/accuracy_cost.py                    # paper-0.762, 10 x 20 bumps
+    python benchmarks/accuracy_cost.py --scene tiny --realisations 4 --bumps 3   # smoke test
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _relaxbench as rb  # noqa: E402
+from _common import RESULTS, machine_info, write_tables  # noqa: E402
+
+import jaxdig  # noqa: E402
+from jaxdig.packing import make_packings  # noqa: E402
+
+#: (label, scene changes, fraction of the bumps to run). The SPEC default
+#: (verlet, dt 0.05, tol 1e-12) is the baseline of the step ratios.
+SETTINGS = [
+    ("verlet dt=0.05 tol=1e-12 (SPEC)", {}, 1.0),
+    ("verlet dt=0.05 tol=1e-14", {"relax.tol_pe": 1e-14, "relax.tol_ke": 1e-14}, 0.25),
+    ("verlet dt=0.05 tol=1e-10", {"relax.tol_pe": 1e-10, "relax.tol_ke": 1e-10}, 0.5),
+    ("verlet dt=0.05 tol=1e-8", {"relax.tol_pe": 1e-8, "relax.tol_ke": 1e-8}, 1.0),
+    ("verlet dt=0.02 tol=1e-12", {"relax.dt": 0.02}, 0.25),
+    ("verlet dt=0.1 tol=1e-12", {"relax.dt": 0.1}, 0.5),
+    ("verlet dt=0.2 tol=1e-12", {"relax.dt": 0.2}, 1.0),
+    ("verlet dt=0.3 tol=1e-12", {"relax.dt": 0.3}, 1.0),
+    ("verlet dt=0.35 tol=1e-12 (edge)", {"relax.dt": 0.35}, 0.25),
+    ("fire (physical masses)", {"relax.method": "fire"}, 1.0),
+] + [
+    (f"hybrid dt={dt} switch={sw:.0e}", {"relax.method": "hybrid", "relax.dt": dt, "relax.switch": sw},
+     1.0 if dt > 0.1 else 0.5)
+    for dt in (0.05, 0.2) for sw in (1e-8, 1e-9, 1e-10, 1e-11)
+] + [
+    ("hybrid dt=0.2 switch=1e-10 tol=1e-10", {"relax.method": "hybrid", "relax.dt": 0.2,
+                                              "relax.switch": 1e-10, "relax.tol_pe": 1e-10,
+                                              "relax.tol_ke": 1e-10}, 1.0),
+    ("hybrid dt=0.2 switch=1e-10 float32 tol=1e-10",
+     {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.tol_pe": 1e-10,
+      "relax.tol_ke": 1e-10, "numerics.dtype": "float32", "relax.max_steps": 200_000}, 1.0),
+    ("verlet dt=0.2 float32 tol=1e-10",
+     {"relax.dt": 0.2, "relax.tol_pe": 1e-10, "relax.tol_ke": 1e-10, "numerics.dtype": "float32",
+      "relax.max_steps": 200_000}, 1.0),
+]
+
+
+def reference_trajectory(scene, ref, realisations, bumps, seed, cache: Path | None):
+    """Pre-bump states, bumped configurations and the reference's relaxed
+    states, flattened over (bump, realisation)."""
+    if cache is not None and cache.exists():
+        z = np.load(cache)
+        print(f"reference trajectory from {cache}")
+        return {k: z[k] for k in z.files}
+    pk = make_packings(scene, realisations, seed=seed)
+    diam = pk.diameters
+    zeros = np.zeros_like(pk.positions)
+    state, steps, status, sec = rb.relax_batch(ref, pk.positions, zeros, diam, pk.digger_position,
+                                               np.zeros((realisations, 2)))
+    keys = rb.push_keys(seed, range(realisations))
+    n_push = np.zeros(realisations, int)
+    out = {k: [] for k in ("pre_vel", "pre_dvel", "pos", "dpos", "captured", "ref_pos", "ref_dpos",
+                           "ref_steps", "diam")}
+    for k in range(bumps):
+        t0 = time.perf_counter()
+        pos, dpos, cap = rb.apply_bumps(scene, state, diam, keys, n_push)
+        n_push += ~cap
+        new, steps, status, sec = rb.relax_batch(ref, pos, state.vel, diam, dpos, state.dvel)
+        if np.any(status != 0):
+            raise RuntimeError(f"reference relaxation failed at bump {k + 1}: status {status}")
+        for name, v in (("pre_vel", state.vel), ("pre_dvel", state.dvel), ("pos", pos),
+                        ("dpos", dpos), ("captured", cap), ("ref_pos", new.pos),
+                        ("ref_dpos", new.dpos), ("ref_steps", steps), ("diam", diam)):
+            out[name].append(v)
+        state = new
+        print(f"reference bump {k + 1}/{bumps}: {steps.mean():.0f} steps mean, "
+              f"{int(cap.sum())} captures, {time.perf_counter() - t0:.0f} s", flush=True)
+    out = {k: np.concatenate(v) for k, v in out.items()}
+    if cache is not None:
+        np.savez(cache, **out)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="paper-0.762")
+    ap.add_argument("--realisations", type=int, default=10)
+    ap.add_argument("--bumps", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--ref-dt", type=float, default=0.05)
+    ap.add_argument("--ref-tol", type=float, default=1e-16)
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="npz file to keep (or reuse) the reference trajectory")
+    ap.add_argument("--only", default=None, help="run only settings whose label contains this")
+    args = ap.parse_args(argv)
+
+    scene = jaxdig.preset(args.scene)
+    ref = scene.replace({"relax.dt": args.ref_dt, "relax.tol_pe": args.ref_tol,
+                         "relax.tol_ke": args.ref_tol, "relax.max_steps": 10_000_000})
+    t0 = time.perf_counter()
+    data = reference_trajectory(scene, ref, args.realisations, args.bumps, args.seed, args.cache)
+    ref_seconds = time.perf_counter() - t0
+    n_all = len(data["pos"])
+    rows = []
+    baseline_steps = None
+    for label, change, frac in SETTINGS:
+        if args.only and args.only not in label:
+            continue
+        s = scene.replace(change)
+        n = max(2, int(round(frac * n_all)))
+        idx = np.arange(n)
+        sub = lambda k: data[k][idx]
+        # compile (a one-step run of the same batch shape), then time the batch
+        tc = time.perf_counter()
+        rb.relax_batch(s.replace({"relax.max_steps": 1}), sub("pos"), sub("pre_vel"), sub("diam"),
+                       sub("dpos"), sub("pre_dvel"))
+        compile_s = time.perf_counter() - tc
+        state, steps, status, sec = rb.relax_batch(s, sub("pos"), sub("pre_vel"), sub("diam"),
+                                                   sub("dpos"), sub("pre_dvel"))
+        ok = status == 0
+        derr = np.linalg.norm(state.dpos - sub("ref_dpos"), axis=-1)
+        gerr = np.max(np.linalg.norm(state.pos - sub("ref_pos"), axis=-1), axis=-1)
+        finite = np.isfinite(derr) & np.isfinite(gerr)
+        mean_steps = float(np.mean(steps))
+        if baseline_steps is None and "(SPEC)" in label:
+            baseline_steps = mean_steps
+        row = {
+            "setting": label, "n": int(n), "ok": int(ok.sum()),
+            "steps_mean": mean_steps, "steps_median": float(np.median(steps)),
+            "steps_max": int(np.max(steps)),
+            "step_ratio_vs_SPEC": (baseline_steps / mean_steps) if baseline_steps else float("nan"),
+            "ms_per_push": 1e3 * sec / n, "us_per_step": 1e6 * sec / max(1, steps.sum()),
+            "digger_err_mean": float(np.mean(derr[finite])) if finite.any() else float("nan"),
+            "digger_err_max": float(np.max(derr[finite])) if finite.any() else float("nan"),
+            "grain_err_mean": float(np.mean(gerr[finite])) if finite.any() else float("nan"),
+            "grain_err_max": float(np.max(gerr[finite])) if finite.any() else float("nan"),
+            "statuses": ",".join(f"{c}:{int(np.sum(status == c))}" for c in np.unique(status)),
+            "compile_s": compile_s,
+        }
+        rows.append(row)
+        print(" | ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()),
+              flush=True)
+
+    meta = machine_info() | {
+        "scene": args.scene, "realisations": args.realisations, "bumps": args.bumps,
+        "pairs": n_all, "captures": int(np.sum(data["captured"])),
+        "reference": f"damped Verlet one-eval, dt {args.ref_dt}, tol {args.ref_tol}",
+        "reference_steps_mean": float(np.mean(data["ref_steps"])),
+        "reference_seconds": ref_seconds,
+        "command": "python benchmarks/accuracy_cost.py " + " ".join(argv or sys.argv[1:]),
+    }
+    name = "accuracy_cost" if args.scene == "paper-0.762" else f"accuracy_cost_{args.scene}"
+    write_tables(name, rows, meta)
+    pareto(rows, RESULTS / f"{name}.png", meta)
+
+
+def pareto(rows, path: Path, meta) -> None:
+    """Time per push against the mean one-bump digger error (bars to the max)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    for r in rows:
+        if not np.isfinite(r["digger_err_mean"]) or r["ok"] < r["n"]:
+            continue
+        kind = r["setting"].split()[0]
+        style = {"verlet": ("o", "C0"), "hybrid": ("s", "C1"), "fire": ("^", "C3")}[kind]
+        if "float32" in r["setting"]:
+            style = (style[0], "C2")
+        lo = r["digger_err_mean"]
+        ax.errorbar(r["ms_per_push"], lo, yerr=[[0], [r["digger_err_max"] - lo]], fmt=style[0],
+                    color=style[1], capsize=2)
+        ax.annotate(r["setting"].replace(" tol=1e-12", ""), (r["ms_per_push"], lo), fontsize=6,
+                    xytext=(3, 3), textcoords="offset points")
+    ax.axhline(1e-3, color="grey", ls="--", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("wall time per push (ms, all CPU cores)")
+    ax.set_ylabel("one-bump digger error vs reference (d_s); bar to max")
+    ax.set_title(f"{meta['scene']}: {meta['pairs']} bumps, reference {meta['reference']}", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
