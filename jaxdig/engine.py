@@ -16,7 +16,8 @@ chunk, collects the bump records, updates the progress bar and writes a
 checkpoint. Strategies (``strategy=``): ``vmap`` (all lanes in one batched
 loop), ``map`` (lanes one after another with ``lax.map``; the batch of one
 lane each), ``cores`` (lanes split over the host's CPU devices with
-``shard_map``, each device a vmapped batch).
+``shard_map``, each device running its share one after another), ``cores-vmap``
+(the same split, each device's share one vmapped batch).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ from jaxdig.relax import Dynamics, converged, make_relaxer, outcome
 from jaxdig.scene import Scene
 from jaxdig.status import Status
 
-STRATEGIES = ("vmap", "map", "cores")
+STRATEGIES = ("vmap", "map", "cores", "cores-vmap")
 
 # bump kinds in the records
 KIND_PUSH, KIND_EJECTION, KIND_INITIAL, KIND_PAD = 0, 1, 2, -1
@@ -290,7 +291,7 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
 
     if strategy == "map":
         return jax.jit(mapped)
-    if strategy == "cores":
+    if strategy in ("cores", "cores-vmap"):
         # every host device runs its share of the lanes one after another;
         # the batch is padded with finished copies of lane 0 to a multiple of
         # the device count, so every lane runs the same program whatever the
@@ -303,7 +304,8 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
         devices = jax.devices()
         pad = (-n_lanes) % len(devices)
         spec = P("lanes")
-        sharded = shard_map(mapped, mesh=Mesh(np.array(devices), ("lanes",)),
+        per_device = mapped if strategy == "cores" else chunk
+        sharded = shard_map(per_device, mesh=Mesh(np.array(devices), ("lanes",)),
                             in_specs=(spec, spec, spec if with_table else None), out_specs=spec)
 
         def padded(lanes, params, table):
@@ -593,11 +595,17 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
     state = engine.restore(arrays, meta) if arrays is not None else engine.initial_state()
     bar = _progress(engine) if progress else None
     last_save = state.wall_time
+    timing = None
     try:
         while engine.running(state):
+            before = state
             state = engine.advance(state)
             if bar is not None:
                 _update_bar(bar, state)
+                if state.chunks == before.chunks + 1 and timing is None and before.chunks >= 1:
+                    # the first chunk compiles; time the second
+                    timing = estimate(engine, before, state)
+                    bar.write(f"jaxdig: {timing}", file=sys.stderr)
             if checkpoint is not None and state.wall_time - last_save >= checkpoint_every:
                 results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
                 last_save = state.wall_time
@@ -612,6 +620,43 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
         results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
     return results.to_dataset(engine.record(state), scene, seed=seed,
                               extra_attrs={"strategy": engine.strategy})
+
+
+#: SPEC 7 (Table I) pushes plus ejections per realisation of the paper
+#: scenes, the expected length of a run to the stop rule
+EXPECTED_BUMPS = {"paper-0.762": 15724, "paper-0.762-pbc": 7820, "paper-0.686": 8720,
+                  "paper-0.610": 4467}
+
+
+class Estimate(NamedTuple):
+    """A run-time estimate from one timed chunk."""
+    bumps: int                # expected bumps per realisation
+    steps_per_bump: float     # measured so far (initial relaxation included)
+    us_per_step: float        # per realisation-step, all lanes together
+    seconds: float            # expected wall time for the whole ensemble
+
+    def __str__(self):
+        h = self.seconds / 3600
+        when = f"{h:.1f} h" if h >= 1 else f"{self.seconds / 60:.0f} min"
+        return (f"estimate {when} for the ensemble ({self.bumps} bumps per realisation expected x "
+                f"{self.steps_per_bump:.0f} steps per bump x {self.us_per_step:.1f} us per "
+                f"realisation-step, measured on the first timed chunk)")
+
+
+def estimate(engine: Engine, before: RunState, after: RunState) -> Estimate:
+    """Expected wall time of the whole run from the chunk between two states:
+    bumps per realisation (Table I's count for a paper preset, else the stop
+    rule's ``max_bumps``) x steps per bump so far x the chunk's wall time
+    per realisation-step x realisations."""
+    b0, b1 = jax.device_get((before.lanes, after.lanes))
+    steps = float(np.sum(b1.total_steps) - np.sum(b0.total_steps))
+    seconds = after.wall_time - before.wall_time
+    us = 1e6 * seconds / max(steps, 1.0)
+    per_bump = float(np.sum(b1.total_steps)) / max(1.0, float(np.sum(b1.bump)))
+    bumps = min(engine.scene.stop.max_bumps, EXPECTED_BUMPS.get(engine.scene.name,
+                                                                engine.scene.stop.max_bumps))
+    n = len(engine.indices)
+    return Estimate(int(bumps), per_bump, us, bumps * per_bump * us * 1e-6 * n)
 
 
 def _progress(engine: Engine):

@@ -244,3 +244,27 @@ def test_engine_with_hybrid_relaxer_matches_damped_dynamics_and_saves_steps():
     steps_v = verlet.relax_steps.isel(bump=1).values
     steps_h = hybrid.relax_steps.isel(bump=1).values
     assert np.all(steps_h < 0.7 * steps_v)
+
+
+def test_run_time_estimate_from_a_timed_chunk():
+    """The estimate ``jaxdig run`` prints after its first timed chunk:
+    expected bumps (Table I's count for a paper preset's name, else the stop
+    rule's max_bumps) x steps per bump so far x the chunk's wall time per
+    realisation-step x realisations."""
+    from jaxdig.engine import EXPECTED_BUMPS, estimate
+
+    scene = TINY.replace({"numerics.chunk_steps": 400, "stop.max_bumps": 50})
+    engine = Engine(scene, [0, 1], seed=0)
+    s1 = engine.advance(engine.initial_state())
+    s2 = engine.advance(s1)
+    e = estimate(engine, s1, s2)
+    steps = float(np.sum(s2.lanes.total_steps) - np.sum(s1.lanes.total_steps))
+    assert steps > 0
+    assert e.us_per_step * 1e-6 * steps == pytest.approx(s2.wall_time - s1.wall_time, rel=1e-9)
+    assert e.bumps == 50
+    assert e.steps_per_bump == pytest.approx(float(np.sum(s2.lanes.total_steps))
+                                             / float(np.sum(s2.lanes.bump)))
+    assert e.seconds == pytest.approx(50 * e.steps_per_bump * e.us_per_step * 1e-6 * 2)
+    assert "estimate" in str(e) and "per realisation-step" in str(e)
+    paper = Engine(scene.replace({"name": "paper-0.762", "stop.max_bumps": 10 ** 6}), [0], seed=0)
+    assert estimate(paper, s1, s2).bumps == EXPECTED_BUMPS["paper-0.762"]

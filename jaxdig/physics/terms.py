@@ -235,8 +235,10 @@ def digger_geometry(displacement, *, recess: bool):
     def geometry(b: Bodies, p: Params) -> DiggerGeometry:
         dr = disp(b.pos, b.dpos)
         r, n = _unit(dr, p.heading)
-        x = dr @ p.heading
-        y = dr @ _perp(p.heading)
+        # elementwise, not ``dr @ heading``: a dot is a kernel of its own on
+        # CPU, the products fuse with the rest of the geometry
+        x = dr[:, 0] * p.heading[0] + dr[:, 1] * p.heading[1]
+        y = dr[:, 1] * p.heading[0] - dr[:, 0] * p.heading[1]
         if recess:
             strip = (x >= p.radius - p.recess) & (jnp.abs(y) <= 0.5 * p.recess)
             rc = jnp.where(strip, p.radius - p.recess, p.radius)

@@ -1,0 +1,108 @@
+"""Do the digging statistics depend on the relaxer? (issue 4, benchmark 2,
+fixed-budget part).
+
+Runs the same realisations (same packings, same push streams) with the
+SPEC 5 damped Verlet (``relax.method = verlet``, dt 0.05) and with each
+relaxer setting in ``--settings``, on a fixed budget of realisations x bumps,
+and compares with two-sample Kolmogorov-Smirnov tests:
+
+- the digger's advance along the heading per push (relaxed position after
+  the push minus before it), every push of every realisation;
+- Delta N_push, the pushes between consecutive ejection events (SPEC 6);
+- ejections per 1,000 pushes (reported, with its Poisson error).
+
+Trajectories of different relaxers drift apart after a few bumps (the
+protocol amplifies small differences), so only distributions can agree.
+
+    python benchmarks/statistics_agreement.py                          # tiny at tol 1e-12
+    python benchmarks/statistics_agreement.py --scene paper-0.762 --bumps 100
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine_info, write_tables  # noqa: E402
+
+SETTINGS = {
+    "hybrid dt=0.2 switch=1e-9": {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-9},
+    "hybrid dt=0.2 switch=1e-10": {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10},
+    "verlet dt=0.2": {"relax.method": "verlet", "relax.dt": 0.2},
+}
+
+
+def observables(ds):
+    """Per-push advance along the heading, Delta N samples, ejections, pushes."""
+    from jaxdig.results import scene_of
+
+    kind = ds.bump_kind.values
+    pos = ds.digger_position.values
+    heading = np.asarray(scene_of(ds).heading_vector)
+    adv, dn = [], []
+    for r in range(kind.shape[0]):
+        ok = kind[r] >= 0
+        k, x = kind[r][ok], pos[r][ok] @ heading
+        pushes = np.nonzero(k == 0)[0]
+        pushes = pushes[pushes > 0]
+        adv.append(x[pushes] - x[pushes - 1])
+        events = np.nonzero(k == 1)[0]
+        n_push = np.cumsum(k == 0)
+        if len(events) > 1:
+            dn.append(np.diff(n_push[events]))
+    return (np.concatenate(adv), np.concatenate(dn) if dn else np.array([]),
+            int(np.sum(ds.n_eject_total.values)), int(np.sum(ds.n_push_total.values)))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="tiny")
+    ap.add_argument("--realisations", type=int, default=10)
+    ap.add_argument("--bumps", type=int, default=300)
+    ap.add_argument("--tol", type=float, default=1e-12)
+    ap.add_argument("--settings", default=",".join(SETTINGS))
+    args = ap.parse_args()
+
+    from scipy.stats import ks_2samp
+
+    import jaxdig
+
+    base = jaxdig.preset(args.scene).replace({
+        "relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": args.tol, "relax.tol_ke": args.tol,
+        "stop.max_ejections": 10 ** 6, "stop.max_travel": 100.0})
+    packings = jaxdig.make_packings(base, args.realisations, seed=0)
+    runs = {}
+    for label in ["SPEC damped Verlet dt=0.05"] + args.settings.split(","):
+        scene = base if label.startswith("SPEC") else base.replace(SETTINGS[label])
+        t0 = time.perf_counter()
+        ds = jaxdig.run(scene, args.realisations, seed=0, max_bumps=args.bumps, packings=packings)
+        runs[label] = (observables(ds), time.perf_counter() - t0,
+                       float(ds.relax_steps.where(ds.bump_kind == 0).mean()))
+        print(label, "done", f"{runs[label][1]:.0f} s", flush=True)
+    (adv0, dn0, ej0, pu0), _, _ = runs["SPEC damped Verlet dt=0.05"]
+    rows = []
+    for label, ((adv, dn, ej, pu), sec, steps) in runs.items():
+        rows.append({
+            "relaxer": label, "wall_s": sec, "steps_per_push_mean": steps,
+            "pushes": pu, "ejections": ej,
+            "ejections_per_1000_pushes": 1e3 * ej / max(pu, 1),
+            "poisson_err": 1e3 * np.sqrt(ej) / max(pu, 1),
+            "advance_mean": float(np.mean(adv)),
+            "KS_p_advance": float(ks_2samp(adv, adv0).pvalue),
+            "delta_N_samples": int(dn.size),
+            "KS_p_delta_N": float(ks_2samp(dn, dn0).pvalue) if dn.size and dn0.size else float("nan"),
+        })
+        print(rows[-1], flush=True)
+    name = "statistics_agreement" + ("" if args.scene == "tiny" else f"_{args.scene}")
+    write_tables(name, rows, {"scene": args.scene, "tol": args.tol, "realisations": args.realisations,
+                              "bumps": args.bumps, **machine_info(),
+                              "command": "python benchmarks/statistics_agreement.py " + " ".join(sys.argv[1:])})
+
+
+if __name__ == "__main__":
+    main()
