@@ -24,6 +24,7 @@ Writes ``results/accuracy_cost.{json,md}`` and the Pareto plot
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -40,30 +41,31 @@ from jaxdig.packing import make_packings  # noqa: E402
 #: (label, scene changes, fraction of the bumps to run). The SPEC default
 #: (verlet, dt 0.05, tol 1e-12) is the baseline of the step ratios.
 SETTINGS = [
-    ("verlet dt=0.05 tol=1e-12 (SPEC)", {}, 1.0),
-    ("verlet dt=0.05 tol=1e-14", {"relax.tol_pe": 1e-14, "relax.tol_ke": 1e-14}, 0.25),
-    ("verlet dt=0.05 tol=1e-10", {"relax.tol_pe": 1e-10, "relax.tol_ke": 1e-10}, 0.5),
-    ("verlet dt=0.05 tol=1e-8", {"relax.tol_pe": 1e-8, "relax.tol_ke": 1e-8}, 1.0),
-    ("verlet dt=0.02 tol=1e-12", {"relax.dt": 0.02}, 0.25),
-    ("verlet dt=0.1 tol=1e-12", {"relax.dt": 0.1}, 0.5),
-    ("verlet dt=0.2 tol=1e-12", {"relax.dt": 0.2}, 1.0),
-    ("verlet dt=0.3 tol=1e-12", {"relax.dt": 0.3}, 1.0),
-    ("verlet dt=0.35 tol=1e-12 (edge)", {"relax.dt": 0.35}, 0.25),
-    ("fire (physical masses)", {"relax.method": "fire"}, 1.0),
+    ("verlet dt=0.05 tol=1e-12 (SPEC)", {"relax.method": "verlet", "relax.dt": 0.05}, 1.0),
+    ("verlet dt=0.05 tol=1e-14", {"relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": 1e-14, "relax.tol_ke": 1e-14}, 0.1),
+    ("verlet dt=0.05 tol=1e-10", {"relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": 1e-10, "relax.tol_ke": 1e-10}, 0.5),
+    ("verlet dt=0.05 tol=1e-8", {"relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": 1e-8, "relax.tol_ke": 1e-8}, 1.0),
+    ("verlet dt=0.02 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.02}, 0.1),
+    ("verlet dt=0.1 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.1}, 0.5),
+    ("verlet dt=0.2 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.2}, 1.0),
+    ("verlet dt=0.3 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.3}, 1.0),
+    ("verlet dt=0.35 tol=1e-12 (edge)", {"relax.method": "verlet", "relax.dt": 0.35}, 0.25),
+    ("fire (physical masses)", {"relax.method": "fire", "relax.dt": 0.05}, 1.0),
 ] + [
     (f"hybrid dt={dt} switch={sw:.0e}", {"relax.method": "hybrid", "relax.dt": dt, "relax.switch": sw},
-     1.0 if dt > 0.1 else 0.5)
-    for dt in (0.05, 0.2) for sw in (1e-8, 1e-9, 1e-10, 1e-11)
+     1.0 if dt > 0.1 else 0.25)
+    for dt in (0.05, 0.2) for sw in (1e-8, 1e-9, 1e-10, 1e-11) if dt > 0.1 or sw in (1e-9, 1e-10)
 ] + [
     ("hybrid dt=0.2 switch=1e-10 tol=1e-10", {"relax.method": "hybrid", "relax.dt": 0.2,
                                               "relax.switch": 1e-10, "relax.tol_pe": 1e-10,
                                               "relax.tol_ke": 1e-10}, 1.0),
-    ("hybrid dt=0.2 switch=1e-10 float32 tol=1e-10",
-     {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.tol_pe": 1e-10,
-      "relax.tol_ke": 1e-10, "numerics.dtype": "float32", "relax.max_steps": 200_000}, 1.0),
-    ("verlet dt=0.2 float32 tol=1e-10",
-     {"relax.dt": 0.2, "relax.tol_pe": 1e-10, "relax.tol_ke": 1e-10, "numerics.dtype": "float32",
-      "relax.max_steps": 200_000}, 1.0),
+    # float32 cannot relax paper-0.762 below a mean energy of ~6e-7
+    # (Scene.float32_pe_floor), so it is compared at a tolerance it reaches
+    ("verlet dt=0.2 tol=1e-6", {"relax.method": "verlet", "relax.dt": 0.2, "relax.tol_pe": 1e-6,
+                                "relax.tol_ke": 1e-6}, 1.0),
+    ("verlet dt=0.2 tol=1e-6 float32",
+     {"relax.method": "verlet", "relax.dt": 0.2, "relax.tol_pe": 1e-6, "relax.tol_ke": 1e-6,
+      "numerics.dtype": "float32", "relax.max_steps": 50_000}, 1.0),
 ]
 
 
@@ -114,19 +116,30 @@ def main(argv=None):
     ap.add_argument("--cache", type=Path, default=None,
                     help="npz file to keep (or reuse) the reference trajectory")
     ap.add_argument("--only", default=None, help="run only settings whose label contains this")
+    ap.add_argument("--rows", type=Path, default=None,
+                    help="JSON-lines file: each finished row is appended, and rows already in it "
+                         "are reused (an interrupted benchmark continues)")
     args = ap.parse_args(argv)
 
     scene = jaxdig.preset(args.scene)
-    ref = scene.replace({"relax.dt": args.ref_dt, "relax.tol_pe": args.ref_tol,
+    ref = scene.replace({"relax.method": "verlet", "relax.dt": args.ref_dt, "relax.tol_pe": args.ref_tol,
                          "relax.tol_ke": args.ref_tol, "relax.max_steps": 10_000_000})
     t0 = time.perf_counter()
     data = reference_trajectory(scene, ref, args.realisations, args.bumps, args.seed, args.cache)
     ref_seconds = time.perf_counter() - t0
     n_all = len(data["pos"])
     rows = []
+    done = {}
+    if args.rows is not None and args.rows.exists():
+        done = {r["setting"]: r for r in map(json.loads, args.rows.read_text().splitlines()) if r}
     baseline_steps = None
     for label, change, frac in SETTINGS:
         if args.only and args.only not in label:
+            continue
+        if label in done:
+            rows.append(done[label])
+            if "(SPEC)" in label:
+                baseline_steps = done[label]["steps_mean"]
             continue
         s = scene.replace(change)
         n = max(2, int(round(frac * n_all)))
@@ -160,6 +173,9 @@ def main(argv=None):
             "compile_s": compile_s,
         }
         rows.append(row)
+        if args.rows is not None:
+            with open(args.rows, "a") as f:
+                f.write(json.dumps(row) + "\n")
         print(" | ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()),
               flush=True)
 

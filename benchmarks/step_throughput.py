@@ -59,7 +59,7 @@ def numba_rows(scene, packings, steps):
             "compile_s": compile_s, "force_check_max_abs_diff": err}
 
 
-def bare_step_row(scene, packings, steps):
+def bare_step_row(scene, packings, steps, lanes=1):
     import jax
     import jax.numpy as jnp
     from jaxdig.physics import Bodies, allocate_neighbors, make_model, params_from_scene
@@ -74,7 +74,11 @@ def bare_step_row(scene, packings, steps):
                jnp.asarray(packings.digger_position[0]) + jnp.array([0.3, 0.0]), jnp.zeros(2))
     idx = allocate_neighbors(m, pos, m.capacity).idx
     dyn = relaxer.init(b, idx, p)
-    loop = jax.jit(lambda d: jax.lax.fori_loop(0, steps, lambda i, d: relaxer.step(d, diam, idx, p), d))
+    step = relaxer.step
+    if lanes > 1:  # the same lane repeated: a vmapped batch on one device
+        dyn = jax.tree_util.tree_map(lambda x: jnp.stack([x] * lanes), dyn)
+        step = jax.vmap(relaxer.step, (0, None, None, None))
+    loop = jax.jit(lambda d: jax.lax.fori_loop(0, steps, lambda i, d: step(d, diam, idx, p), d))
     t0 = time.perf_counter()
     compiled = loop.lower(dyn).compile()
     compile_s = time.perf_counter() - t0
@@ -85,8 +89,8 @@ def bare_step_row(scene, packings, steps):
     for _ in range(3):
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(dyn))
-        best = min(best, (time.perf_counter() - t0) / steps)
-    return {"what": f"jax bare step ({scene.relax.method}, min of 3)", "realisations": 1,
+        best = min(best, (time.perf_counter() - t0) / steps / lanes)
+    return {"what": f"jax bare step ({scene.relax.method}, one device, min of 3)", "realisations": lanes,
             "us_per_realisation_step": 1e6 * best, "compile_s": compile_s,
             "kernels_in_step": f"{fusions} fusions + {others} other ops"}
 
@@ -119,8 +123,9 @@ def main():
     rows = [numba_rows(base.replace({"relax.method": "verlet"}), packings, args.numba_steps)]
     print(rows[-1], flush=True)
     for method in args.methods.split(","):
-        rows.append(bare_step_row(base.replace({"relax.method": method}), packings, 3000))
-        print(rows[-1], flush=True)
+        for lanes in (1, 10):
+            rows.append(bare_step_row(base.replace({"relax.method": method}), packings, 3000, lanes))
+            print(rows[-1], flush=True)
     for method in args.methods.split(","):
         scene = base.replace({"relax.method": method})
         for n in (int(x) for x in args.realisations.split(",")):

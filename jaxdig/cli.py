@@ -5,10 +5,14 @@ Subcommands::
     jaxdig scenes                      list the preset scenes
     jaxdig show-scene NAME|FILE.toml   print a scene as TOML
     jaxdig run [--scene ...] ...       run an ensemble of realisations
+    jaxdig analyze RESULTS.nc          statistics and fits; prints Table I's row
+    jaxdig plot RESULTS.nc --out DIR   the paper's figures of one run
+    jaxdig table A.nc B.nc ...         Table I for several scenes
 
 Listing and printing scenes never imports JAX: this module imports only
 :mod:`jaxdig.scene` at the top, and the engine is imported when ``run`` is
-called. A user error (a bad scene value, a missing file, a
+called (``analyze``, ``plot`` and ``table`` never import it). A user error
+(a bad scene value, a missing file, a
 :class:`~jaxdig.errors.JaxdigError`) is reported as one line,
 ``jaxdig: error: <message>``, with exit status 2 and no traceback.
 """
@@ -30,7 +34,7 @@ __all__ = ["main", "build_parser", "load_scene_arg"]
 PROG = "jaxdig"
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
-STRATEGIES = ("vmap", "map", "cores", "auto")
+STRATEGIES = ("vmap", "map", "cores", "cores-vmap", "auto")
 
 try:
     __version__ = version("jaxdig")
@@ -97,6 +101,120 @@ def _cmd_show_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_run_numbers(args: argparse.Namespace) -> None:
+    """Refuse numbers argparse lets through but the run cannot use."""
+    every = args.checkpoint_every
+    if not every >= 0 or every == float("inf"):
+        raise JaxdigError(f"--checkpoint-every = {every!r}: must be a finite number of "
+                          f"seconds >= 0")
+    if args.seed >= 2 ** 63:
+        raise JaxdigError(f"--seed = {args.seed}: must be below 2**63")
+    if args.realisations >= 2 ** 31:
+        raise JaxdigError(f"--realisations = {args.realisations}: must be below 2**31")
+
+
+def _probe_writable(out: Path, directory: Path) -> None:
+    """Create and remove a file in ``directory``: ``os.access`` says yes to
+    root even where nothing can be written (a read-only mount, /sys), and the
+    run would otherwise find out only at its first checkpoint."""
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".probe", dir=directory)
+    except OSError as exc:
+        raise JaxdigError(f"{out}: directory {directory} is not writable "
+                          f"({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+class _interrupts_outside_finalizers:
+    """Ctrl-C that always reaches the run's KeyboardInterrupt handler.
+
+    Python raises KeyboardInterrupt wherever the main thread happens to be.
+    Inside a finalizer (a ``weakref.finalize`` callback, a ``__del__``, a
+    garbage-collector callback: JAX runs them all the time as arrays are
+    freed) it is printed as "Exception ignored" and lost, and the run goes
+    on to the end. While this context is active, SIGINT only marks the
+    interrupt as pending; a 10 ms timer (SIGALRM) raises it at the first
+    tick that finds the main thread outside a finalizer, and stops once
+    the exception is being handled (the engine is saving its checkpoint;
+    more Ctrl-C then waits for that). Nothing changes where SIGINT is
+    ignored (a background job) or off the main thread.
+    """
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.saved = None
+        self.pending = False
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self.saved = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGALRM))
+            signal.signal(signal.SIGINT, self._interrupt)
+            signal.signal(signal.SIGALRM, self._tick)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self.saved is not None:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGINT, self.saved[0])
+            signal.signal(signal.SIGALRM, self.saved[1])
+        return False
+
+    def _interrupt(self, signum, frame):
+        import signal
+
+        self.pending = True
+        signal.setitimer(signal.ITIMER_REAL, 0.001, 0.01)
+
+    def _tick(self, signum, frame):
+        import signal
+
+        if self.pending and isinstance(sys.exc_info()[1], KeyboardInterrupt):
+            self.pending = False  # delivered: it is being handled
+        if not self.pending:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            return
+        if not _in_finalizer(frame):
+            raise KeyboardInterrupt
+
+
+def _in_finalizer(frame) -> bool:
+    """True if ``frame`` runs inside a finalizer or a gc callback, where an
+    exception would be reported and dropped."""
+    import gc
+    import weakref
+
+    dropped = {weakref.finalize.__call__.__code__}
+    dropped.update(cb.__code__ for cb in gc.callbacks if hasattr(cb, "__code__"))
+    while frame is not None:
+        if frame.f_code in dropped or frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _check_checkpoint(ckpt: Path, scene: Scene, args: argparse.Namespace) -> None:
+    """Read the checkpoint ``--resume`` would continue, before anything runs:
+    a corrupt, foreign or other run's checkpoint gives one line naming it."""
+    from jaxdig import results
+
+    _, meta = results.load_checkpoint(ckpt)
+    missing = [key for key in ("scene", "seed", "indices", "capacity", "chunks", "wall_time")
+               if key not in meta]
+    if missing:
+        raise JaxdigError(f"{ckpt}: not a checkpoint of jaxdig run (no {missing[0]!r} entry)")
+    if meta["scene"] != scene.to_dict() or meta["seed"] != args.seed \
+            or meta["indices"] != list(range(args.realisations)):
+        raise JaxdigError(f"{ckpt}: checkpoint of another run (scene, seed or realisations "
+                          f"differ); resume with the arguments it was started with, or pass "
+                          f"--force without --resume to start again")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     """Run an ensemble. The scene, the output path and the resume request
     are checked first, so a bad argument fails in a fraction of a second and
@@ -106,8 +224,99 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scene = load_scene_arg(args.scene)
     if args.max_bumps is not None:
         scene = scene.replace({"stop.max_bumps": args.max_bumps})
+    problem = scene.precision_problem()
+    if problem:
+        raise SceneError(problem)
+    _check_run_numbers(args)
     out = Path(args.out)
     ckpt = out.with_name(out.name + ".ckpt")
+    directory = out.parent if str(out.parent) else Path(".")
+    if not directory.is_dir():
+        raise JaxdigError(f"{out}: {directory} is not a directory" if directory.exists()
+                          else f"{out}: directory {directory} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise JaxdigError(f"{out}: directory {directory} is not writable")
+    if out.is_dir():
+        raise JaxdigError(f"{out}: is a directory")
+    _probe_writable(out, directory)
+    if ckpt.is_dir():
+        raise JaxdigError(f"{ckpt}: is a directory, where the checkpoint of {out} goes")
+    if out.exists() and not args.resume and not args.force:
+        raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
+    if ckpt.exists() and not args.resume and not args.force:
+        raise JaxdigError(f"{ckpt}: checkpoint of an interrupted run; pass --resume to continue "
+                          f"it or --force to start again")
+    if args.resume and not ckpt.exists():
+        if not out.exists():
+            raise JaxdigError(f"{ckpt}: no checkpoint to resume from")
+        from jaxdig import results
+
+        done = results.load(out)
+        try:
+            same = results.scene_of(done) == scene
+        except (SceneError, JaxdigError) as exc:
+            raise JaxdigError(f"{out}: {exc}") from None
+        if not same:
+            raise JaxdigError(f"{out}: results of another scene; cannot resume it with "
+                              f"scene {scene.name}")
+        if done.attrs.get("seed") != args.seed or done.sizes.get("realisation") != args.realisations:
+            raise JaxdigError(f"{out}: results of another run (seed or realisations differ); "
+                              f"cannot resume it with --seed {args.seed} --realisations "
+                              f"{args.realisations}")
+        print(f"jaxdig: {out} is already complete", file=sys.stderr)
+        return 0
+    if args.resume:
+        _check_checkpoint(ckpt, scene, args)
+    from jaxdig.engine import run_cli
+
+    with _interrupts_outside_finalizers():
+        return run_cli(args, scene, out, ckpt)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
+    return value
+
+
+def _open_netcdf_arg(text: str, *, want_results: bool = False):
+    """A results or analysis file named on the command line (one-line errors
+    name the file)."""
+    from jaxdig import analysis
+
+    ds = analysis.open_dataset(text)
+    if want_results and ds.attrs.get("jaxdig_kind") != "results":
+        raise JaxdigError(f"{text}: an analysis file; this command needs a results file "
+                          f"(from jaxdig run)")
+    return ds
+
+
+def _analysis_options(args: argparse.Namespace) -> dict:
+    return {"bins_per_decade": args.bins_per_decade, "n_boot": args.bootstrap,
+            "seed": args.seed}
+
+
+def _analyse_arg(text: str, ds, options: dict):
+    """``analysis.analyze`` on a file's dataset; a file whose contents do not
+    fit the results layout gives one line that names it."""
+    from jaxdig import analysis
+
+    if ds.attrs.get("jaxdig_kind") == "analysis":
+        return ds
+    try:
+        return analysis.analyze(ds, **options)
+    except JaxdigError as exc:
+        raise JaxdigError(f"{text}: {exc}") from None
+    except (ValueError, KeyError, IndexError, TypeError) as exc:
+        raise JaxdigError(f"{text}: cannot analyse this results file ({exc})") from None
+
+
+def _writable_file(text: str) -> Path:
+    out = Path(text)
     directory = out.parent if str(out.parent) else Path(".")
     if not directory.is_dir():
         raise JaxdigError(f"{out}: directory {directory} does not exist")
@@ -115,21 +324,111 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise JaxdigError(f"{out}: directory {directory} is not writable")
     if out.is_dir():
         raise JaxdigError(f"{out}: is a directory")
-    if out.exists() and not args.resume and not args.force:
-        raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
-    if args.resume and not ckpt.exists():
-        if not out.exists():
-            raise JaxdigError(f"{ckpt}: no checkpoint to resume from")
-        from jaxdig import results
+    return out
 
-        if results.scene_of(results.load(out)) != scene:
-            raise JaxdigError(f"{out}: results of another scene; cannot resume it with "
-                              f"scene {scene.name}")
-        print(f"jaxdig: {out} is already complete", file=sys.stderr)
-        return 0
-    from jaxdig.engine import run_cli
 
-    return run_cli(args, scene, out, ckpt)
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    """Analyse one results file: print its Table I row, write the analysis."""
+    from jaxdig import analysis
+
+    source = Path(args.results)
+    out = _writable_file(args.out if args.out else
+                         str(source.with_name(source.stem + ".analysis.nc")))
+    if out.exists() and source.exists() and out.resolve() == source.resolve():
+        raise JaxdigError(f"{out}: is the input file; choose another --out")
+    ds = _open_netcdf_arg(args.results, want_results=True)
+    result = _analyse_arg(args.results, ds, _analysis_options(args))
+    analysis.save(result, out)
+    print(analysis.render_table(analysis.table([result]), markdown=args.markdown), end="")
+    print(f"jaxdig: analysis written to {out}", file=sys.stderr)
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    """Write the figures of one results file into a directory."""
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise JaxdigError(f"{out}: exists and is not a directory")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not out.exists() and not parent.is_dir():
+        raise JaxdigError(f"{out}: directory {parent} does not exist")
+    ds = _open_netcdf_arg(args.results, want_results=True)
+    result = _analyse_arg(args.results, ds, _analysis_options(args))
+    from jaxdig import plots
+
+    out.mkdir(exist_ok=True)
+    try:
+        written = plots.plot_all(ds, out, analysed=result, realisation=args.realisation)
+    except JaxdigError as exc:
+        raise JaxdigError(f"{args.results}: {exc}") from None
+    except (ValueError, KeyError, IndexError, TypeError) as exc:
+        raise JaxdigError(f"{args.results}: cannot plot this results file ({exc})") from None
+    for path in written:
+        print(path)
+    return 0
+
+
+def _cmd_table(args: argparse.Namespace) -> int:
+    """Table I for several results (or analysis) files, one row per file."""
+    from jaxdig import analysis
+
+    options = _analysis_options(args)
+    analysed = [_analyse_arg(text, _open_netcdf_arg(text), options) for text in args.files]
+    text = analysis.render_table(analysis.table(analysed), markdown=args.markdown,
+                                 paper=not args.no_paper)
+    if args.out:
+        out = _writable_file(args.out)
+        out.write_text(text)
+    print(text, end="")
+    return 0
+
+
+def _add_analysis_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--bins-per-decade", type=_positive_float, default=4.0, metavar="B",
+                        help="logarithmic bins per decade of the Delta L and Delta N "
+                             "densities (default: %(default)s)")
+    parser.add_argument("--bootstrap", type=_non_negative_int, default=500, metavar="N",
+                        help="bootstrap resamples of the MLE confidence intervals "
+                             "(default: %(default)s)")
+    parser.add_argument("--seed", type=_non_negative_int, default=0,
+                        help="seed of the bootstrap (default: %(default)s)")
+
+
+def _add_analysis_parsers(sub) -> None:
+    analyze = sub.add_parser("analyze", help="statistics and fits of a results file",
+                             description="Analyse a results file (SPEC 6): Delta L, Delta N, "
+                                         "the paper's slopes, MLE power-law exponents, "
+                                         "resistance-force slopes. Prints the Table I row "
+                                         "and writes the analysis as netCDF.")
+    analyze.add_argument("results", metavar="RESULTS.nc", help="a results file from jaxdig run")
+    analyze.add_argument("--out", default=None, metavar="FILE.nc",
+                         help="analysis file to write (default: RESULTS.analysis.nc)")
+    analyze.add_argument("--markdown", action="store_true", help="print the table as Markdown")
+    _add_analysis_options(analyze)
+    analyze.set_defaults(handler=_cmd_analyze)
+
+    plot = sub.add_parser("plot", help="the paper's figures of a results file",
+                          description="Write the configuration, trajectory, caging, "
+                                      "Delta L vs Delta N, density and resistance-force "
+                                      "figures of a results file as PNG files.")
+    plot.add_argument("results", metavar="RESULTS.nc", help="a results file from jaxdig run")
+    plot.add_argument("--out", required=True, metavar="DIR",
+                      help="directory for the figures (created if missing)")
+    plot.add_argument("--realisation", type=_non_negative_int, default=None, metavar="R",
+                      help="realisation of the configuration and trajectory figures "
+                           "(default: the one that travelled furthest)")
+    _add_analysis_options(plot)
+    plot.set_defaults(handler=_cmd_plot)
+
+    tab = sub.add_parser("table", help="Table I for several results files",
+                         description="Table I (SPEC 7) for results or analysis files, one "
+                                     "row per file, beside the paper's values.")
+    tab.add_argument("files", nargs="+", metavar="FILE.nc", help="results or analysis files")
+    tab.add_argument("--markdown", action="store_true", help="print the table as Markdown")
+    tab.add_argument("--no-paper", action="store_true", help="leave out the paper's rows")
+    tab.add_argument("--out", default=None, metavar="FILE", help="also write the table here")
+    _add_analysis_options(tab)
+    tab.set_defaults(handler=_cmd_table)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -174,6 +473,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
                      help="compute time between checkpoints (default: %(default)s)")
     run.set_defaults(handler=_cmd_run)
+    _add_analysis_parsers(sub)
     return parser
 
 

@@ -580,6 +580,10 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
 
     if max_bumps is not None:
         scene = scene.replace({"stop.max_bumps": max_bumps})
+    problem = scene.precision_problem()
+    if problem is not None:
+        import warnings
+        warnings.warn(f"jaxdig: {problem}", RuntimeWarning, stacklevel=2)
     indices = _indices(realisations)
     state = None
     arrays = meta = None
@@ -693,15 +697,36 @@ def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
                  progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
                  checkpoint_every=args.checkpoint_every)
     except KeyboardInterrupt:
+        if not ckpt.exists():
+            print("jaxdig: interrupted before the first chunk finished; nothing to resume "
+                  "(run the same command again)", file=sys.stderr)
+            return 130
         print(f"jaxdig: interrupted; progress saved to {ckpt}. Continue with: "
-              f"jaxdig run --scene {args.scene} --realisations {args.realisations} "
-              f"--seed {args.seed} --out {out} --resume", file=sys.stderr)
+              f"{resume_command(args, out)}", file=sys.stderr)
         return 130
     results.save(ds, out)
     ckpt.unlink(missing_ok=True)
     if not args.quiet:
         _summary(ds)
     return 0
+
+
+def resume_command(args, out: Path) -> str:
+    """The ``jaxdig run`` command that continues an interrupted run: every
+    argument that decides the run (scene, realisations, seed, bump limit,
+    strategy), shell-quoted."""
+    import shlex
+    words = ["jaxdig", "run", "--scene", str(args.scene), "--realisations", str(args.realisations),
+             "--seed", str(args.seed), "--out", str(out)]
+    if getattr(args, "max_bumps", None) is not None:
+        words += ["--max-bumps", str(args.max_bumps)]
+    if getattr(args, "strategy", "auto") != "auto":
+        words += ["--strategy", args.strategy]
+    if getattr(args, "checkpoint_every", None) is not None:
+        words += ["--checkpoint-every", f"{args.checkpoint_every:g}"]
+    if getattr(args, "quiet", False):
+        words.append("--quiet")
+    return " ".join(shlex.quote(w) for w in words + ["--resume"])
 
 
 def _summary(ds) -> None:

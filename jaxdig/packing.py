@@ -171,17 +171,41 @@ class Packings(NamedTuple):
                     indices=None) -> "Packings":
         """Wrap given configurations ([n, N, 2], [n, N], [n, 2]) as packings
         (hand-made or external starting states); phi is computed when a
-        scene is given, otherwise NaN; the overlap is not measured (NaN)."""
+        scene is given, otherwise NaN; so is the largest overlap (grain
+        pairs, the full digger disk, the walls), otherwise NaN."""
         positions = np.asarray(positions, np.float64)
         diameters = np.asarray(diameters, np.float64)
+        digger_position = np.asarray(digger_position, np.float64)
         n = positions.shape[0]
         phi = phi_2d(scene, diameters) if scene is not None else np.full(n, np.nan)
+        overlap = (np.array([_overlap_np(scene, x, d, X) for x, d, X in
+                             zip(positions, diameters, digger_position)])
+                   if scene is not None else np.full(n, np.nan))
         return cls(positions=positions, diameters=diameters,
-                   digger_position=np.asarray(digger_position, np.float64), phi=phi,
-                   max_overlap=np.full(n, np.nan),
+                   digger_position=digger_position, phi=phi,
+                   max_overlap=overlap,
                    indices=np.arange(n) if indices is None else np.asarray(indices),
                    converged=np.ones(n, bool), steps=np.zeros(n, np.int64),
                    stage_steps=np.zeros((n, 0), np.int64))
+
+
+def _overlap_np(scene: Scene, pos, diam, dpos) -> float:
+    """The largest overlap of one configuration (numpy; 0 if none)."""
+    box = np.asarray(scene.box, np.float64)
+    dr = pos[:, None, :] - pos[None, :, :]
+    if scene.periodic:
+        dr -= box * np.round(dr / box)
+    pair = 0.5 * (diam[:, None] + diam[None, :]) - np.linalg.norm(dr, axis=-1)
+    np.fill_diagonal(pair, -np.inf)
+    dd = pos - dpos
+    if scene.periodic:
+        dd -= box * np.round(dd / box)
+    worst = max(np.max(pair, initial=-np.inf),
+                np.max(scene.digger.diameter / 2 + 0.5 * diam - np.linalg.norm(dd, axis=-1)))
+    if not scene.periodic:
+        half = 0.5 * diam[:, None]
+        worst = max(worst, np.max(np.maximum(half - pos, half - (box - pos))))
+    return float(max(worst, 0.0))
 
 
 def packing_key(seed: int, index) -> jax.Array:

@@ -368,8 +368,12 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
     """
     from jaxdig.physics.compose import allocate_neighbors, params_from_scene
 
+    from jaxdig.engine import static_part
+
     dtype = _backend.real_dtype(scene)
-    model, run = _compiled_relax(scene)
+    # keyed on the scene's static part: tolerances, dt, coefficients and the
+    # step limit are traced, so changing them does not recompile
+    model, run = _compiled_relax(static_part(scene))
     pos = jnp.asarray(positions, dtype)
     vel = jnp.zeros_like(pos) if velocities is None else jnp.asarray(velocities, dtype)
     dvel = jnp.zeros(2, dtype) if digger_velocity is None else jnp.asarray(digger_velocity, dtype)
@@ -385,7 +389,8 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
 
 @functools.lru_cache(maxsize=16)
 def _compiled_relax(scene):
-    """The scene's model and jitted relaxation loop (compiled once per scene)."""
+    """The scene's model and jitted relaxation loop (compiled once per static
+    scene, :func:`jaxdig.engine.static_part`)."""
     from jaxdig.physics.compose import make_model
 
     model = make_model(scene)

@@ -76,7 +76,7 @@ __all__ = [
 #: Version of the dataset layout; :func:`load` refuses files from a newer one.
 FORMAT_VERSION = 1
 #: Version of the checkpoint layout.
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: the relaxation state carries the hybrid phase
 
 BUMP_PUSH, BUMP_EJECTION, BUMP_INITIAL = 0, 1, 2
 BUMP_KINDS = {BUMP_PUSH: "push", BUMP_EJECTION: "ejection", BUMP_INITIAL: "initial_relaxation"}
@@ -566,6 +566,14 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dic
     if not path.is_file():
         raise JaxdigError(f"{path}: no such checkpoint file")
     try:
+        with open(path, "rb") as f:
+            magic = f.read(4)
+    except OSError as exc:
+        raise JaxdigError(f"{path}: cannot read checkpoint ({_reason(exc)})") from None
+    if magic != b"PK\x03\x04":  # every .npz is a zip archive
+        raise JaxdigError(f"{path}: not a jaxdig checkpoint ("
+                          f"{'an empty file' if not magic else 'not an .npz file'})")
+    try:
         npz = np.load(path, allow_pickle=False)
         if not isinstance(npz, np.lib.npyio.NpzFile):
             raise JaxdigError(f"{path}: not a jaxdig checkpoint (a single array, not an .npz file)")
@@ -583,7 +591,10 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dic
     if header.get("version") != CHECKPOINT_VERSION:
         raise JaxdigError(f"{path}: checkpoint version {header.get('version')!r} is not "
                           f"readable by this jaxdig (reads {CHECKPOINT_VERSION})")
-    return arrays, header.get("meta", {})
+    meta = header.get("meta", {})
+    if not isinstance(meta, dict):
+        raise JaxdigError(f"{path}: not a jaxdig checkpoint (its metadata is not a table)")
+    return arrays, meta
 
 
 # --------------------------------------------------------------------------

@@ -223,14 +223,22 @@ class Relax:
     two-evaluation step, ``one-eval`` the cheaper one (see ``jaxdig.relax``).
     ``dt`` the time step; stop when mean PE and mean KE per body are below
     ``tol_pe`` and ``tol_ke``; ``max_steps`` bounds one relaxation (status
-    ``step_limit``)."""
-    method: str = "verlet"
+    ``step_limit``).
+
+    Defaults (a deviation from SPEC 5's ``verlet`` at dt 0.05, chosen from
+    ``benchmarks/accuracy_cost.py`` and ``statistics_agreement.py``, see the
+    README): ``hybrid`` with dt 0.2 and switch 1e-10 relaxes a paper-0.762
+    push in about a tenth of the steps, with a one-bump digger error of
+    ~1e-4 d_s against a tight damped-Verlet reference (the SPEC settings
+    themselves are ~6e-5 from it). ``method = "verlet"``, ``dt = 0.05`` is
+    SPEC 5's relaxation exactly."""
+    method: str = "hybrid"
     scheme: str = "one-eval"
-    dt: float = 0.05
+    dt: float = 0.2
     tol_pe: float = 1e-12
     tol_ke: float = 1e-12
     max_steps: int = 1_000_000
-    switch: float = 1e-8
+    switch: float = 1e-10
 
     def __post_init__(self):
         _set(self, "method", _choice("relax.method", self.method, RELAX_METHODS))
@@ -647,7 +655,9 @@ def _tiny() -> Scene:
         # (at x' = -2 of R = 3), as SPEC 5 intends; the paper's 3 d_s would put
         # it behind this small digger, into the grains there
         protocol=Protocol(sigma=0.02, eject_offset=1.0),
-        relax=Relax(dt=0.1, tol_pe=1e-7, tol_ke=1e-7, max_steps=100_000),
+        # plain damped Verlet: at tolerance 1e-7 the hybrid's switch (1e-10)
+        # is never reached
+        relax=Relax(method="verlet", dt=0.1, tol_pe=1e-7, tol_ke=1e-7, max_steps=100_000),
         stop=Stop(max_ejections=5, max_travel=1.0, max_bumps=40),
         numerics=Numerics(chunk_steps=4_000),
     )

@@ -42,7 +42,7 @@ class WorkedCase(NamedTuple):
             grains=Grains(count=len(d["diameters"])),
             digger=Digger(diameter=dg["diameter"], recess=dg["recess"], start=tuple(dg["start"]),
                           heading=dg["heading_degrees"], mass=dg["mass"]),
-            relax=Relax(scheme=scheme, dt=d["relax"]["dt"], tol_pe=tol, tol_ke=tol,
+            relax=Relax(method="verlet", scheme=scheme, dt=d["relax"]["dt"], tol_pe=tol, tol_ke=tol,
                         max_steps=10_000_000),
             stop=Stop(max_ejections=1000, max_travel=10.0, max_bumps=bumps),
             numerics=Numerics(chunk_steps=500_000),

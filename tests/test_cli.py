@@ -271,3 +271,24 @@ def test_run_other_errors_propagate(fake_engine):
     fake_engine.behaviour = _raise(RuntimeError("a bug"))
     with pytest.raises(RuntimeError):
         cli.main(["run"])
+
+
+def test_resume_command_repeats_every_argument_that_decides_the_run():
+    """The command printed after Ctrl-C continues the same run: scene,
+    realisations, seed, bump limit, strategy and output, shell-quoted."""
+    import shlex
+    from pathlib import Path
+
+    from jaxdig.cli import build_parser
+    from jaxdig.engine import resume_command
+
+    parser = build_parser()
+    args = parser.parse_args(["run", "--scene", "my scene.toml", "--realisations", "3", "--seed", "7",
+                              "--max-bumps", "6", "--strategy", "map", "--out", "a b.nc", "--quiet"])
+    words = shlex.split(resume_command(args, Path(args.out)))
+    assert words[:2] == ["jaxdig", "run"]
+    again = parser.parse_args(words[1:])
+    for field in ("scene", "realisations", "seed", "max_bumps", "strategy", "out", "quiet",
+                  "checkpoint_every"):
+        assert getattr(again, field) == getattr(args, field), field
+    assert again.resume and not args.resume

@@ -271,3 +271,19 @@ def test_neighbour_overflow_grows_capacity(tiny):
     p = make_packings(tiny, 2, seed=0, options=PackingOptions(capacity=10))
     assert P._grower.cache_info().misses - misses >= 2  # overflowed, redone
     assert_valid(tiny, p)
+
+
+def test_from_arrays_measures_the_largest_overlap():
+    """Hand-made packings report their largest overlap (pairs, the full
+    digger disk, the walls), so results built on them hold no NaN."""
+    scene = preset("tiny")
+    x0 = np.asarray(scene.digger_start)
+    pos = np.array([[2.0, 2.0], [2.9, 2.0], [10.0, 0.3], [x0[0] - 3.4, x0[1]]])
+    diam = np.array([1.0, 1.0, 1.0, 1.0])
+    pk = P.Packings.from_arrays(pos[None], diam[None], x0[None], scene)
+    # pair 0.1, wall 0.5 - 0.3 = 0.2, digger 3 + 0.5 - 3.4 = 0.1
+    assert pk.max_overlap[0] == pytest.approx(0.2)
+    pos[2, 1] = 5.0
+    pk = P.Packings.from_arrays(pos[None], diam[None], x0[None], scene)
+    assert pk.max_overlap[0] == pytest.approx(0.1)
+    assert np.isnan(P.Packings.from_arrays(pos[None], diam[None], x0[None]).max_overlap[0])

@@ -209,7 +209,7 @@ def test_restitution_of_head_on_collision(collide, scheme, b_n):
 SMALL_WALLED = Scene(
     name="small-walled", container=Container(12.0, 10.0, "walls"), grains=Grains(count=14),
     digger=Digger(diameter=4.0, recess=1.0, start=(5.0, 5.0)),
-    relax=Relax(max_steps=200_000))
+    relax=Relax(method="verlet", dt=0.05, max_steps=200_000))
 
 
 @pytest.fixture(scope="module")
@@ -316,7 +316,7 @@ def _worked_bump0(scheme):
                       heading=dg["heading_degrees"], mass=dg["mass"]),
         contact=Contact(eps=c["eps"], b_n=c["b_n"], b_t=c["b_t"], mu=c["mu"],
                         digger_damping=c["digger_damping"]),
-        relax=Relax(scheme=scheme, dt=rx["dt"], tol_pe=rx["tol_pe"], tol_ke=rx["tol_ke"],
+        relax=Relax(method="verlet", scheme=scheme, dt=rx["dt"], tol_pe=rx["tol_pe"], tol_ke=rx["tol_ke"],
                     max_steps=5_000_000))
     result = relax(scene, case["initial_positions"], case["diameters"], dg["start"])
     key = "reference_scheme" if scheme == "reference" else "one_evaluation_scheme"

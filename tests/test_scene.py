@@ -57,14 +57,22 @@ SPEC_DEFAULTS = [
     ("protocol.alpha_y", 2.0),
     ("protocol.sigma", 0.005),
     ("protocol.eject_offset", 3.0),
-    ("relax.method", "verlet"),
-    ("relax.dt", 0.05),
     ("relax.tol_pe", 1e-12),
     ("relax.tol_ke", 1e-12),
     ("stop.max_ejections", 50),
     ("stop.max_travel", 1.0),
     ("numerics.dtype", "float64"),
 ]
+
+
+def test_default_relaxer_is_the_documented_deviation():
+    """SPEC 5's relaxation is damped Verlet at dt 0.05; jaxdig's default is
+    the hybrid at dt 0.2, switch 1e-10 (chosen from the accuracy-cost
+    benchmarks, README "Performance"), and SPEC's is two values away."""
+    rx = Scene().relax
+    assert (rx.method, rx.dt, rx.switch, rx.scheme) == ("hybrid", 0.2, 1e-10, "one-eval")
+    spec = Scene().replace({"relax.method": "verlet", "relax.dt": 0.05}).relax
+    assert (spec.method, spec.dt, spec.tol_pe, spec.tol_ke) == ("verlet", 0.05, 1e-12, 1e-12)
 
 
 @pytest.mark.parametrize("key,expected", SPEC_DEFAULTS, ids=[k for k, _ in SPEC_DEFAULTS])
@@ -268,7 +276,7 @@ def test_replace_dotted_keys():
     assert scene.stop.max_bumps == 50
     assert scene.name == "changed"
     assert scene.relax.tol_pe == base.relax.tol_pe
-    assert base.relax.dt == 0.05
+    assert base.relax.dt == 0.2
 
 
 def test_replace_keyword_dotted_keys():

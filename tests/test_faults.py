@@ -1,0 +1,210 @@
+"""Interrupted runs lose nothing (issue 6).
+
+``jaxdig run`` in a subprocess, killed with SIGKILL at a random moment, then
+continued with ``--resume``: the results end bit for bit as those of an
+uninterrupted run, and neither the results file nor the checkpoint is ever
+left truncated (whatever exists after the kill loads). Ctrl-C (SIGINT)
+saves a checkpoint, exits with status 130 and prints the command that
+resumes; that command finishes the run to the same results.
+
+One SIGKILL trial runs in the default suite, five more (at moments spread
+over the whole run, start-up and final write included) under ``slow``. The
+subprocesses share a JAX compilation cache, so only the first one compiles.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxdig import results
+from jaxdig.scene import preset
+
+# the stop rule lives in the scene file, so the printed resume command
+# (which repeats --scene, --realisations, --seed, --out) names the same run;
+# short chunks, each ending in a checkpoint, give half a dozen moments to stop at
+SCENE = preset("tiny").replace({"stop.max_bumps": 6, "numerics.chunk_steps": 2000},
+                               name="tiny-faults")
+ARGS = ["--realisations", "2", "--seed", "0", "--quiet", "--checkpoint-every", "0"]
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("jax-cache")
+    out = dict(os.environ)
+    out.update(JAX_COMPILATION_CACHE_DIR=str(cache), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    return out
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scene") / "faults.toml"
+    path.write_text(SCENE.to_toml())
+    return path
+
+
+def _command(scene_file, out, *extra):
+    return [sys.executable, "-m", "jaxdig.cli", "run", "--scene", str(scene_file), *ARGS,
+            "--out", str(out), *extra]
+
+
+def _run(cmd, env, cwd):
+    return subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def reference(env, scene_file, tmp_path_factory):
+    """The uninterrupted run: its dataset, and how long the process took and
+    when its first checkpoint appeared (seconds from the start)."""
+    d = tmp_path_factory.mktemp("reference")
+    out = d / "straight.nc"
+    ckpt = d / "straight.nc.ckpt"
+    t0 = time.monotonic()
+    proc = subprocess.Popen(_command(scene_file, out), env=env, cwd=d,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    first = None
+    while proc.poll() is None:
+        if first is None and ckpt.exists():
+            first = time.monotonic() - t0
+        time.sleep(0.02)
+    assert proc.returncode == 0, proc.stderr.read()
+    total = time.monotonic() - t0
+    assert not ckpt.exists()
+    return results.load(out), total, first if first is not None else total
+
+
+def _assert_same(ds, ref):
+    for name in ref.data_vars:
+        if name == "wall_time":
+            continue
+        assert np.array_equal(ds[name].values, ref[name].values,
+                              equal_nan=ref[name].dtype.kind == "f"), name
+    assert results.scene_of(ds) == results.scene_of(ref)
+
+
+def _assert_whole(out: Path, ckpt: Path, ref) -> None:
+    """What a kill leaves must be complete: a results file that loads and is
+    the reference, a checkpoint that loads; at most hidden temporary files
+    beside them."""
+    if out.exists():
+        _assert_same(results.load(out), ref)
+    if ckpt.exists():
+        results.load_checkpoint(ckpt)
+    names = {out.name, ckpt.name}
+    for path in out.parent.iterdir():
+        assert path.name in names or (path.name.startswith(".") and path.name.endswith(".tmp")), \
+            path
+
+
+def _wait_for_checkpoints(proc, ckpt: Path, count: int) -> None:
+    """Until the checkpoint has been written ``count`` times (each write
+    renames a new file over it) or the process ends."""
+    seen, last = 0, None
+    deadline = time.monotonic() + 300
+    while seen < count and proc.poll() is None and time.monotonic() < deadline:
+        try:
+            inode = ckpt.stat().st_ino
+        except FileNotFoundError:
+            inode = None
+        if inode is not None and inode != last:
+            seen, last = seen + 1, inode
+        time.sleep(0.005)
+
+
+def _kill_and_resume(delay, env, scene_file, d, ref, *, after_checkpoints=0):
+    """Start the run; SIGKILL it ``delay`` seconds after its start, or after
+    its checkpoint was written ``after_checkpoints`` times; check what is
+    left, resume, compare. Returns whether the kill found it running."""
+    out, ckpt = d / "killed.nc", d / "killed.nc.ckpt"
+    proc = subprocess.Popen(_command(scene_file, out), env=env, cwd=d,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_for_checkpoints(proc, ckpt, after_checkpoints)
+    time.sleep(delay)
+    killed = proc.poll() is None
+    if killed:
+        proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    _assert_whole(out, ckpt, ref)
+    resumed = _run(_command(scene_file, out, "--resume"), env, d)
+    if not ckpt.exists() and not out.exists() and killed:
+        # killed before its first checkpoint: nothing to resume, and it says so
+        assert resumed.returncode == 2 and "no checkpoint" in resumed.stderr, resumed.stderr
+        resumed = _run(_command(scene_file, out), env, d)
+    assert resumed.returncode == 0, resumed.stderr
+    assert not ckpt.exists()
+    _assert_same(results.load(out), ref)
+    return killed
+
+
+def test_sigkill_at_a_random_moment_then_resume(env, scene_file, reference, tmp_path):
+    """Killed at a random moment of its computation: after a random number
+    of its chunks (each ends in a checkpoint) and a random part of the next."""
+    ref, _, _ = reference
+    chunks = int(np.ceil(ref.total_steps.values.max() / SCENE.numerics.chunk_steps))
+    assert chunks >= 4
+    rng = random.Random(20240611)
+    written = rng.randint(1, chunks - 2)
+    assert _kill_and_resume(rng.uniform(0.0, 0.1), env, scene_file, tmp_path, ref,
+                            after_checkpoints=written)
+
+
+@pytest.fixture(scope="module")
+def warm_duration(env, scene_file, reference, tmp_path_factory):
+    """How long an uninterrupted run takes once the compilation cache is
+    warm (the reference run compiled)."""
+    d = tmp_path_factory.mktemp("warm")
+    t0 = time.monotonic()
+    assert _run(_command(scene_file, d / "warm.nc"), env, d).returncode == 0
+    return time.monotonic() - t0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("trial", range(5))
+def test_sigkill_trials(env, scene_file, reference, warm_duration, tmp_path, trial):
+    """Five kills at moments spread over a whole run, start-up and the final
+    write included: trial k kills in the k-th fifth of the run's duration."""
+    ref, _, _ = reference
+    rng = random.Random(1000 + trial)
+    delay = warm_duration * (trial + rng.random()) / 5
+    _kill_and_resume(delay, env, scene_file, tmp_path, ref)
+
+
+def test_sigint_saves_and_says_how_to_resume(env, scene_file, reference, tmp_path):
+    """Ctrl-C in the middle of the run (after a random number of chunks):
+    exit status 130, a checkpoint that loads, no results file, and one line
+    that ends in the resume command; running that command ends in the
+    uninterrupted results."""
+    ref, _, _ = reference
+    out, ckpt = tmp_path / "interrupted.nc", tmp_path / "interrupted.nc.ckpt"
+    proc = subprocess.Popen(_command(scene_file, out), env=env, cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    chunks = int(np.ceil(ref.total_steps.values.max() / SCENE.numerics.chunk_steps))
+    rng = random.Random(7)
+    _wait_for_checkpoints(proc, ckpt, rng.randint(1, max(1, chunks - 2)))
+    time.sleep(rng.uniform(0.0, 0.05))
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert str(ckpt) in lines[0] and "--resume" in lines[0]
+    assert ckpt.exists() and not out.exists()
+    results.load_checkpoint(ckpt)
+    command = shlex.split(lines[0].split("Continue with:", 1)[1])
+    assert command[0] == "jaxdig" and command[1] == "run"
+    resumed = _run([sys.executable, "-m", "jaxdig.cli", *command[1:]], env, tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert not ckpt.exists()
+    _assert_same(results.load(out), ref)
