@@ -110,7 +110,7 @@ def _loop_body_ops(hlo: str) -> dict:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="paper-0.762")
-    ap.add_argument("--strategies", default="cores,vmap,map")
+    ap.add_argument("--strategies", default="cores,cores-vmap,vmap,map")
     ap.add_argument("--realisations", default="1,10")
     ap.add_argument("--methods", default="verlet,hybrid")
     ap.add_argument("--seconds", type=float, default=30.0)

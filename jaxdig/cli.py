@@ -128,76 +128,6 @@ def _probe_writable(out: Path, directory: Path) -> None:
     os.unlink(probe)
 
 
-class _interrupts_outside_finalizers:
-    """Ctrl-C that always reaches the run's KeyboardInterrupt handler.
-
-    Python raises KeyboardInterrupt wherever the main thread happens to be.
-    Inside a finalizer (a ``weakref.finalize`` callback, a ``__del__``, a
-    garbage-collector callback: JAX runs them all the time as arrays are
-    freed) it is printed as "Exception ignored" and lost, and the run goes
-    on to the end. While this context is active, SIGINT only marks the
-    interrupt as pending; a 10 ms timer (SIGALRM) raises it at the first
-    tick that finds the main thread outside a finalizer, and stops once
-    the exception is being handled (the engine is saving its checkpoint;
-    more Ctrl-C then waits for that). Nothing changes where SIGINT is
-    ignored (a background job) or off the main thread.
-    """
-
-    def __enter__(self):
-        import signal
-        import threading
-
-        self.saved = None
-        self.pending = False
-        if (threading.current_thread() is threading.main_thread()
-                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
-            self.saved = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGALRM))
-            signal.signal(signal.SIGINT, self._interrupt)
-            signal.signal(signal.SIGALRM, self._tick)
-        return self
-
-    def __exit__(self, *exc):
-        import signal
-
-        if self.saved is not None:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGINT, self.saved[0])
-            signal.signal(signal.SIGALRM, self.saved[1])
-        return False
-
-    def _interrupt(self, signum, frame):
-        import signal
-
-        self.pending = True
-        signal.setitimer(signal.ITIMER_REAL, 0.001, 0.01)
-
-    def _tick(self, signum, frame):
-        import signal
-
-        if self.pending and isinstance(sys.exc_info()[1], KeyboardInterrupt):
-            self.pending = False  # delivered: it is being handled
-        if not self.pending:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            return
-        if not _in_finalizer(frame):
-            raise KeyboardInterrupt
-
-
-def _in_finalizer(frame) -> bool:
-    """True if ``frame`` runs inside a finalizer or a gc callback, where an
-    exception would be reported and dropped."""
-    import gc
-    import weakref
-
-    dropped = {weakref.finalize.__call__.__code__}
-    dropped.update(cb.__code__ for cb in gc.callbacks if hasattr(cb, "__code__"))
-    while frame is not None:
-        if frame.f_code in dropped or frame.f_code.co_name == "__del__":
-            return True
-        frame = frame.f_back
-    return False
-
-
 def _check_checkpoint(ckpt: Path, scene: Scene, args: argparse.Namespace) -> None:
     """Read the checkpoint ``--resume`` would continue, before anything runs:
     a corrupt, foreign or other run's checkpoint gives one line naming it."""
@@ -269,8 +199,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         _check_checkpoint(ckpt, scene, args)
     from jaxdig.engine import run_cli
 
-    with _interrupts_outside_finalizers():
-        return run_cli(args, scene, out, ckpt)
+    return run_cli(args, scene, out, ckpt)
 
 
 def _positive_float(text: str) -> float:

@@ -600,10 +600,15 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
     bar = _progress(engine) if progress else None
     last_save = state.wall_time
     timing = None
+    # Ctrl-C from here on is taken between chunks (and saved), never inside
+    # a compiled chunk or a JAX finalizer, where Python would drop it
+    interrupt = _DeferredInterrupt()
     try:
         while engine.running(state):
             before = state
             state = engine.advance(state)
+            if interrupt.pending:
+                raise KeyboardInterrupt
             if bar is not None:
                 _update_bar(bar, state)
                 if state.chunks == before.chunks + 1 and timing is None and before.chunks >= 1:
@@ -618,6 +623,7 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
             results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
         raise
     finally:
+        interrupt.restore()
         if bar is not None:
             bar.close()
     if checkpoint is not None:
@@ -661,6 +667,38 @@ def estimate(engine: Engine, before: RunState, after: RunState) -> Estimate:
                                                                 engine.scene.stop.max_bumps))
     n = len(engine.indices)
     return Estimate(int(bumps), per_bump, us, bumps * per_bump * us * 1e-6 * n)
+
+
+class _DeferredInterrupt:
+    """While a run is going, SIGINT only sets ``pending``; the host loop
+    raises KeyboardInterrupt after the chunk in flight, with its state ready
+    to checkpoint. Python delivers signals between bytecodes of the main
+    thread, so a KeyboardInterrupt raised by the default handler can land in
+    a finalizer or a gc callback (JAX runs them as arrays are freed), where
+    it is printed as "Exception ignored" and lost. A second Ctrl-C while one
+    is pending interrupts at once. Off the main thread, or where SIGINT is
+    not Python's default handler (a background job, an embedding app),
+    nothing changes."""
+
+    def __init__(self):
+        import signal
+        import threading
+        self.pending = False
+        self.saved = None
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self.saved = signal.signal(signal.SIGINT, self._handler)
+
+    def _handler(self, signum, frame):
+        if self.pending:
+            raise KeyboardInterrupt
+        self.pending = True
+
+    def restore(self):
+        import signal
+        if self.saved is not None:
+            signal.signal(signal.SIGINT, self.saved)
+            self.saved = None
 
 
 def _progress(engine: Engine):

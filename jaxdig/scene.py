@@ -482,16 +482,22 @@ class Scene:
         ``mu u / (2 dt)`` are never relaxed. The softest contact, a small grain
         on the digger (stiffness ``eps / d_c^2``, ``d_c = (D_d + d_s) / 2``),
         then keeps an overlap ``delta = max(u, mu u d_c^2 / (2 eps dt))`` and
-        an energy ``eps/2 (delta/d_c)^2``. FIRE and the hybrid's FIRE phase
-        have no drag, so there ``delta = u``. On the tiny preset this gives
+        an energy ``eps/2 (delta/d_c)^2``. FIRE has no drag, so there
+        ``delta = u``; the hybrid gets that far only if its damped phase can
+        reach ``relax.switch``, otherwise it stalls at the damped floor. On the tiny preset this gives
         1.4e-8, and float32 relaxations measured there stall at mean energies
         of about 1e-8. Kinetic energy has no such floor.
         """
         u = FLOAT32_EPS * max(self.box)
         d_c = 0.5 * (self.digger.diameter + 1.0)
-        mu = self.contact.mu if self.relax.method == "verlet" else 0.0
-        delta = max(u, mu * u * d_c ** 2 / (2.0 * self.contact.eps * self.relax.dt))
-        return 0.5 * self.contact.eps * (delta / d_c) ** 2
+        floor = lambda mu: 0.5 * self.contact.eps * (max(
+            u, mu * u * d_c ** 2 / (2.0 * self.contact.eps * self.relax.dt)) / d_c) ** 2
+        damped, undamped = floor(self.contact.mu), floor(0.0)
+        if self.relax.method == "fire":
+            return undamped
+        if self.relax.method == "hybrid" and self.relax.switch >= damped:
+            return undamped   # the damped phase reaches the switch, FIRE goes on
+        return damped
 
     def precision_problem(self) -> str | None:
         """A one-line message if ``numerics.dtype = "float32"`` cannot reach

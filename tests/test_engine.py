@@ -168,9 +168,12 @@ def test_member_i_equals_a_run_of_index_i_alone(ensemble, index):
         assert np.array_equal(member[name].values, alone[name].values, equal_nan=True), name
 
 
-def test_strategies_agree(ensemble):
+@pytest.mark.parametrize("strategy", ["vmap", "cores-vmap"])
+def test_strategies_agree(ensemble, strategy):
+    """Batched strategies agree with the default (``cores``, per-lane maps)
+    to rounding: XLA may fuse a batched step differently."""
     assert ensemble.attrs["strategy"] == "cores"
-    vm = run(TINY, 4, seed=0, max_bumps=BUMPS, strategy="vmap")
+    vm = run(TINY, 4, seed=0, max_bumps=BUMPS, strategy=strategy)
     assert np.array_equal(vm.n_push.values, ensemble.n_push.values)
     np.testing.assert_allclose(vm.digger_position.values, ensemble.digger_position.values,
                                rtol=0, atol=1e-8)
