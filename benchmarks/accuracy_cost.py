@@ -47,10 +47,10 @@ SETTINGS = [
     ("verlet dt=0.05 tol=1e-8", {"relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": 1e-8, "relax.tol_ke": 1e-8}, 1.0),
     ("verlet dt=0.02 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.02}, 0.1),
     ("verlet dt=0.1 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.1}, 0.5),
-    ("verlet dt=0.2 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.2}, 1.0),
-    ("verlet dt=0.3 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.3}, 1.0),
-    ("verlet dt=0.35 tol=1e-12 (edge)", {"relax.method": "verlet", "relax.dt": 0.35}, 0.25),
-    ("fire (physical masses)", {"relax.method": "fire", "relax.dt": 0.05}, 1.0),
+    ("verlet dt=0.2 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.2}, 0.25),
+    ("verlet dt=0.3 tol=1e-12", {"relax.method": "verlet", "relax.dt": 0.3}, 0.25),
+    ("verlet dt=0.35 tol=1e-12 (edge)", {"relax.method": "verlet", "relax.dt": 0.35}, 0.1),
+    ("fire (physical masses)", {"relax.method": "fire", "relax.dt": 0.05}, 0.5),
 ] + [
     (f"hybrid dt={dt} switch={sw:.0e}", {"relax.method": "hybrid", "relax.dt": dt, "relax.switch": sw},
      1.0 if dt > 0.1 else 0.25)

@@ -256,7 +256,7 @@ def test_run_time_estimate_from_a_timed_chunk():
     realisation-step x realisations."""
     from jaxdig.engine import EXPECTED_BUMPS, estimate
 
-    scene = TINY.replace({"numerics.chunk_steps": 400, "stop.max_bumps": 50})
+    scene = TINY.replace({"stop.max_bumps": 50})   # traced: shares TINY's program
     engine = Engine(scene, [0, 1], seed=0)
     s1 = engine.advance(engine.initial_state())
     s2 = engine.advance(s1)
