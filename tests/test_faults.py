@@ -186,8 +186,12 @@ def test_sigint_saves_and_says_how_to_resume(env, scene_file, reference, tmp_pat
     uninterrupted results."""
     ref, _, _ = reference
     out, ckpt = tmp_path / "interrupted.nc", tmp_path / "interrupted.nc.ckpt"
+    # a pytest-xdist worker ignores SIGINT and a child would inherit that
+    # (Python then leaves SIGINT ignored, as for a background job): give
+    # the run the default disposition an interactive shell gives it
     proc = subprocess.Popen(_command(scene_file, out), env=env, cwd=tmp_path,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     chunks = int(np.ceil(ref.total_steps.values.max() / SCENE.numerics.chunk_steps))
     rng = random.Random(7)
     _wait_for_checkpoints(proc, ckpt, rng.randint(1, max(1, chunks - 2)))
