@@ -1045,20 +1045,10 @@ def open_dataset(path: str | os.PathLike) -> xr.Dataset:
         that names the file.
     """
     path = Path(path)
-    if not path.exists():
-        raise JaxdigError(f"{path}: no such file")
-    if path.is_dir():
-        raise JaxdigError(f"{path}: is a directory, not a netCDF file")
-    try:
-        with xr.open_dataset(path, engine="netcdf4", mask_and_scale=False) as src:
-            kind = src.attrs.get("jaxdig_kind")
-            ds = src.load() if kind == "analysis" else None
-    except Exception as exc:  # netCDF4/HDF5 raise OSError, RuntimeError, KeyError...
-        reason = " ".join((getattr(exc, "strerror", None) or str(exc) or
-                           type(exc).__name__).split())
-        raise JaxdigError(f"{path}: not a readable netCDF file ({reason})") from None
+    ds = results.read_netcdf(path, "file", "netCDF file")
+    kind = ds.attrs.get("jaxdig_kind")
     if kind == "results":
-        ds = results.load(path)
+        ds = results.check_results(ds, path)
         missing = [n for n in REQUIRED if n not in ds.variables]
         if missing:
             raise JaxdigError(f"{path}: results file lacks {', '.join(missing)}")

@@ -460,15 +460,26 @@ def load(path: str | os.PathLike) -> xr.Dataset:
         or from a newer jaxdig; one line that names the file.
     """
     path = Path(path)
+    return check_results(read_netcdf(path, "results file"), path)
+
+
+def read_netcdf(path: Path, noun: str = "netCDF file", dir_noun: str | None = None) -> xr.Dataset:
+    """Read a netCDF file fully into memory, fill values undecoded; a
+    missing, directory or unreadable path gives one line naming it
+    (``noun``, ``dir_noun`` say what was expected)."""
     if not path.exists():
-        raise JaxdigError(f"{path}: no such results file")
+        raise JaxdigError(f"{path}: no such {noun}")
     if path.is_dir():
-        raise JaxdigError(f"{path}: is a directory, not a results file")
+        raise JaxdigError(f"{path}: is a directory, not a {dir_noun or noun}")
     try:
         with xr.open_dataset(path, engine="netcdf4", mask_and_scale=False) as src:
-            ds = src.load()
+            return src.load()
     except Exception as exc:  # netCDF4/HDF5 raise OSError, RuntimeError, KeyError...
         raise JaxdigError(f"{path}: not a readable netCDF file ({_reason(exc)})") from None
+
+
+def check_results(ds: xr.Dataset, path: Path) -> xr.Dataset:
+    """``ds`` if it is a jaxdig results dataset of a readable format."""
     if ds.attrs.get("jaxdig_kind") != "results":
         raise JaxdigError(f"{path}: not a jaxdig results file (no jaxdig_kind = \"results\" "
                           f"attribute)")
