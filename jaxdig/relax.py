@@ -162,6 +162,26 @@ def damped_verlet(model: Model, scheme: str = "one-eval") -> Relaxer:
     return Relaxer(_init(model), step)
 
 
+def _fire_mix(dyn: Dynamics, dt, dt_max, vel, dvel, f, fd):
+    """FIRE's velocity mixing and step control after a Verlet move (Bitzek
+    et al. 2006): ``v <- (1 - alpha) v + alpha |v| F/|F|`` over all bodies;
+    uphill (``F.v < 0``) zeroes the velocities, halves the step and resets
+    alpha; after ``FIRE_N_MIN`` downhill steps the step grows to at most
+    ``dt_max``. Returns (vel, dvel, new_dt, alpha, npos)."""
+    power = jnp.sum(f * vel) + jnp.sum(fd * dvel)
+    v_norm = jnp.sqrt(jnp.sum(vel ** 2) + jnp.sum(dvel ** 2))
+    f_norm = jnp.sqrt(jnp.sum(f ** 2) + jnp.sum(fd ** 2))
+    scale = dyn.fire_alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
+    uphill = power < 0
+    mix = lambda v, a: jnp.where(uphill, 0.0, (1 - dyn.fire_alpha) * v + scale * a)
+    grow = (~uphill) & (dyn.fire_npos >= FIRE_N_MIN)
+    new_dt = jnp.where(uphill, dt * FIRE_F_DEC, jnp.where(grow, jnp.minimum(dt * FIRE_F_INC, dt_max), dt))
+    alpha = jnp.where(uphill, FIRE_ALPHA_START,
+                      jnp.where(grow, dyn.fire_alpha * FIRE_F_ALPHA, dyn.fire_alpha))
+    npos = jnp.where(uphill, 0, dyn.fire_npos + 1)
+    return mix(vel, f), mix(dvel, fd), new_dt, alpha, npos
+
+
 def fire(model: Model) -> Relaxer:
     """FIRE minimisation with physical masses on ``model``'s forces (build it
     with ``make_model(scene, conservative=True)``).
@@ -180,22 +200,8 @@ def fire(model: Model) -> Relaxer:
         acc2, dacc2, pe = _accelerations(model, Bodies(pos, dyn.vel, diam, dpos, dyn.dvel), nbr_idx, p)
         vel = dyn.vel + 0.5 * (dyn.acc + acc2) * dt
         dvel = dyn.dvel + 0.5 * (dyn.dacc + dacc2) * dt
-        f, fd = acc2 * m[:, None], dacc2 * md
-        power = jnp.sum(f * vel) + jnp.sum(fd * dvel)
-        v_norm = jnp.sqrt(jnp.sum(vel ** 2) + jnp.sum(dvel ** 2))
-        f_norm = jnp.sqrt(jnp.sum(f ** 2) + jnp.sum(fd ** 2))
-        scale = dyn.fire_alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
-        vel = (1 - dyn.fire_alpha) * vel + scale * f
-        dvel = (1 - dyn.fire_alpha) * dvel + scale * fd
-        uphill = power < 0
-        grow = (~uphill) & (dyn.fire_npos >= FIRE_N_MIN)
-        new_dt = jnp.where(uphill, dt * FIRE_F_DEC,
-                           jnp.where(grow, jnp.minimum(dt * FIRE_F_INC, FIRE_DT_MAX_FACTOR * p.dt), dt))
-        alpha = jnp.where(uphill, FIRE_ALPHA_START,
-                          jnp.where(grow, dyn.fire_alpha * FIRE_F_ALPHA, dyn.fire_alpha))
-        npos = jnp.where(uphill, 0, dyn.fire_npos + 1)
-        vel = jnp.where(uphill, 0.0, vel)
-        dvel = jnp.where(uphill, 0.0, dvel)
+        vel, dvel, new_dt, alpha, npos = _fire_mix(
+            dyn, dt, FIRE_DT_MAX_FACTOR * p.dt, vel, dvel, acc2 * m[:, None], dacc2 * md)
         return dyn._replace(pos=pos, vel=vel, dpos=dpos, dvel=dvel, acc=acc2, dacc=dacc2,
                             pe=pe, ke=kinetic_energy(vel, dvel, diam, p),
                             fire_dt=new_dt.astype(dt.dtype), fire_alpha=alpha.astype(dt.dtype),
@@ -256,20 +262,10 @@ def hybrid(model: Model) -> Relaxer:
         dvel = dhalf + 0.5 * dacc * dt
 
         # FIRE mixing (phase 1; unit masses, so acceleration = force)
-        power = jnp.sum(acc * vel) + jnp.sum(dacc * dvel)
-        v_norm = jnp.sqrt(jnp.sum(vel ** 2) + jnp.sum(dvel ** 2))
-        f_norm = jnp.sqrt(jnp.sum(acc ** 2) + jnp.sum(dacc ** 2))
-        scale = dyn.fire_alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
-        uphill = power < 0
-        mix = lambda v, a: jnp.where(uphill, 0.0, (1 - dyn.fire_alpha) * v + scale * a)
-        grow = (~uphill) & (dyn.fire_npos >= FIRE_N_MIN)
         dt_max = jnp.minimum(FIRE_DT_MAX_FACTOR * p.dt, HYBRID_FIRE_DT_MAX / jnp.sqrt(p.eps))
-        new_dt = jnp.where(uphill, dt * FIRE_F_DEC, jnp.where(grow, jnp.minimum(dt * FIRE_F_INC, dt_max), dt))
-        alpha = jnp.where(uphill, FIRE_ALPHA_START,
-                          jnp.where(grow, dyn.fire_alpha * FIRE_F_ALPHA, dyn.fire_alpha))
-        npos = jnp.where(uphill, 0, dyn.fire_npos + 1)
-        vel = jnp.where(fire_on, mix(vel, acc), vel)
-        dvel = jnp.where(fire_on, mix(dvel, dacc), dvel)
+        mixed, dmixed, new_dt, alpha, npos = _fire_mix(dyn, dt, dt_max, vel, dvel, acc, dacc)
+        vel = jnp.where(fire_on, mixed, vel)
+        dvel = jnp.where(fire_on, dmixed, dvel)
         ke = jnp.where(fire_on, 0.5 * (jnp.sum(vel ** 2) + jnp.sum(dvel ** 2)) / n_bodies,
                        kinetic_energy(vel, dvel, diam, p))
 
