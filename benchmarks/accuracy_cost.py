@@ -59,6 +59,19 @@ SETTINGS = [
     ("hybrid dt=0.2 switch=1e-10 tol=1e-10", {"relax.method": "hybrid", "relax.dt": 0.2,
                                               "relax.switch": 1e-10, "relax.tol_pe": 1e-10,
                                               "relax.tol_ke": 1e-10}, 1.0),
+    # base drag integrated exactly (relax.scheme = exact-drag): stable past
+    # the explicit schemes' edge, so the damped phase takes larger steps
+    ("verlet exact-drag dt=0.05", {"relax.method": "verlet", "relax.scheme": "exact-drag",
+                                   "relax.dt": 0.05}, 0.1),
+] + [
+    (f"verlet exact-drag dt={dt}", {"relax.method": "verlet", "relax.scheme": "exact-drag",
+                                    "relax.dt": dt}, 0.25)
+    for dt in (0.3, 0.5)
+] + [
+    (f"hybrid exact-drag dt={dt} switch={sw:.0e}",
+     {"relax.method": "hybrid", "relax.scheme": "exact-drag", "relax.dt": dt, "relax.switch": sw}, 1.0)
+    for dt, sw in ((0.4, 1e-10),)
+] + [
     # float32 cannot relax paper-0.762 below a mean energy of ~6e-7
     # (Scene.float32_pe_floor), so it is compared at a tolerance it reaches
     ("verlet dt=0.2 tol=1e-6", {"relax.method": "verlet", "relax.dt": 0.2, "relax.tol_pe": 1e-6,

@@ -66,6 +66,11 @@ def main():
     ap.add_argument("--bumps", type=int, default=300)
     ap.add_argument("--tol", type=float, default=1e-12)
     ap.add_argument("--settings", default=",".join(SETTINGS))
+    ap.add_argument("--max-steps", type=int, default=1_000_000,
+                    help="step limit of one relaxation (tiny's preset 100,000 stops the SPEC baseline)")
+    ap.add_argument("--strategy", default="vmap",
+                    help="engine strategy (vmap is the fastest on 2 CPU cores; a distribution "
+                         "comparison does not need per-lane bit-identity)")
     args = ap.parse_args()
 
     from scipy.stats import ks_2samp
@@ -74,21 +79,24 @@ def main():
 
     base = jaxdig.preset(args.scene).replace({
         "relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": args.tol, "relax.tol_ke": args.tol,
-        "stop.max_ejections": 10 ** 6, "stop.max_travel": 100.0})
+        "stop.max_ejections": 10 ** 6, "stop.max_travel": 100.0, "relax.max_steps": args.max_steps})
     packings = jaxdig.make_packings(base, args.realisations, seed=0)
     runs = {}
     for label in ["SPEC damped Verlet dt=0.05"] + args.settings.split(","):
         scene = base if label.startswith("SPEC") else base.replace(SETTINGS[label])
         t0 = time.perf_counter()
-        ds = jaxdig.run(scene, args.realisations, seed=0, max_bumps=args.bumps, packings=packings)
+        ds = jaxdig.run(scene, args.realisations, seed=0, max_bumps=args.bumps, packings=packings,
+                        strategy=args.strategy)
         runs[label] = (observables(ds), time.perf_counter() - t0,
-                       float(ds.relax_steps.where(ds.bump_kind == 0).mean()))
+                       float(ds.relax_steps.where(ds.bump_kind == 0).mean()),
+                       " ".join(sorted(set(str(v) for v in ds.stop_reason.values))))
         print(label, "done", f"{runs[label][1]:.0f} s", flush=True)
-    (adv0, dn0, ej0, pu0), _, _ = runs["SPEC damped Verlet dt=0.05"]
+    (adv0, dn0, ej0, pu0), _, _, _ = runs["SPEC damped Verlet dt=0.05"]
     rows = []
-    for label, ((adv, dn, ej, pu), sec, steps) in runs.items():
+    for label, ((adv, dn, ej, pu), sec, steps, _) in runs.items():
+        status = runs[label][3]
         rows.append({
-            "relaxer": label, "wall_s": sec, "steps_per_push_mean": steps,
+            "relaxer": label, "wall_s": sec, "final_status": status, "steps_per_push_mean": steps,
             "pushes": pu, "ejections": ej,
             "ejections_per_1000_pushes": 1e3 * ej / max(pu, 1),
             "poisson_err": 1e3 * np.sqrt(ej) / max(pu, 1),

@@ -29,6 +29,18 @@ Schemes of the damped dynamics (``relax.scheme``):
   scheme of the worked case's ``one_evaluation_scheme`` rows (SPEC 9), which
   the tests reproduce; its relaxed digger positions differ from the reference
   scheme's by up to ~4e-5 d_s.
+- ``exact-drag``: the same kick-drift-kick step for every force but the
+  base-plate drag ``-mu v``, which is integrated exactly: a half step of
+  ``v <- v exp(-mu dt / 2m)`` before the first kick and after the second
+  (the O-B-A-B-O splitting of Langevin integrators, without noise). One
+  evaluation per step, second order. The explicit schemes go unstable once
+  ``mu dt / m`` nears 2 (dt ~ 0.35 for a small grain at mu = 5); this one is
+  bounded only by the stiffest contact (``omega dt < 2``), so the
+  overdamped creep that dominates a relaxation can take larger steps. Its
+  error constant is larger, though: with ``mu dt / m`` = 0.25 its relaxed
+  digger is ~1e-3 d_s from the dt -> 0 limit where one-eval's is ~6e-5
+  (tests/test_relax.py), and ``benchmarks/accuracy_cost.py`` finds it less
+  accurate than one-eval at every step count tried, so it is not a default.
 
 FIRE (``relax.method = "fire"``) is energy minimisation with physical masses
 (Bitzek et al., PRL 97, 170201 (2006)) on the elastic forces only; it follows
@@ -128,15 +140,37 @@ def _init(model: Model):
     return init
 
 
+def _no_drag(p: Params) -> Params:
+    return p._replace(mu=jnp.zeros_like(p.mu))
+
+
+def _drag_factors(diam, p: Params, dt):
+    """``exp(-mu dt / 2m)`` for every grain [N, 1] and the digger []: the
+    exact effect of base drag over half a step."""
+    m, md = _masses(diam, p)
+    return jnp.exp(-0.5 * p.mu * dt / m)[:, None], jnp.exp(-0.5 * p.mu * dt / md)
+
+
+def _init_exact_drag(model: Model):
+    """``init`` of the exact-drag scheme: its cached acceleration leaves out
+    the drag, which the scheme applies on its own."""
+    base = _init(model)
+
+    def init(b: Bodies, nbr_idx, p: Params) -> Dynamics:
+        return base(b, nbr_idx, _no_drag(p))
+    return init
+
+
 def damped_verlet(model: Model, scheme: str = "one-eval") -> Relaxer:
     """Velocity Verlet for Newton's equations with the full (damped) forces.
 
     Args:
       model: the scene's force model (:func:`jaxdig.physics.make_model`).
-      scheme: ``"reference"`` (two evaluations per step) or ``"one-eval"``.
+      scheme: ``"reference"`` (two evaluations per step), ``"one-eval"`` or
+        ``"exact-drag"`` (see the module docstring).
     """
-    if scheme not in ("reference", "one-eval"):
-        raise ValueError(f"relax.scheme = {scheme!r}: must be reference or one-eval")
+    if scheme not in ("reference", "one-eval", "exact-drag"):
+        raise ValueError(f"relax.scheme = {scheme!r}: must be reference, one-eval or exact-drag")
 
     def step(dyn: Dynamics, diam, nbr_idx, p: Params) -> Dynamics:
         dt = p.dt
@@ -148,6 +182,16 @@ def damped_verlet(model: Model, scheme: str = "one-eval") -> Relaxer:
                                              nbr_idx, p)
             vel = dyn.vel + 0.5 * (acc + acc2) * dt
             dvel = dyn.dvel + 0.5 * (dacc + dacc2) * dt
+        elif scheme == "exact-drag":
+            c, cd = _drag_factors(diam, p, dt)
+            half = c * dyn.vel + 0.5 * dyn.acc * dt
+            dhalf = cd * dyn.dvel + 0.5 * dyn.dacc * dt
+            pos = dyn.pos + half * dt
+            dpos = dyn.dpos + dhalf * dt
+            acc2, dacc2, pe = _accelerations(model, Bodies(pos, half, diam, dpos, dhalf),
+                                             nbr_idx, _no_drag(p))
+            vel = c * (half + 0.5 * acc2 * dt)
+            dvel = cd * (dhalf + 0.5 * dacc2 * dt)
         else:
             half = dyn.vel + 0.5 * dyn.acc * dt
             dhalf = dyn.dvel + 0.5 * dyn.dacc * dt
@@ -159,7 +203,7 @@ def damped_verlet(model: Model, scheme: str = "one-eval") -> Relaxer:
         return dyn._replace(pos=pos, vel=vel, dpos=dpos, dvel=dvel, acc=acc2, dacc=dacc2,
                             pe=pe, ke=kinetic_energy(vel, dvel, diam, p))
 
-    return Relaxer(_init(model), step)
+    return Relaxer(_init_exact_drag(model) if scheme == "exact-drag" else _init(model), step)
 
 
 def _fire_mix(dyn: Dynamics, dt, dt_max, vel, dvel, f, fd):
@@ -216,11 +260,11 @@ def fire(model: Model) -> Relaxer:
 HYBRID_FIRE_DT_MAX = 0.5
 
 
-def hybrid(model: Model) -> Relaxer:
+def hybrid(model: Model, scheme: str = "one-eval") -> Relaxer:
     """Damped dynamics until the outcome is decided, then FIRE to finish.
 
-    Phase 0 is the one-eval damped velocity Verlet of :func:`damped_verlet`
-    (the physics of SPEC 5). Once mean PE and mean KE per body are both below
+    Phase 0 is the damped velocity Verlet of :func:`damped_verlet` (the
+    physics of SPEC 5) with ``scheme`` ``"one-eval"`` or ``"exact-drag"``. Once mean PE and mean KE per body are both below
     ``params.switch`` the motion has become slow, overdamped creep along soft
     modes: the positions are within a small fraction of a contact overlap of
     where the damped dynamics would end, but the damped dynamics needs tens of
@@ -242,24 +286,32 @@ def hybrid(model: Model) -> Relaxer:
     of the unit-mass FIRE velocities). The FIRE step grows to at most
     ``min(10 dt, HYBRID_FIRE_DT_MAX / sqrt(eps))``.
     """
+    if scheme not in ("one-eval", "exact-drag"):
+        raise ValueError(f"relax.scheme = {scheme!r}: the hybrid takes one-eval or exact-drag")
+    exact = scheme == "exact-drag"
+
     def step(dyn: Dynamics, diam, nbr_idx, p: Params) -> Dynamics:
         n_bodies = diam.shape[0] + 1
         fire_on = dyn.phase > 0
         dt = jnp.where(fire_on, dyn.fire_dt, p.dt)
         off = lambda c: jnp.where(fire_on, jnp.zeros_like(c), c)
-        q = p._replace(b_n=off(p.b_n), b_t=off(p.b_t), mu=off(p.mu))
+        q = p._replace(b_n=off(p.b_n), b_t=off(p.b_t), mu=jnp.zeros_like(p.mu) if exact else off(p.mu))
         m, md = _masses(diam, p)
+        if exact:  # drag applied exactly in phase 0, none in phase 1
+            c, cd = _drag_factors(diam, p._replace(mu=off(p.mu)), dt)
+        else:
+            c, cd = 1.0, 1.0
         m = jnp.where(fire_on, jnp.ones_like(m), m)
         md = jnp.where(fire_on, jnp.ones_like(md), md)
-        half = dyn.vel + 0.5 * dyn.acc * dt
-        dhalf = dyn.dvel + 0.5 * dyn.dacc * dt
+        half = c * dyn.vel + 0.5 * dyn.acc * dt
+        dhalf = cd * dyn.dvel + 0.5 * dyn.dacc * dt
         pos = dyn.pos + half * dt
         dpos = dyn.dpos + dhalf * dt
         f = model.forces(Bodies(pos, half, diam, dpos, dhalf), nbr_idx, q)
         acc, dacc = f.grain_force / m[:, None], f.digger_force / md
         pe = f.energy / n_bodies
-        vel = half + 0.5 * acc * dt
-        dvel = dhalf + 0.5 * dacc * dt
+        vel = c * (half + 0.5 * acc * dt)
+        dvel = cd * (dhalf + 0.5 * dacc * dt)
 
         # FIRE mixing (phase 1; unit masses, so acceleration = force)
         dt_max = jnp.minimum(FIRE_DT_MAX_FACTOR * p.dt, HYBRID_FIRE_DT_MAX / jnp.sqrt(p.eps))
@@ -280,13 +332,14 @@ def hybrid(model: Model) -> Relaxer:
             fire_npos=jnp.where(fire_on, npos, 0).astype(jnp.int32),
             phase=jnp.where(switch | fire_on, 1, 0).astype(jnp.int32))
 
-    return Relaxer(_init(model), step)
+    return Relaxer(_init_exact_drag(model) if exact else _init(model), step)
 
 
 def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -> Relaxer:
     """The relaxer a scene asks for (``relax.method``, ``relax.scheme``)."""
     if scene.relax.method == "hybrid":
-        return hybrid(model)
+        # the hybrid's damped phase is one-eval unless exact-drag is asked for
+        return hybrid(model, "exact-drag" if scene.relax.scheme == "exact-drag" else "one-eval")
     if scene.relax.method == "fire":
         if conservative_model is None:
             raise ValueError("FIRE needs the conservative model (make_model(scene, conservative=True))")

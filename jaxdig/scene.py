@@ -208,7 +208,7 @@ class Protocol:
 
 
 RELAX_METHODS = ("verlet", "fire", "hybrid")
-VERLET_SCHEMES = ("one-eval", "reference")
+VERLET_SCHEMES = ("one-eval", "reference", "exact-drag")
 
 
 @dataclass(frozen=True)
@@ -220,7 +220,10 @@ class Relax:
     to a minimum) or ``hybrid`` (the damped dynamics until mean PE and KE per
     body are both below ``switch``, then FIRE finishes the descent; see
     ``jaxdig.relax.hybrid``). ``scheme``: ``reference`` is the authors'
-    two-evaluation step, ``one-eval`` the cheaper one (see ``jaxdig.relax``).
+    two-evaluation step, ``one-eval`` the cheaper one, ``exact-drag`` the
+    one-eval step with base drag integrated exactly (stable past the
+    explicit schemes' ``mu dt / m ~ 2`` edge; also the hybrid's damped
+    phase if asked for; see ``jaxdig.relax``).
     ``dt`` the time step; stop when mean PE and mean KE per body are below
     ``tol_pe`` and ``tol_ke``; ``max_steps`` bounds one relaxation (status
     ``step_limit``).

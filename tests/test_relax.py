@@ -256,16 +256,114 @@ def verlet_relaxed(overlapping):
     return relax(SMALL_WALLED, pos, diam, SMALL_WALLED.digger_start)
 
 
-def test_hybrid_below_tolerance_is_the_damped_dynamics(overlapping, verlet_relaxed):
-    """With a switch level the relaxation never reaches before converging,
-    the hybrid is step for step the one-eval damped Verlet."""
+@pytest.fixture(scope="module")
+def exact_drag_relaxed(overlapping):
     pos, diam = overlapping
-    scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-30})
+    scene = SMALL_WALLED.replace({"relax.scheme": "exact-drag"})
+    return relax(scene, pos, diam, scene.digger_start)
+
+
+@pytest.mark.parametrize("scheme", ["one-eval", "exact-drag"])
+def test_hybrid_below_tolerance_is_the_damped_dynamics(overlapping, verlet_relaxed,
+                                                        exact_drag_relaxed, scheme):
+    """With a switch level the relaxation never reaches before converging,
+    the hybrid is step for step the damped Verlet of its scheme."""
+    pos, diam = overlapping
+    scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-30,
+                                  "relax.scheme": scheme})
     result = relax(scene, pos, diam, scene.digger_start)
-    assert int(result.steps) == int(verlet_relaxed.steps)
+    ref = verlet_relaxed if scheme == "one-eval" else exact_drag_relaxed
+    assert int(result.steps) == int(ref.steps)
     assert int(result.dyn.phase) == 0
-    np.testing.assert_allclose(result.dyn.pos, verlet_relaxed.dyn.pos, rtol=0, atol=1e-13)
-    np.testing.assert_allclose(result.dyn.dpos, verlet_relaxed.dyn.dpos, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(result.dyn.pos, ref.dyn.pos, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(result.dyn.dpos, ref.dyn.dpos, rtol=0, atol=1e-13)
+
+
+# --------------------------------------------------------------------------
+# exact-drag scheme: base drag integrated exactly
+# --------------------------------------------------------------------------
+# One grain alone in a periodic box (no contact, the digger far away) feels
+# only base drag: m v' = -mu v, so v(t) = v0 exp(-mu t / m). The explicit
+# one-eval step multiplies v by (1 - h)/(1 + h)-like factors with
+# h = mu dt / 2m and flips sign once mu dt / m > 2; the exact-drag step
+# multiplies by exp(-mu dt / m) whatever dt.
+
+LONE = Scene(
+    name="lone", container=Container(30.0, 30.0, "periodic"), grains=Grains(count=1),
+    digger=Digger(diameter=2.0, recess=0.0, start=(20.0, 20.0)),
+    contact=Contact(eps=1.0, b_n=0.2, b_t=0.2, mu=5.0))
+
+
+@pytest.fixture(scope="module")
+def lone_grain():
+    """``run(scheme, dt, n_steps) -> grain x-velocities after each step``."""
+    model = make_model(LONE)
+    p0 = params_from_scene(LONE)
+    idx = jnp.zeros((1, 0), jnp.int32)
+    b = Bodies(_f64([[5.0, 5.0]]), _f64([[1.0, 0.0]]), jnp.ones(1), _f64([20.0, 20.0]), jnp.zeros(2))
+
+    def make(scheme):
+        relaxer = damped_verlet(model, scheme)
+
+        @jax.jit
+        def run(dt):
+            p = p0._replace(dt=dt)
+            step = lambda dyn, _: (lambda d: (d, d.vel[0, 0]))(relaxer.step(dyn, b.diam, idx, p))
+            return jax.lax.scan(step, relaxer.init(b, idx, p), None, length=20)[1]
+        return run
+
+    runs = {s: make(s) for s in ("one-eval", "exact-drag")}
+    return lambda scheme, dt: np.asarray(runs[scheme](jnp.asarray(dt, jnp.float64)))
+
+
+@pytest.mark.parametrize("dt", [0.05, 0.3, 0.45])
+def test_exact_drag_decays_a_free_grain_exactly(lone_grain, dt):
+    v = lone_grain("exact-drag", dt)
+    t = dt * np.arange(1, 21)
+    np.testing.assert_allclose(v, np.exp(-5.0 * t), rtol=1e-12, atol=0)
+
+
+def test_explicit_drag_breaks_down_beyond_its_edge(lone_grain):
+    """Below mu dt / m = 2 the one-eval step decays roughly like the drag
+    (its drag lags half a step, so the factor per step is off by O(dt));
+    beyond it the velocity flips sign every step and does not decay: the
+    stability edge that exact-drag removes."""
+    v = lone_grain("one-eval", 0.05)
+    assert np.all(v > 0)
+    np.testing.assert_allclose(v[1:] / v[:-1], math.exp(-5.0 * 0.05), atol=0.05)
+    v = lone_grain("one-eval", 0.45)
+    assert np.all(v[1:] * v[:-1] < 0)
+    assert abs(v[-1]) > 0.5 * abs(v[0])
+
+
+def test_exact_drag_converges_to_the_damped_dynamics(overlapping, verlet_relaxed, exact_drag_relaxed):
+    """Both schemes integrate the same damped dynamics: exact-drag's relaxed
+    digger approaches the one-eval scheme's at second order in dt (measured:
+    1.1e-3, 2.6e-4, 5.4e-5 d_s from a dt = 0.0125 reference at dt = 0.05,
+    0.025, 0.0125; one-eval at dt 0.05 is 6e-5 from it, so it stands in for
+    the limit)."""
+    pos, diam = overlapping
+    scene = SMALL_WALLED.replace({"relax.scheme": "exact-drag"})
+    _check_converged(scene, exact_drag_relaxed, pos, diam)
+    finer = relax(scene.replace({"relax.dt": 0.025}), pos, diam, scene.digger_start)
+    _check_converged(scene, finer, pos, diam)
+    limit = np.asarray(verlet_relaxed.dyn.dpos)
+    coarse_err = np.linalg.norm(np.asarray(exact_drag_relaxed.dyn.dpos) - limit)
+    fine_err = np.linalg.norm(np.asarray(finer.dyn.dpos) - limit)
+    assert coarse_err < 2e-3
+    assert fine_err < coarse_err / 3
+
+
+def test_exact_drag_is_stable_beyond_the_explicit_edge(overlapping):
+    """dt = 0.45 puts mu dt / m = 2.25 for a small grain: the one-eval damped
+    Verlet fails, exact-drag relaxes the same configuration."""
+    pos, diam = overlapping
+    explicit = SMALL_WALLED.replace({"relax.dt": 0.45, "relax.max_steps": 20_000})
+    bad = relax(explicit, pos, diam, explicit.digger_start)
+    assert int(bad.status) in (Status.DIVERGED, Status.NONFINITE, Status.STEP_LIMIT)
+    scene = explicit.replace({"relax.scheme": "exact-drag"})
+    result = relax(scene, pos, diam, scene.digger_start)
+    _check_converged(scene, result, pos, diam)
 
 
 def test_hybrid_approaches_the_damped_dynamics_as_the_switch_drops(overlapping, verlet_relaxed):

@@ -40,8 +40,8 @@ class Model(NamedTuple):
 
     Attributes:
       forces: ``(bodies, nbr_idx, params) -> Forces``, every active term.
-      digger_contacts: ``(bodies, params) -> (rows [C, N, 2], energy)``, the
-        elastic forces the digger exerts per contact (resistance force).
+      digger_contacts: ``(bodies, params) -> (rows [C, N, 2], energy [N])``,
+        the elastic forces the digger exerts per contact (resistance force).
       displacement: the jax-md displacement function (free or periodic).
       neighbor_fn: jax-md neighbour-list functions (dense format).
       to_cells: maps positions to the frame the neighbour list is built in.
@@ -154,6 +154,8 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
         gf = jnp.zeros_like(b.pos)
         df = jnp.zeros_like(b.dpos)
         energy = jnp.zeros((), b.pos.dtype)
+        per_grain = []  # [N] arrays summed over grains in one reduction
+        reaction = None
         with jax.named_scope("pair_geometry"):
             geometry = pairs(b, nbr_idx)
         slots = None
@@ -161,14 +163,30 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
             with jax.named_scope(name):
                 c = term(b, geometry, p)
             if isinstance(c.grain_force, T.SlotForce):
-                # pair terms are summed per slot, then reduced once
-                slots = c.grain_force if slots is None else T.SlotForce(
-                    slots.x + c.grain_force.x, slots.y + c.grain_force.y)
+                # pair terms are summed per slot, then over slots once
+                slots = c.grain_force if slots is None else slots + c.grain_force
             else:
                 gf = gf + c.grain_force
             df, energy = df + c.digger_force, energy + c.energy
+            if c.reaction is not None:
+                reaction = c.reaction if reaction is None else reaction + c.reaction
+            if c.grain_energy is not None:
+                per_grain.append(c.grain_energy)
         if slots is not None:
-            gf = gf + slots.total()
+            sf, se = slots.total()
+            gf = gf + sf
+            if se is not None:
+                per_grain.append(se)
+        rows = [T.sum_rows(jnp.stack(per_grain))] if per_grain else []
+        if reaction is not None:
+            rows += [reaction[:, 0], reaction[:, 1]]
+        if rows:
+            # one reduction for every sum over grains of this evaluation
+            sums = jnp.sum(jnp.stack(rows), axis=1)
+            if per_grain:
+                energy = energy + sums[0]
+            if reaction is not None:
+                df = df + sums[-2:]
         return Forces(gf, df, energy)
 
     r_cut = max(1.0, scene.grains.size_ratio)
@@ -212,8 +230,9 @@ def update_neighbors(model: Model, nbrs, pos: jax.Array):
 
 def needs_rebuild(model: Model, nbrs, pos: jax.Array) -> jax.Array:
     """True where a grain has moved more than skin/2 since the last build."""
-    metric = space.metric(model.displacement)
-    d2 = jax.vmap(lambda a, b: metric(a, b) ** 2)(model.to_cells(pos), nbrs.reference_position)
+    dr = jax.vmap(model.displacement)(model.to_cells(pos), nbrs.reference_position)
+    # components added explicitly: a sum over the axis of 2 is a kernel of its own on CPU
+    d2 = dr[:, 0] ** 2 + dr[:, 1] ** 2
     return jnp.any(d2 > (0.5 * model.skin) ** 2)
 
 

@@ -83,11 +83,39 @@ class Params(NamedTuple):
 
 
 class Contribution(NamedTuple):
-    """What one term adds: grain forces [N, 2] (a :class:`SlotForce` for the
-    grain-grain terms), digger force [2], energy []."""
+    """What one term adds.
+
+    Attributes:
+      grain_force: force on every grain [N, 2] (a :class:`SlotForce` for the
+        grain-grain terms).
+      digger_force: force on the digger that needs no sum over grains [2].
+      energy: potential energy that needs no sum over grains [].
+      reaction: per-grain forces on the digger [N, 2] (None if none): the
+        composer sums them over grains, together with ``grain_energy``, in
+        one reduction per force evaluation.
+      grain_energy: per-grain potential energy [N] (None if none).
+    """
     grain_force: jax.Array
     digger_force: jax.Array
     energy: jax.Array
+    reaction: jax.Array | None = None
+    grain_energy: jax.Array | None = None
+
+
+def sum_rows(rows) -> jax.Array:
+    """Sum over the leading axis as a chain of elementwise adds.
+
+    On the XLA CPU backend every reduction is a kernel of its own (about
+    2 us per lane at N = 262, whatever its size); adding a short leading
+    axis (neighbour slots, contact kinds, vector components) row by row
+    fuses with the producers instead.
+    """
+    if rows.shape[0] == 0:
+        return jnp.zeros(rows.shape[1:], rows.dtype)
+    total = rows[0]
+    for k in range(1, rows.shape[0]):
+        total = total + rows[k]
+    return total
 
 
 Term = Callable[[Bodies, jax.Array, Params], Contribution]
@@ -173,12 +201,14 @@ def grain_elastic() -> Term:
     dense list (once per grain), so each grain sums its own slots without a
     scatter and the energy is halved. ``ctx`` is the :class:`PairGeometry`;
     the force comes back per slot (:class:`SlotForce`) and the composer sums
-    all pair terms' slots in one reduction.
+    all pair terms' slots at once (grain i's share of a pair's energy
+    is half of it).
     """
     def term(b: Bodies, g: PairGeometry, p: Params) -> Contribution:
         mag = p.eps * g.overlap / g.d_ij ** 2
-        energy = 0.25 * p.eps * jnp.sum((g.overlap / g.d_ij) ** 2)
-        return Contribution(SlotForce(mag * g.nx, mag * g.ny), jnp.zeros(2, b.pos.dtype), energy)
+        energy = 0.25 * p.eps * (g.overlap / g.d_ij) ** 2
+        zero = jnp.zeros((), b.pos.dtype)
+        return Contribution(SlotForce(mag * g.nx, mag * g.ny, energy), jnp.zeros(2, b.pos.dtype), zero)
     return term
 
 
@@ -204,12 +234,21 @@ def grain_damping(*, normal: bool, tangential: bool) -> Term:
 
 class SlotForce(NamedTuple):
     """A pair term's force on grain i from its neighbour in each slot,
-    x and y [K, N]; summed over slots it is the force on each grain."""
+    x and y [K, N], and (elastic term) grain i's share of the pair energy
+    [K, N] (None otherwise)."""
     x: jax.Array
     y: jax.Array
+    energy: jax.Array | None = None
 
-    def total(self) -> jax.Array:
-        return jnp.stack([jnp.sum(self.x, axis=0), jnp.sum(self.y, axis=0)], axis=-1)
+    def __add__(self, other):
+        e = (self.energy if other.energy is None else other.energy if self.energy is None
+             else self.energy + other.energy)
+        return SlotForce(self.x + other.x, self.y + other.y, e)
+
+    def total(self) -> tuple[jax.Array, jax.Array | None]:
+        """Summed over slots: (force on each grain [N, 2], energy [N] or None)."""
+        e = None if self.energy is None else sum_rows(self.energy)
+        return jnp.stack([sum_rows(self.x), sum_rows(self.y)], axis=-1), e
 
 
 class DiggerGeometry(NamedTuple):
@@ -256,7 +295,7 @@ def digger_geometry(displacement, *, recess: bool):
 def digger_contact_forces(geometry, *, recess: bool):
     """Per-contact elastic forces on the grains from the digger (SPEC 4).
 
-    Returns ``fn(bodies, params) -> (forces [C, N, 2], energy)`` with one row
+    Returns ``fn(bodies, params) -> (forces [C, N, 2], energy [N])`` with one row
     per contact kind: the disk surface, then (with a recess) its bottom at
     ``x' = R - s`` and its sides at ``y' = +-s/2``. The recess walls act on
     grains whose centre is inside the square, with the wall law
@@ -266,7 +305,7 @@ def digger_contact_forces(geometry, *, recess: bool):
     def forces(b: Bodies, p: Params):
         g = geometry(b, p)
         disk = (p.eps * g.overlap / g.d_contact ** 2)[:, None] * g.normal
-        energy = 0.5 * p.eps * jnp.sum((g.overlap / g.d_contact) ** 2)
+        energy = 0.5 * p.eps * (g.overlap / g.d_contact) ** 2
         rows = [disk]
         if recess:
             e = p.heading
@@ -281,17 +320,19 @@ def digger_contact_forces(geometry, *, recess: bool):
                 touch = g.in_square & (gap > 0)
                 gap = jnp.where(touch, gap, 0.0)
                 rows.append((p.eps * gap / b.diam ** 2)[:, None] * normal)
-                energy = energy + 0.5 * p.eps * jnp.sum((gap / b.diam) ** 2)
+                energy = energy + 0.5 * p.eps * (gap / b.diam) ** 2
         return jnp.stack(rows), energy
     return forces
 
 
 def digger_elastic(contact_forces) -> Term:
-    """Elastic grain-digger contacts, disk and recess walls (SPEC 4)."""
+    """Elastic grain-digger contacts, disk and recess walls (SPEC 4); the
+    digger feels the sum of the reactions."""
     def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
         rows, energy = contact_forces(b, p)
-        on_grains = jnp.sum(rows, axis=0)
-        return Contribution(on_grains, -jnp.sum(on_grains, axis=0), energy)
+        on_grains = sum_rows(rows)
+        zero = jnp.zeros((), b.pos.dtype)
+        return Contribution(on_grains, jnp.zeros(2, b.pos.dtype), zero, -on_grains, energy)
     return term
 
 
@@ -309,7 +350,8 @@ def digger_damping(geometry, *, normal: bool, tangential: bool) -> Term:
             t = _perp(g.normal)
             f = f - p.b_t * jnp.sum(v * t, -1, keepdims=True) * t
         f = jnp.where((g.overlap > 0)[:, None], f, 0.0)
-        return Contribution(f, -jnp.sum(f, axis=0), jnp.zeros((), b.pos.dtype))
+        zero = jnp.zeros((), b.pos.dtype)
+        return Contribution(f, jnp.zeros(2, b.pos.dtype), zero, reaction=-f)
     return term
 
 
@@ -318,14 +360,15 @@ def _wall_push(pos, diam, box, eps):
     ``diam`` centred at ``pos``: force ``eps (d - 2h) / d^2`` along the inward
     normal while ``2h < d``, energy ``eps/2 (1 - 2h/d)^2`` (SPEC 3). As in
     SPEC, the force is half the gradient of that energy (the paper's image
-    picture); the energy serves the stopping rule only."""
+    picture); the energy serves the stopping rule only. Returns the force
+    ``[..., 2]`` and the energy per body ``[...]``."""
     lo = diam[..., None] - 2.0 * pos
     hi = diam[..., None] - 2.0 * (box - pos)
     lo = jnp.maximum(lo, 0.0)
     hi = jnp.maximum(hi, 0.0)
-    d2 = (diam ** 2)[..., None]
-    force = eps * (lo - hi) / d2
-    energy = 0.5 * eps * jnp.sum((lo ** 2 + hi ** 2) / d2)
+    force = eps * (lo - hi) / (diam ** 2)[..., None]
+    e2 = lo ** 2 + hi ** 2
+    energy = 0.5 * eps * (e2[..., 0] + e2[..., 1]) / diam ** 2
     return force, energy
 
 
@@ -337,7 +380,7 @@ def container_walls(box) -> Term:
     def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
         fg, eg = _wall_push(b.pos, b.diam, box.astype(b.pos.dtype), p.eps)
         fd, ed = _wall_push(b.dpos, 2.0 * p.radius, box.astype(b.pos.dtype), p.eps)
-        return Contribution(fg, fd, eg + ed)
+        return Contribution(fg, fd, ed, grain_energy=eg)
     return term
 
 
