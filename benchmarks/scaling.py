@@ -1,8 +1,9 @@
 """Cost against the number of realisations and the number of grains
 (issue 4, benchmark 3).
 
-- Realisations: paper-0.762 with 1 ... 64 realisations, the default
-  strategy, microseconds per realisation-step of the whole engine.
+- Realisations: paper-0.762 with 1 ... 64 realisations, for each strategy
+  in ``--strategies`` (default: the CPU default ``cores`` and ``vmap``),
+  microseconds per realisation-step of the whole engine.
 - Grains: the paper-0.762 scene in a box scaled by k in both directions
   (same phi and digger, so N grows as k^2: 262 ... ~16,800 grains), one
   realisation, microseconds per step and per grain-step. From N = 2000 the
@@ -32,6 +33,7 @@ def main():
     ap.add_argument("--realisations", default="1,2,4,8,16,32,64")
     ap.add_argument("--scales", default="1,2,4,8")
     ap.add_argument("--seconds", type=float, default=15.0)
+    ap.add_argument("--strategies", default=None, help="comma-separated (default: the default strategy and vmap)")
     args = ap.parse_args()
 
     import jaxdig
@@ -40,15 +42,17 @@ def main():
     base = jaxdig.preset("paper-0.762").replace({"numerics.chunk_steps": 2000})
     rows = []
     strategy = default_strategy()
+    strategies = (args.strategies.split(",") if args.strategies
+                  else list(dict.fromkeys([strategy, "vmap"])))
     counts = [int(x) for x in args.realisations.split(",")]
     t0 = time.perf_counter()
     packings = jaxdig.make_packings(base, indices=list(range(max(counts))), seed=0)
     pack_s = time.perf_counter() - t0
-    for n in counts:
+    for n, strat in ((n, s) for n in counts for s in strategies):
         sub = type(packings)(*(None if a is None else a[:n] for a in packings))
-        r = measure(base, list(range(n)), strategy, args.seconds, sub)
+        r = measure(base, list(range(n)), strat, args.seconds, sub)
         rows.append({"sweep": "realisations", "realisations": n, "grains": base.n_grains,
-                     "strategy": strategy, "us_per_realisation_step": r["us_per_lane_step"],
+                     "strategy": strat, "us_per_realisation_step": r["us_per_lane_step"],
                      "us_per_grain_step": r["us_per_lane_step"] / base.n_grains,
                      "packing_s": pack_s if n == max(counts) else float("nan"),
                      "compile_and_first_chunk_s": r["compile_and_first_chunk_s"]})

@@ -206,24 +206,41 @@ def damped_verlet(model: Model, scheme: str = "one-eval") -> Relaxer:
     return Relaxer(_init_exact_drag(model) if scheme == "exact-drag" else _init(model), step)
 
 
-def _fire_mix(dyn: Dynamics, dt, dt_max, vel, dvel, f, fd):
+def _dot(a, b):
+    """Per-body dot product of [..., 2] vectors, components added explicitly
+    (a sum over an axis of 2 is an XLA CPU kernel of its own)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
+def _fire_mix(dyn: Dynamics, dt, dt_max, vel, dvel, f, fd, sums=None):
     """FIRE's velocity mixing and step control after a Verlet move (Bitzek
     et al. 2006): ``v <- (1 - alpha) v + alpha |v| F/|F|`` over all bodies;
     uphill (``F.v < 0``) zeroes the velocities, halves the step and resets
     alpha; after ``FIRE_N_MIN`` downhill steps the step grows to at most
-    ``dt_max``. Returns (vel, dvel, new_dt, alpha, npos)."""
-    power = jnp.sum(f * vel) + jnp.sum(fd * dvel)
-    v_norm = jnp.sqrt(jnp.sum(vel ** 2) + jnp.sum(dvel ** 2))
-    f_norm = jnp.sqrt(jnp.sum(f ** 2) + jnp.sum(fd ** 2))
-    scale = dyn.fire_alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
+    ``dt_max``.
+
+    ``sums``: the grains' ``(F.v, |v|^2, |F|^2)`` summed over grains, if the
+    caller reduced them already (digger terms are added here).
+
+    Returns (vel, dvel, new_dt, alpha, npos, |v_mixed|^2 summed over bodies).
+    """
+    if sums is None:
+        sums = jnp.sum(jnp.stack([_dot(f, vel), _dot(vel, vel), _dot(f, f)]), axis=1)
+    power = sums[0] + _dot(fd, dvel)
+    vv = sums[1] + _dot(dvel, dvel)
+    ff = sums[2] + _dot(fd, fd)
+    a = 1 - dyn.fire_alpha
+    scale = dyn.fire_alpha * jnp.sqrt(vv) / jnp.where(ff > 0, jnp.sqrt(ff), 1.0)
     uphill = power < 0
-    mix = lambda v, a: jnp.where(uphill, 0.0, (1 - dyn.fire_alpha) * v + scale * a)
+    mix = lambda v, g: jnp.where(uphill, 0.0, a * v + scale * g)
+    # |a v + scale F|^2 from the sums: every term is >= 0 when not uphill
+    mixed_sq = jnp.where(uphill, 0.0, a * a * vv + 2 * a * scale * power + scale * scale * ff)
     grow = (~uphill) & (dyn.fire_npos >= FIRE_N_MIN)
     new_dt = jnp.where(uphill, dt * FIRE_F_DEC, jnp.where(grow, jnp.minimum(dt * FIRE_F_INC, dt_max), dt))
     alpha = jnp.where(uphill, FIRE_ALPHA_START,
                       jnp.where(grow, dyn.fire_alpha * FIRE_F_ALPHA, dyn.fire_alpha))
     npos = jnp.where(uphill, 0, dyn.fire_npos + 1)
-    return mix(vel, f), mix(dvel, fd), new_dt, alpha, npos
+    return mix(vel, f), mix(dvel, fd), new_dt, alpha, npos, mixed_sq
 
 
 def fire(model: Model) -> Relaxer:
@@ -244,7 +261,7 @@ def fire(model: Model) -> Relaxer:
         acc2, dacc2, pe = _accelerations(model, Bodies(pos, dyn.vel, diam, dpos, dyn.dvel), nbr_idx, p)
         vel = dyn.vel + 0.5 * (dyn.acc + acc2) * dt
         dvel = dyn.dvel + 0.5 * (dyn.dacc + dacc2) * dt
-        vel, dvel, new_dt, alpha, npos = _fire_mix(
+        vel, dvel, new_dt, alpha, npos, _ = _fire_mix(
             dyn, dt, FIRE_DT_MAX_FACTOR * p.dt, vel, dvel, acc2 * m[:, None], dacc2 * md)
         return dyn._replace(pos=pos, vel=vel, dpos=dpos, dvel=dvel, acc=acc2, dacc=dacc2,
                             pe=pe, ke=kinetic_energy(vel, dvel, diam, p),
@@ -313,13 +330,18 @@ def hybrid(model: Model, scheme: str = "one-eval") -> Relaxer:
         vel = c * (half + 0.5 * acc * dt)
         dvel = cd * (dhalf + 0.5 * dacc * dt)
 
-        # FIRE mixing (phase 1; unit masses, so acceleration = force)
+        # every sum over grains of this step in one reduction: FIRE's power,
+        # |v|^2 and |F|^2 (phase 1; unit masses, so acceleration = force) and
+        # the kinetic energy with physical masses (phase 0)
+        vv = _dot(vel, vel)
+        sums = jnp.sum(jnp.stack([_dot(acc, vel), vv, _dot(acc, acc), diam ** 2 * vv]), axis=1)
         dt_max = jnp.minimum(FIRE_DT_MAX_FACTOR * p.dt, HYBRID_FIRE_DT_MAX / jnp.sqrt(p.eps))
-        mixed, dmixed, new_dt, alpha, npos = _fire_mix(dyn, dt, dt_max, vel, dvel, acc, dacc)
+        mixed, dmixed, new_dt, alpha, npos, mixed_sq = _fire_mix(dyn, dt, dt_max, vel, dvel, acc, dacc,
+                                                                 sums[:3])
+        ke_damped = 0.5 * (sums[3] + p.digger_mass * _dot(dvel, dvel)) / n_bodies
         vel = jnp.where(fire_on, mixed, vel)
         dvel = jnp.where(fire_on, dmixed, dvel)
-        ke = jnp.where(fire_on, 0.5 * (jnp.sum(vel ** 2) + jnp.sum(dvel ** 2)) / n_bodies,
-                       kinetic_energy(vel, dvel, diam, p))
+        ke = jnp.where(fire_on, 0.5 * mixed_sq / n_bodies, ke_damped)
 
         # hand over once the damped dynamics has become slow creep
         switch = ~fire_on & (pe < p.switch) & (ke < p.switch)
