@@ -390,6 +390,21 @@ def test_hybrid_approaches_the_damped_dynamics_as_the_switch_drops(overlapping, 
     assert steps[0] < 0.5 * int(verlet_relaxed.steps)
 
 
+def test_hybrid_fire_phase_carries_the_kinetic_energy_of_its_velocities(overlapping):
+    """In phase 1 the step computes the mixed velocities' kinetic energy from
+    the sums FIRE reduces anyway (F.v, |v|^2, |F|^2); it must equal the unit-
+    mass kinetic energy of the velocities it leaves, at every stop."""
+    pos, diam = overlapping
+    n_bodies = len(diam) + 1
+    scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-6})
+    full = relax(scene, pos, diam, scene.digger_start)
+    for max_steps in (int(full.steps) - 20, int(full.steps) - 3, int(full.steps)):
+        d = relax(scene.replace({"relax.max_steps": max_steps}), pos, diam, scene.digger_start).dyn
+        assert int(d.phase) == 1
+        direct = 0.5 * (np.sum(np.asarray(d.vel) ** 2) + np.sum(np.asarray(d.dvel) ** 2)) / n_bodies
+        assert float(d.ke) == pytest.approx(direct, rel=1e-9, abs=1e-30)
+
+
 def test_step_limit_is_reported(overlapping):
     pos, diam = overlapping
     scene = SMALL_WALLED.replace({"relax.max_steps": 5})
