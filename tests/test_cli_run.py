@@ -36,9 +36,12 @@ def test_cli_run_on_tiny(tmp_path):
     assert out.read_bytes() == before
 
 
+@pytest.mark.slow
 def test_cli_kill_9_and_resume_ends_identical(tmp_path):
-    """SIGKILL a run once it has checkpointed; --resume must finish with the
-    results of an uninterrupted run."""
+    """SIGKILL a run of the default scene once it has checkpointed; --resume
+    must finish with the results of an uninterrupted run. Slow (three runs of
+    the default scene, ~145 s on 2 cores); the default suite kills a tiny run
+    at a random moment instead (tests/test_faults.py)."""
     import signal
     import time
 
