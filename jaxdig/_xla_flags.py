@@ -6,8 +6,10 @@ import os
 import sys
 
 
-# XLA's CPU thread pool costs more than it gives on the small arrays of one
-# packing; the ``cores`` strategy instead runs one host device per core.
+# Eigen's thread pool costs more than it gives on the small arrays of one
+# packing (XLA's own intra-op partitioning still spreads each kernel over the
+# cores, which is what the default ``map`` strategy uses); one host device per
+# core serves the ``cores`` strategies.
 # These flags only take effect if jaxdig is imported before JAX starts; set
 # JAXDIG_XLA_FLAGS=0 to leave XLA_FLAGS alone.
 CPU_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)

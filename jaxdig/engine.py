@@ -328,14 +328,18 @@ def _compiled_init(program: Program):
 
 
 def default_strategy() -> str:
-    """The strategy the measurements favour (benchmarks/engine_strategies.py,
-    README): on a CPU with several host devices ``cores`` (each core runs its
-    share of the lanes one after another: the fastest CPU option that keeps
-    every lane bit-identical to a run of that lane alone), on one CPU device
-    ``map``, on an accelerator ``vmap``."""
+    """The strategy the measurements favour: on an accelerator ``vmap``; on
+    a CPU ``map``, the fastest strategy that keeps every lane bit-identical
+    to a run of that lane alone. Each lane's kernels use XLA's intra-op
+    threads, so ``map`` keeps both cores of a 2-core machine busy. On this
+    project's 2-core machine (``benchmarks/step_throughput.py``, 2026-12-15,
+    paper-0.762, 10 realisations) it measured 69 / 63 us per
+    realisation-step (damped Verlet / hybrid), against 128 / 268 for
+    ``cores``, whose two host devices contend for the same cores, and 50 / 61
+    for ``vmap``, which agrees with ``map`` only to rounding."""
     if jax.default_backend() != "cpu":
         return "vmap"
-    return "cores" if len(jax.devices()) > 1 else "map"
+    return "map"
 
 
 class RunState(NamedTuple):

@@ -16,8 +16,7 @@ from jaxdig import analysis, cli, plots, results
 
 @pytest.fixture(scope="module")
 def run_file(tmp_path_factory):
-    """tiny, 2 realisations, 30 bumps, seed 1: 3 and 2 ejections ("map"
-    compiles fastest for two lanes and gives the same members as "cores")."""
+    """tiny, 2 realisations, 30 bumps, seed 1: 3 and 2 ejections."""
     ds = jaxdig.run(jaxdig.preset("tiny"), realisations=2, seed=1, max_bumps=30,
                     strategy="map")
     path = tmp_path_factory.mktemp("cli_analysis") / "tiny.nc"

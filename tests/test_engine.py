@@ -27,7 +27,7 @@ BUMPS = 5
 @pytest.fixture(scope="module")
 def ensemble():
     """Four realisations of the tiny scene, a few bumps each (the default
-    strategy splits them over the host devices)."""
+    strategy, ``map`` on CPU)."""
     return run(TINY, 4, seed=0, max_bumps=BUMPS)
 
 
@@ -170,13 +170,22 @@ def test_member_i_equals_a_run_of_index_i_alone(ensemble, index):
 
 @pytest.mark.parametrize("strategy", ["vmap", "cores-vmap"])
 def test_strategies_agree(ensemble, strategy):
-    """Batched strategies agree with the default (``cores``, per-lane maps)
+    """Batched strategies agree with the default (``map``, per-lane maps)
     to rounding: XLA may fuse a batched step differently."""
-    assert ensemble.attrs["strategy"] == "cores"
+    assert ensemble.attrs["strategy"] == "map"
     vm = run(TINY, 4, seed=0, max_bumps=BUMPS, strategy=strategy)
     assert np.array_equal(vm.n_push.values, ensemble.n_push.values)
     np.testing.assert_allclose(vm.digger_position.values, ensemble.digger_position.values,
                                rtol=0, atol=1e-8)
+
+
+def test_cores_equals_map_bit_for_bit(ensemble):
+    """``cores`` runs the same per-lane program as the default ``map``, split
+    over the host devices: every member is bit-identical."""
+    cores = run(TINY, 4, seed=0, max_bumps=BUMPS, strategy="cores")
+    assert cores.attrs["strategy"] == "cores"
+    for name in ("digger_position", "relax_steps", "pe", "final_positions", "n_push"):
+        assert np.array_equal(cores[name].values, ensemble[name].values, equal_nan=True), name
 
 
 def test_seeds_differ(ensemble):
