@@ -5,7 +5,7 @@
   in ``--strategies`` (default: the CPU default ``cores`` and ``vmap``),
   microseconds per realisation-step of the whole engine.
 - Grains: the paper-0.762 scene in a box scaled by k in both directions
-  (same phi and digger, so N grows as k^2: 262 ... ~16,800 grains), one
+  (same phi and digger, so N grows about as k^2: 262 ... ~20,200 grains), one
   realisation, microseconds per step and per grain-step. From N = 2000 the
   neighbour lists are built with jax-md's cell list.
 
