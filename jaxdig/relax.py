@@ -182,24 +182,21 @@ def damped_verlet(model: Model, scheme: str = "one-eval") -> Relaxer:
                                              nbr_idx, p)
             vel = dyn.vel + 0.5 * (acc + acc2) * dt
             dvel = dyn.dvel + 0.5 * (dacc + dacc2) * dt
-        elif scheme == "exact-drag":
-            c, cd = _drag_factors(diam, p, dt)
+        else:
+            # kick-drift-kick; exact-drag wraps it in the drag's exact decay
+            # and leaves the drag out of the forces (c = 1 for one-eval)
+            if scheme == "exact-drag":
+                c, cd = _drag_factors(diam, p, dt)
+                q = _no_drag(p)
+            else:
+                c, cd, q = 1.0, 1.0, p
             half = c * dyn.vel + 0.5 * dyn.acc * dt
             dhalf = cd * dyn.dvel + 0.5 * dyn.dacc * dt
             pos = dyn.pos + half * dt
             dpos = dyn.dpos + dhalf * dt
-            acc2, dacc2, pe = _accelerations(model, Bodies(pos, half, diam, dpos, dhalf),
-                                             nbr_idx, _no_drag(p))
+            acc2, dacc2, pe = _accelerations(model, Bodies(pos, half, diam, dpos, dhalf), nbr_idx, q)
             vel = c * (half + 0.5 * acc2 * dt)
             dvel = cd * (dhalf + 0.5 * dacc2 * dt)
-        else:
-            half = dyn.vel + 0.5 * dyn.acc * dt
-            dhalf = dyn.dvel + 0.5 * dyn.dacc * dt
-            pos = dyn.pos + half * dt
-            dpos = dyn.dpos + dhalf * dt
-            acc2, dacc2, pe = _accelerations(model, Bodies(pos, half, diam, dpos, dhalf), nbr_idx, p)
-            vel = half + 0.5 * acc2 * dt
-            dvel = dhalf + 0.5 * dacc2 * dt
         return dyn._replace(pos=pos, vel=vel, dpos=dpos, dvel=dvel, acc=acc2, dacc=dacc2,
                             pe=pe, ke=kinetic_energy(vel, dvel, diam, p))
 
