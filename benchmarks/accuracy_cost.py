@@ -52,13 +52,14 @@ SETTINGS = [
     ("verlet dt=0.35 tol=1e-12 (edge)", {"relax.method": "verlet", "relax.dt": 0.35}, 0.1),
     ("fire (physical masses)", {"relax.method": "fire", "relax.dt": 0.05}, 0.5),
 ] + [
-    (f"hybrid dt={dt} switch={sw:.0e}", {"relax.method": "hybrid", "relax.dt": dt, "relax.switch": sw},
+    (f"hybrid dt={dt} switch={sw:.0e}", {"relax.method": "hybrid", "relax.dt": dt, "relax.switch": sw,
+                                          "relax.creep_switch": 0.0},
      1.0 if dt > 0.1 else 0.25)
     for dt in (0.05, 0.2) for sw in (1e-8, 1e-9, 1e-10, 1e-11) if dt > 0.1 or sw in (1e-9, 1e-10)
 ] + [
     ("hybrid dt=0.2 switch=1e-10 tol=1e-10", {"relax.method": "hybrid", "relax.dt": 0.2,
                                               "relax.switch": 1e-10, "relax.tol_pe": 1e-10,
-                                              "relax.tol_ke": 1e-10}, 1.0),
+                                              "relax.tol_ke": 1e-10, "relax.creep_switch": 0.0}, 1.0),
     # base drag integrated exactly (relax.scheme = exact-drag): stable past
     # the explicit schemes' edge, so the damped phase takes larger steps
     ("verlet exact-drag dt=0.05", {"relax.method": "verlet", "relax.scheme": "exact-drag",
@@ -69,8 +70,17 @@ SETTINGS = [
     for dt in (0.3, 0.5)
 ] + [
     (f"hybrid exact-drag dt={dt} switch={sw:.0e}",
-     {"relax.method": "hybrid", "relax.scheme": "exact-drag", "relax.dt": dt, "relax.switch": sw}, 1.0)
+     {"relax.method": "hybrid", "relax.scheme": "exact-drag", "relax.dt": dt, "relax.switch": sw,
+      "relax.creep_switch": 0.0}, 1.0)
     for dt, sw in ((0.4, 1e-10),)
+] + [
+    # the hybrid's overdamped creep phase (relax.creep_switch, creep_dt)
+    (f"hybrid dt=0.2 switch={sw:.0e} creep={cs:.0e} creep_dt={cdt}",
+     {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": sw, "relax.creep_switch": cs,
+      "relax.creep_dt": cdt}, 1.0)
+    for sw, cs, cdt in ((1e-10, 1e-8, 1.0), (1e-10, 1e-8, 0.5), (1e-10, 1e-7, 1.0),
+                        (1e-10, 1e-6, 1.0), (1e-10, 1e-5, 1.0), (1e-11, 1e-7, 1.0),
+                        (1e-10, 1e-7, 1.5), (1e-10, 1e-7, 2.0), (1e-10, 1e-7, 3.0))
 ] + [
     # float32 cannot relax paper-0.762 below a mean energy of ~6e-7
     # (Scene.float32_pe_floor), so it is compared at a tolerance it reaches

@@ -31,8 +31,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine_info, write_tables  # noqa: E402
 
 SETTINGS = {
-    "hybrid dt=0.2 switch=1e-9": {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-9},
-    "hybrid dt=0.2 switch=1e-10": {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10},
+    "hybrid dt=0.2 switch=1e-9": {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-9,
+                                  "relax.creep_switch": 0.0},
+    "hybrid dt=0.2 switch=1e-10": {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10,
+                                   "relax.creep_switch": 0.0},
+    "hybrid dt=0.2 switch=1e-10 creep=1e-7 creep_dt=1.5": {
+        "relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": 1e-7,
+        "relax.creep_dt": 1.5},
     "verlet dt=0.2": {"relax.method": "verlet", "relax.dt": 0.2},
 }
 
@@ -71,6 +76,9 @@ def main():
     ap.add_argument("--strategy", default="vmap",
                     help="engine strategy (vmap is the fastest on 2 CPU cores; a distribution "
                          "comparison does not need per-lane bit-identity)")
+    ap.add_argument("--baseline-cache", type=Path, default=None,
+                    help="npz file to keep (or reuse) the SPEC baseline's observables; it is "
+                         "reused only if scene, realisations, bumps, tol and max-steps match")
     args = ap.parse_args()
 
     from scipy.stats import ks_2samp
@@ -82,8 +90,19 @@ def main():
         "stop.max_ejections": 10 ** 6, "stop.max_travel": 100.0, "relax.max_steps": args.max_steps})
     packings = jaxdig.make_packings(base, args.realisations, seed=0)
     runs = {}
+    key = np.asarray([args.scene, args.realisations, args.bumps, args.tol, args.max_steps], str)
     for label in ["SPEC damped Verlet dt=0.05"] + args.settings.split(","):
         scene = base if label.startswith("SPEC") else base.replace(SETTINGS[label])
+        cache = args.baseline_cache if label.startswith("SPEC") else None
+        if cache is not None and cache.exists():
+            z = np.load(cache)
+            if np.array_equal(z["key"], key):
+                runs[label] = ((z["adv"], z["dn"], int(z["ej"]), int(z["pu"])), float(z["sec"]),
+                               float(z["steps"]), str(z["status"]))
+                print(label, "from", cache, flush=True)
+                continue
+            print(f"{cache}: made for other arguments ({' '.join(z['key'])}), running the baseline",
+                  flush=True)
         t0 = time.perf_counter()
         ds = jaxdig.run(scene, args.realisations, seed=0, max_bumps=args.bumps, packings=packings,
                         strategy=args.strategy)
@@ -91,6 +110,9 @@ def main():
                        float(ds.relax_steps.where(ds.bump_kind == 0).mean()),
                        " ".join(sorted(set(str(v) for v in ds.stop_reason.values))))
         print(label, "done", f"{runs[label][1]:.0f} s", flush=True)
+        if cache is not None:
+            (adv, dn, ej, pu), sec, steps, status = runs[label]
+            np.savez(cache, key=key, adv=adv, dn=dn, ej=ej, pu=pu, sec=sec, steps=steps, status=status)
     (adv0, dn0, ej0, pu0), _, _, _ = runs["SPEC damped Verlet dt=0.05"]
     rows = []
     for label, ((adv, dn, ej, pu), sec, steps, _) in runs.items():

@@ -136,6 +136,7 @@ def static_part(scene: Scene) -> Scene:
         "contact.mu": on(c.mu), "protocol.alpha_x": 1.0, "protocol.alpha_y": 1.0,
         "protocol.sigma": 0.01, "protocol.eject_offset": 0.0, "relax.dt": 0.01,
         "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12, "relax.max_steps": 1, "relax.switch": 1e-8,
+        "relax.creep_switch": 1e-8 if scene.relax.creep_switch > 0 else 0.0, "relax.creep_dt": 1.0,
         "stop.max_ejections": 1, "stop.max_travel": 1.0, "stop.max_bumps": 1,
         "digger.heading": 0.0, "digger.mass": 1.0,
     })

@@ -84,7 +84,8 @@ class Dynamics(NamedTuple):
       pe, ke: mean potential and kinetic energy per body (eps).
       fire_dt, fire_alpha, fire_npos: FIRE's adaptive step, mixing and count of
         steps with positive power (unused by Verlet).
-      phase: the hybrid relaxer's phase, 0 damped dynamics, 1 FIRE (always 0
+      phase: the hybrid relaxer's phase, 0 damped dynamics, 2 overdamped
+        creep, 1 FIRE (always 0
         for the other relaxers).
     """
     pos: jax.Array
@@ -274,7 +275,11 @@ def fire(model: Model) -> Relaxer:
 HYBRID_FIRE_DT_MAX = 0.5
 
 
-def hybrid(model: Model, scheme: str = "one-eval") -> Relaxer:
+#: the hybrid's phases (``Dynamics.phase``)
+PHASE_DAMPED, PHASE_FIRE, PHASE_CREEP = 0, 1, 2
+
+
+def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relaxer:
     """Damped dynamics until the outcome is decided, then FIRE to finish.
 
     Phase 0 is the damped velocity Verlet of :func:`damped_verlet` (the
@@ -299,6 +304,20 @@ def hybrid(model: Model, scheme: str = "one-eval") -> Relaxer:
     unchanged (SPEC 5: mean PE and KE below tolerance; in phase 1 KE is that
     of the unit-mass FIRE velocities). The FIRE step grows to at most
     ``min(10 dt, HYBRID_FIRE_DT_MAX / sqrt(eps))``.
+
+    ``creep`` (``relax.creep_switch > 0``): between the two, once mean PE and
+    KE per body are below ``params.creep_switch``, phase 2 integrates the
+    overdamped limit of the same dynamics, in which a grain's inertia
+    (``m / mu`` = 0.2-0.4 time units) is negligible against the creep's
+    time scale (~130): every grain moves with ``v = F / mu`` (explicit
+    Euler, step ``params.creep_dt``; ``F`` holds the elastic and contact
+    damping forces, the latter from the previous step's velocities), stable
+    while ``creep_dt`` stays below ``2 mu / lambda_max`` of the contact
+    stiffness. The digger keeps its inertia (``m / mu`` = 20 at D_d = 10
+    d_s is not small against the creep): ``m dV/dt = F - mu V`` is
+    integrated exactly for the force at the start of the step. The damped
+    phase's step is limited by ``mu dt / m < 2`` for a small grain (dt <
+    0.4 at mu = 5); the creep's only by the contacts.
     """
     if scheme not in ("one-eval", "exact-drag"):
         raise ValueError(f"relax.scheme = {scheme!r}: the hybrid takes one-eval or exact-drag")
@@ -306,30 +325,48 @@ def hybrid(model: Model, scheme: str = "one-eval") -> Relaxer:
 
     def step(dyn: Dynamics, diam, nbr_idx, p: Params) -> Dynamics:
         n_bodies = diam.shape[0] + 1
-        fire_on = dyn.phase > 0
-        dt = jnp.where(fire_on, dyn.fire_dt, p.dt)
+        fire_on = dyn.phase == PHASE_FIRE
+        creep_on = (dyn.phase == PHASE_CREEP) if creep else jnp.zeros((), bool)
+        dt = jnp.where(fire_on, dyn.fire_dt, jnp.where(creep_on, p.creep_dt, p.dt) if creep else p.dt)
         off = lambda c: jnp.where(fire_on, jnp.zeros_like(c), c)
-        q = p._replace(b_n=off(p.b_n), b_t=off(p.b_t), mu=jnp.zeros_like(p.mu) if exact else off(p.mu))
-        m, md = _masses(diam, p)
+        # drag enters the forces only in the explicit damped phase
+        no_mu = fire_on | creep_on
+        q = p._replace(b_n=off(p.b_n), b_t=off(p.b_t),
+                       mu=jnp.zeros_like(p.mu) if exact else jnp.where(no_mu, 0.0, p.mu))
+        m0, md0 = _masses(diam, p)
         if exact:  # drag applied exactly in phase 0, none in phase 1
-            c, cd = _drag_factors(diam, p._replace(mu=off(p.mu)), dt)
+            c, cd = _drag_factors(diam, p._replace(mu=jnp.where(no_mu, 0.0, p.mu)), dt)
         else:
             c, cd = 1.0, 1.0
-        m = jnp.where(fire_on, jnp.ones_like(m), m)
-        md = jnp.where(fire_on, jnp.ones_like(md), md)
+        m = jnp.where(fire_on, jnp.ones_like(m0), m0)
+        md = jnp.where(fire_on, jnp.ones_like(md0), md0)
         half = c * dyn.vel + 0.5 * dyn.acc * dt
         dhalf = cd * dyn.dvel + 0.5 * dyn.dacc * dt
+        pos_v = dhalf
+        if creep:
+            # grains: v = F / mu from the cached force (acc holds F / m);
+            # digger: exact drag for the cached force F_d over the step
+            half = jnp.where(creep_on, dyn.acc * (m0 / p.mu)[:, None], half)
+            u = dyn.dacc * md0 / p.mu
+            decay = jnp.exp(-p.mu * dt / md0)
+            creep_dvel = u + (dyn.dvel - u) * decay
+            creep_move = u * dt + (dyn.dvel - u) * (md0 / p.mu) * (1.0 - decay)
+            dhalf = jnp.where(creep_on, creep_dvel, dhalf)
+            pos_v = jnp.where(creep_on, creep_move / dt, dhalf)
         pos = dyn.pos + half * dt
-        dpos = dyn.dpos + dhalf * dt
+        dpos = dyn.dpos + pos_v * dt
         f = model.forces(Bodies(pos, half, diam, dpos, dhalf), nbr_idx, q)
         acc, dacc = f.grain_force / m[:, None], f.digger_force / md
         pe = f.energy / n_bodies
         vel = c * (half + 0.5 * acc * dt)
         dvel = cd * (dhalf + 0.5 * dacc * dt)
+        if creep:
+            vel = jnp.where(creep_on, half, vel)
+            dvel = jnp.where(creep_on, dhalf, dvel)
 
         # every sum over grains of this step in one reduction: FIRE's power,
         # |v|^2 and |F|^2 (phase 1; unit masses, so acceleration = force) and
-        # the kinetic energy with physical masses (phase 0)
+        # the kinetic energy with physical masses (phases 0 and 2)
         vv = _dot(vel, vel)
         sums = jnp.sum(jnp.stack([_dot(acc, vel), vv, _dot(acc, acc), diam ** 2 * vv]), axis=1)
         dt_max = jnp.minimum(FIRE_DT_MAX_FACTOR * p.dt, HYBRID_FIRE_DT_MAX / jnp.sqrt(p.eps))
@@ -342,6 +379,15 @@ def hybrid(model: Model, scheme: str = "one-eval") -> Relaxer:
 
         # hand over once the damped dynamics has become slow creep
         switch = ~fire_on & (pe < p.switch) & (ke < p.switch)
+        phase = jnp.where(switch | fire_on, PHASE_FIRE, dyn.phase)
+        if creep:
+            to_creep = (dyn.phase == PHASE_DAMPED) & ~switch & (pe < p.creep_switch) & (ke < p.creep_switch)
+            phase = jnp.where(to_creep, PHASE_CREEP, phase)
+            if not exact:
+                # the creep caches the forces without drag: put back the
+                # drag the damped step's forces held (-mu at velocity half)
+                acc = jnp.where(to_creep, acc + (p.mu / m0)[:, None] * half, acc)
+                dacc = jnp.where(to_creep, dacc + p.mu / md0 * dhalf, dacc)
         zero = lambda x: jnp.where(switch, jnp.zeros_like(x), x)
         return dyn._replace(
             pos=pos, vel=zero(vel), dpos=dpos, dvel=zero(dvel), acc=zero(acc), dacc=zero(dacc),
@@ -349,7 +395,7 @@ def hybrid(model: Model, scheme: str = "one-eval") -> Relaxer:
             fire_dt=jnp.where(switch, p.dt, jnp.where(fire_on, new_dt, dyn.fire_dt)).astype(dt.dtype),
             fire_alpha=jnp.where(fire_on, alpha, FIRE_ALPHA_START).astype(dt.dtype),
             fire_npos=jnp.where(fire_on, npos, 0).astype(jnp.int32),
-            phase=jnp.where(switch | fire_on, 1, 0).astype(jnp.int32))
+            phase=phase.astype(jnp.int32))
 
     return Relaxer(_init_exact_drag(model) if exact else _init(model), step)
 
@@ -358,7 +404,8 @@ def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -
     """The relaxer a scene asks for (``relax.method``, ``relax.scheme``)."""
     if scene.relax.method == "hybrid":
         # the hybrid's damped phase is one-eval unless exact-drag is asked for
-        return hybrid(model, "exact-drag" if scene.relax.scheme == "exact-drag" else "one-eval")
+        return hybrid(model, "exact-drag" if scene.relax.scheme == "exact-drag" else "one-eval",
+                      creep=scene.relax.creep_switch > 0 and scene.contact.mu > 0)
     if scene.relax.method == "fire":
         if conservative_model is None:
             raise ValueError("FIRE needs the conservative model (make_model(scene, conservative=True))")

@@ -226,14 +226,20 @@ class Relax:
     phase if asked for; see ``jaxdig.relax``).
     ``dt`` the time step; stop when mean PE and mean KE per body are below
     ``tol_pe`` and ``tol_ke``; ``max_steps`` bounds one relaxation (status
-    ``step_limit``).
+    ``step_limit``). ``creep_switch`` (hybrid only; 0 = off): once mean PE
+    and KE per body are below it, the damped phase goes on as overdamped
+    creep, the grains following ``mu dx/dt = F`` with steps of ``creep_dt``
+    and the digger keeping its inertia (``jaxdig.relax.hybrid``); without
+    base drag (``contact.mu = 0``) there is no overdamped limit and the
+    phase is left out.
 
     Defaults (a deviation from SPEC 5's ``verlet`` at dt 0.05, chosen from
     ``benchmarks/accuracy_cost.py`` and ``statistics_agreement.py``, see the
-    README): ``hybrid`` with dt 0.2 and switch 1e-10 relaxes a paper-0.762
-    push in about a tenth of the steps, with a one-bump digger error of
-    ~1e-4 d_s against a tight damped-Verlet reference (the SPEC settings
-    themselves are ~6e-5 from it). ``method = "verlet"``, ``dt = 0.05`` is
+    README): ``hybrid`` with dt 0.2, creep from 1e-7 at creep_dt 1.5 and
+    the FIRE switch at 1e-10 relaxes a paper-0.762 push in 1/45 of the
+    steps (1,945 against 87,770 per push), with a one-bump digger error of
+    8.0e-5 d_s mean and 5.3e-4 max against a tight damped-Verlet reference
+    (the SPEC settings themselves are 5.7e-5 mean from it). ``method = "verlet"``, ``dt = 0.05`` is
     SPEC 5's relaxation exactly."""
     method: str = "hybrid"
     scheme: str = "one-eval"
@@ -242,6 +248,8 @@ class Relax:
     tol_ke: float = 1e-12
     max_steps: int = 1_000_000
     switch: float = 1e-10
+    creep_switch: float = 1e-7
+    creep_dt: float = 1.5
 
     def __post_init__(self):
         _set(self, "method", _choice("relax.method", self.method, RELAX_METHODS))
@@ -251,6 +259,8 @@ class Relax:
         _set(self, "tol_ke", _range("relax.tol_ke", self.tol_ke, 0.0, 1.0, lo_open=True))
         _set(self, "max_steps", _range("relax.max_steps", self.max_steps, 1, 10**9, integer=True))
         _set(self, "switch", _range("relax.switch", self.switch, 0.0, 1.0, lo_open=True))
+        _set(self, "creep_switch", _range("relax.creep_switch", self.creep_switch, 0.0, 1.0))
+        _set(self, "creep_dt", _range("relax.creep_dt", self.creep_dt, 0.0, 100.0, lo_open=True))
 
 
 @dataclass(frozen=True)

@@ -266,11 +266,12 @@ def exact_drag_relaxed(overlapping):
 @pytest.mark.parametrize("scheme", ["one-eval", "exact-drag"])
 def test_hybrid_below_tolerance_is_the_damped_dynamics(overlapping, verlet_relaxed,
                                                         exact_drag_relaxed, scheme):
-    """With a switch level the relaxation never reaches before converging,
-    the hybrid is step for step the damped Verlet of its scheme."""
+    """With switch levels the relaxation never reaches before converging
+    (and no creep phase), the hybrid is step for step the damped Verlet of
+    its scheme."""
     pos, diam = overlapping
     scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-30,
-                                  "relax.scheme": scheme})
+                                  "relax.creep_switch": 0.0, "relax.scheme": scheme})
     result = relax(scene, pos, diam, scene.digger_start)
     ref = verlet_relaxed if scheme == "one-eval" else exact_drag_relaxed
     assert int(result.steps) == int(ref.steps)
@@ -403,6 +404,103 @@ def test_hybrid_fire_phase_carries_the_kinetic_energy_of_its_velocities(overlapp
         assert int(d.phase) == 1
         direct = 0.5 * (np.sum(np.asarray(d.vel) ** 2) + np.sum(np.asarray(d.dvel) ** 2)) / n_bodies
         assert float(d.ke) == pytest.approx(direct, rel=1e-9, abs=1e-30)
+
+
+# --------------------------------------------------------------------------
+# the hybrid's overdamped creep phase
+# --------------------------------------------------------------------------
+# Two equal small grains overlapping by delta0 along x, nothing else touching
+# (periodic box, digger far away, no contact damping). In the creep phase
+# each grain moves with v = F / mu; the elastic force eps delta / d^2 pushes
+# them apart symmetrically, so explicit Euler gives
+# delta_{n+1} = delta_n (1 - 2 eps dt / (mu d^2)) exactly. A free digger
+# keeps its inertia: m dV/dt = -mu V integrated exactly.
+
+CREEP_PAIR = Scene(
+    name="creep-pair", container=Container(30.0, 30.0, "periodic"), grains=Grains(count=2),
+    digger=Digger(diameter=2.0, recess=0.0, start=(20.0, 20.0)),
+    contact=Contact(eps=1.0, b_n=0.0, b_t=0.0, mu=5.0),
+    relax=Relax(method="hybrid", creep_switch=1e-3, creep_dt=1.0, switch=1e-30))
+
+
+@pytest.fixture(scope="module")
+def creeping_pair():
+    """``run(dt) -> (overlaps, digger x-velocities, digger x-positions)``
+    after each of 12 creep steps from a state put in the creep phase."""
+    from jaxdig.relax import PHASE_CREEP, hybrid
+
+    model = make_model(CREEP_PAIR)
+    p0 = params_from_scene(CREEP_PAIR)
+    idx = jnp.asarray([[1], [0]], jnp.int32)
+    b = Bodies(_f64([[5.0, 5.0], [5.9, 5.0]]), jnp.zeros((2, 2)), jnp.ones(2), _f64([20.0, 20.0]),
+               _f64([0.3, 0.0]))
+    relaxer = hybrid(model, creep=True)
+
+    @jax.jit
+    def run(dt):
+        p = p0._replace(creep_dt=dt)
+        dyn = relaxer.init(b, idx, p)
+        # the cached acceleration of the creep phase leaves out the drag
+        dyn = dyn._replace(phase=jnp.asarray(PHASE_CREEP, jnp.int32),
+                           acc=dyn.acc + p.mu * b.vel, dacc=dyn.dacc + p.mu / p.digger_mass * b.dvel)
+
+        def step(dyn, _):
+            dyn = relaxer.step(dyn, b.diam, idx, p)
+            return dyn, (1.0 - (dyn.pos[1, 0] - dyn.pos[0, 0]), dyn.dvel[0], dyn.dpos[0], dyn.phase)
+        return jax.lax.scan(step, dyn, None, length=12)[1]
+
+    return lambda dt: [np.asarray(a) for a in run(jnp.asarray(dt, jnp.float64))]
+
+
+@pytest.mark.parametrize("dt", [0.5, 1.0, 2.0])
+def test_creep_relaxes_an_overlap_as_overdamped_euler(creeping_pair, dt):
+    """Each creep step shrinks the pair's overlap by the explicit-Euler factor
+    of the overdamped dynamics mu d(delta)/dt = -2 eps delta / d^2."""
+    overlap, _, _, phase = creeping_pair(dt)
+    assert np.all(phase == 2)
+    factor = 1.0 - 2.0 * dt / 5.0
+    np.testing.assert_allclose(overlap, 0.1 * factor ** np.arange(1, 13), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("dt", [0.5, 2.0])
+def test_creep_keeps_the_digger_inertia_exactly(creeping_pair, dt):
+    """The free digger (mass 4, mu = 5) decays as V0 exp(-mu t / m) and
+    coasts X0 + m V0 / mu (1 - exp(-mu t / m)), whatever the step."""
+    _, dvel, dpos, _ = creeping_pair(dt)
+    t = dt * np.arange(1, 13)
+    np.testing.assert_allclose(dvel, 0.3 * np.exp(-5.0 * t / 4.0), rtol=1e-12)
+    np.testing.assert_allclose(dpos, 20.0 + 4.0 * 0.3 / 5.0 * (1 - np.exp(-5.0 * t / 4.0)), rtol=1e-13)
+
+
+def test_creep_phase_saves_steps_and_keeps_the_damped_outcome(overlapping, verlet_relaxed):
+    """The hybrid with a creep phase between its damped and FIRE phases ends
+    within the overlap left at the FIRE switch of the damped dynamics'
+    digger, like the hybrid without it, in far fewer steps (measured: 2,164
+    against 3,958 steps at dt 0.05, creep from 1e-6 at creep_dt 1)."""
+    pos, diam = overlapping
+    n_bodies = len(diam) + 1
+    base = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-10,
+                                 "relax.creep_switch": 0.0})
+    plain = relax(base, pos, diam, base.digger_start)
+    scene = base.replace({"relax.creep_switch": 1e-6, "relax.creep_dt": 1.0})
+    result = relax(scene, pos, diam, scene.digger_start)
+    _check_converged(scene, result, pos, diam)
+    assert int(result.dyn.phase) == 1
+    err = float(np.linalg.norm(np.asarray(result.dyn.dpos) - np.asarray(verlet_relaxed.dyn.dpos)))
+    assert err < math.sqrt(2 * 1e-10 * n_bodies)
+    assert int(result.steps) < 0.7 * int(plain.steps)
+
+
+def test_creep_is_left_out_without_base_drag(overlapping):
+    """Without base drag there is no overdamped limit: a creep switch is
+    ignored and the hybrid is exactly the one without a creep phase."""
+    pos, diam = overlapping
+    base = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-8, "contact.mu": 0.0,
+                                 "contact.b_n": 1.0, "contact.b_t": 1.0})
+    with_creep = relax(base.replace({"relax.creep_switch": 1e-4}), pos, diam, base.digger_start)
+    without = relax(base.replace({"relax.creep_switch": 0.0}), pos, diam, base.digger_start)
+    assert int(with_creep.steps) == int(without.steps)
+    np.testing.assert_array_equal(np.asarray(with_creep.dyn.pos), np.asarray(without.dyn.pos))
 
 
 def test_step_limit_is_reported(overlapping):

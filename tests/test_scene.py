@@ -67,10 +67,12 @@ SPEC_DEFAULTS = [
 
 def test_default_relaxer_is_the_documented_deviation():
     """SPEC 5's relaxation is damped Verlet at dt 0.05; jaxdig's default is
-    the hybrid at dt 0.2, switch 1e-10 (chosen from the accuracy-cost
-    benchmarks, README "Performance"), and SPEC's is two values away."""
+    the hybrid at dt 0.2, creep from 1e-7 at creep_dt 1.5, switch 1e-10
+    (chosen from the accuracy-cost benchmarks, README "Performance"), and
+    SPEC's is two values away."""
     rx = Scene().relax
     assert (rx.method, rx.dt, rx.switch, rx.scheme) == ("hybrid", 0.2, 1e-10, "one-eval")
+    assert (rx.creep_switch, rx.creep_dt) == (1e-7, 1.5)
     spec = Scene().replace({"relax.method": "verlet", "relax.dt": 0.05}).relax
     assert (spec.method, spec.dt, spec.tol_pe, spec.tol_ke) == ("verlet", 0.05, 1e-12, 1e-12)
 
@@ -361,6 +363,10 @@ BAD_TOML = [
     ("scheme-unknown", '[relax]\nscheme = "rk4"', "relax.scheme"),
     ("dt-zero", "[relax]\ndt = 0.0", "relax.dt"),
     ("dt-minus-inf", "[relax]\ndt = -inf", "relax.dt"),
+    ("creep-switch-negative", "[relax]\ncreep_switch = -1e-7", "relax.creep_switch"),
+    ("creep-switch-nan", "[relax]\ncreep_switch = nan", "relax.creep_switch"),
+    ("creep-dt-zero", "[relax]\ncreep_dt = 0.0", "relax.creep_dt"),
+    ("creep-dt-huge", "[relax]\ncreep_dt = 1e6", "relax.creep_dt"),
     ("tol-pe-zero", "[relax]\ntol_pe = 0.0", "relax.tol_pe"),
     ("tol-ke-above-one", "[relax]\ntol_ke = 2.0", "relax.tol_ke"),
     ("max-steps-zero", "[relax]\nmax_steps = 0", "relax.max_steps"),

@@ -69,7 +69,7 @@ def params_from_scene(scene: Scene, dtype=None) -> Params:
         eps=a(c.eps), b_n=a(c.b_n), b_t=a(c.b_t), mu=a(c.mu),
         radius=a(d.diameter / 2), recess=a(d.recess), heading=a(scene.heading_vector),
         digger_mass=a(scene.digger_mass), dt=a(rx.dt), tol_pe=a(rx.tol_pe), tol_ke=a(rx.tol_ke),
-        switch=a(rx.switch),
+        switch=a(rx.switch), creep_switch=a(rx.creep_switch), creep_dt=a(rx.creep_dt),
         push_x=a(pr.alpha_x * sigma), push_y=a(pr.alpha_y * sigma),
         eject_distance=a(d.diameter / 2 + pr.eject_offset),
         max_steps=jnp.asarray(rx.max_steps, jnp.int32),

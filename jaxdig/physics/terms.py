@@ -54,6 +54,8 @@ class Params(NamedTuple):
       tol_pe, tol_ke: relaxation tolerances on mean PE and KE per body.
       switch: the hybrid relaxer hands over from the damped dynamics to FIRE
         once mean PE and KE per body are both below it.
+      creep_switch, creep_dt: the hybrid's overdamped creep phase starts
+        below ``creep_switch`` and steps by ``creep_dt``.
       push_x, push_y: standard deviations alpha_x sigma and alpha_y sigma of a
         push, along and across the heading (d_s).
       eject_distance: D_d/2 + eject_offset, how far a captured grain moves back.
@@ -73,6 +75,8 @@ class Params(NamedTuple):
     tol_pe: jax.Array
     tol_ke: jax.Array
     switch: jax.Array
+    creep_switch: jax.Array
+    creep_dt: jax.Array
     push_x: jax.Array
     push_y: jax.Array
     eject_distance: jax.Array
