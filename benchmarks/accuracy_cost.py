@@ -38,6 +38,12 @@ from _common import RESULTS, machine_info, write_tables  # noqa: E402
 import jaxdig  # noqa: E402
 from jaxdig.packing import make_packings  # noqa: E402
 
+#: engine cost per realisation-step (us) the Pareto plot's time axis uses:
+#: step_throughput.py, default hybrid, `map`, 10 realisations (2026-12-15 04:54)
+STEP_US = 68.1
+SPEC_LABEL = "verlet dt=0.05 tol=1e-12 (SPEC)"
+DEFAULT_LABEL = "hybrid dt=0.2 switch=1e-10 creep=1e-07 creep_dt=1.5"
+
 #: (label, scene changes, fraction of the bumps to run). The SPEC default
 #: (verlet, dt 0.05, tol 1e-12) is the baseline of the step ratios.
 SETTINGS = [
@@ -215,30 +221,61 @@ def main(argv=None):
     pareto(rows, RESULTS / f"{name}.png", meta)
 
 
-def pareto(rows, path: Path, meta) -> None:
-    """Time per push against the mean one-bump digger error (bars to the max)."""
+def pareto(rows, path: Path, meta, step_us: float = STEP_US) -> None:
+    """Steps (and time) per push against the mean one-bump digger error,
+    bars to the max; the Pareto front is drawn and labelled.
+
+    The x axis is the mean step count per push, which does not depend on
+    the machine's load; the top axis converts it to wall time per
+    realisation-push at ``step_us`` microseconds per realisation-step
+    (``step_throughput.py``'s engine figure). The measured wall times,
+    taken beside other jobs, are in the table."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.5, 5.5))
-    for r in rows:
-        if not np.isfinite(r["digger_err_mean"]) or r["ok"] < r["n"]:
-            continue
+    ok = [r for r in rows if np.isfinite(r["digger_err_mean"]) and r["ok"] == r["n"]]
+    for r in ok:
         kind = r["setting"].split()[0]
         style = {"verlet": ("o", "C0"), "hybrid": ("s", "C1"), "fire": ("^", "C3")}[kind]
+        if "creep" in r["setting"]:
+            style = ("D", "C4")
         if "float32" in r["setting"]:
             style = (style[0], "C2")
         lo = r["digger_err_mean"]
-        ax.errorbar(r["ms_per_push"], lo, yerr=[[0], [r["digger_err_max"] - lo]], fmt=style[0],
-                    color=style[1], capsize=2)
-        ax.annotate(r["setting"].replace(" tol=1e-12", ""), (r["ms_per_push"], lo), fontsize=6,
-                    xytext=(3, 3), textcoords="offset points")
+        ax.errorbar(r["steps_mean"], lo, yerr=[[0], [r["digger_err_max"] - lo]], fmt=style[0],
+                    color=style[1], capsize=2, alpha=0.8)
+    # Pareto front: no other setting has both fewer steps and a smaller mean error
+    front = sorted((r for r in ok if not any(
+        o["steps_mean"] < r["steps_mean"] and o["digger_err_mean"] < r["digger_err_mean"] for o in ok)),
+        key=lambda r: r["steps_mean"])
+    ax.plot([r["steps_mean"] for r in front], [r["digger_err_mean"] for r in front], "k-", lw=0.6,
+            label="Pareto front")
+    label = set(id(r) for r in front) | set(id(r) for r in ok if r["setting"] in (DEFAULT_LABEL, SPEC_LABEL))
+    k = 0
+    for r in sorted(ok, key=lambda r: r["steps_mean"]):
+        if id(r) in label:
+            text = (r["setting"].replace(" tol=1e-12", "").replace("hybrid dt=0.2 ", "hybrid ")
+                    .replace("switch=1e-10 creep", "creep").replace("creep_dt=", "dt "))
+            if r["setting"] == DEFAULT_LABEL:
+                text = "DEFAULT: " + text
+            ax.annotate(text, (r["steps_mean"], r["digger_err_mean"]), fontsize=6, rotation=-35,
+                        xytext=(2, -6 - 14 * (k % 2)), textcoords="offset points")
+            k += 1
     ax.axhline(1e-3, color="grey", ls="--", lw=0.8)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("wall time per push (ms, all CPU cores)")
+    ax.set_xlabel("integration steps per push (mean)")
     ax.set_ylabel("one-bump digger error vs reference (d_s); bar to max")
+    top = ax.secondary_xaxis("top", functions=(lambda n: n * step_us * 1e-3, lambda t: t / (step_us * 1e-3)))
+    top.set_xlabel(f"wall time per realisation-push (ms) at {step_us:g} us per realisation-step",
+                   fontsize=8)
+    for marker, color, name in (("o", "C0", "damped Verlet"), ("s", "C1", "hybrid"),
+                                ("D", "C4", "hybrid with creep"), ("^", "C3", "FIRE"),
+                                ("o", "C2", "float32")):
+        ax.plot([], [], marker, color=color, label=name)
+    ax.legend(fontsize=7, loc="lower left")
     ax.set_title(f"{meta['scene']}: {meta['pairs']} bumps, reference {meta['reference']}", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=130)

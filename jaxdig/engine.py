@@ -335,9 +335,11 @@ def default_strategy() -> str:
     threads, so ``map`` keeps both cores of a 2-core machine busy. On this
     project's 2-core machine (``benchmarks/step_throughput.py``, 2026-12-15,
     paper-0.762, 10 realisations) it measured 69 / 63 us per
-    realisation-step (damped Verlet / hybrid), against 128 / 268 for
+    realisation-step (damped Verlet / plain hybrid), against 128 / 268 for
     ``cores``, whose two host devices contend for the same cores, and 50 / 61
-    for ``vmap``, which agrees with ``map`` only to rounding."""
+    for ``vmap``, which agrees with ``map`` only to rounding (a later run:
+    ``map`` 49.5 / 68.1, ``vmap`` 47.6 / 60.3, the hybrid with its creep
+    phase)."""
     if jax.default_backend() != "cpu":
         return "vmap"
     return "map"

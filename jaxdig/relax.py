@@ -42,6 +42,10 @@ Schemes of the damped dynamics (``relax.scheme``):
   (tests/test_relax.py), and ``benchmarks/accuracy_cost.py`` finds it less
   accurate than one-eval at every step count tried, so it is not a default.
 
+The hybrid (``relax.method = "hybrid"``, the default) runs the damped
+dynamics, then its overdamped limit (``relax.creep_switch``), then FIRE on
+unit masses (``relax.switch``); see :func:`hybrid`.
+
 FIRE (``relax.method = "fire"``) is energy minimisation with physical masses
 (Bitzek et al., PRL 97, 170201 (2006)) on the elastic forces only; it follows
 a different path to a minimum than the damped dynamics, so the digger keeps a
