@@ -462,6 +462,31 @@ def test_creep_relaxes_an_overlap_as_overdamped_euler(creeping_pair, dt):
     np.testing.assert_allclose(overlap, 0.1 * factor ** np.arange(1, 13), rtol=1e-12, atol=1e-15)
 
 
+def test_handover_to_creep_caches_the_forces_without_drag():
+    """At the step that enters the creep phase, the cached acceleration must
+    become the drag-free force over the mass at the new positions (the
+    creep moves grains with F / mu and treats drag apart): the damped
+    step's forces held -mu v, which the handover takes back out."""
+    from jaxdig.relax import PHASE_CREEP, hybrid
+
+    model = make_model(CREEP_PAIR)
+    p = params_from_scene(CREEP_PAIR)._replace(dt=jnp.asarray(0.2))
+    idx = jnp.asarray([[1], [0]], jnp.int32)
+    b = Bodies(_f64([[5.0, 5.0], [5.95, 5.0]]), jnp.zeros((2, 2)), jnp.ones(2), _f64([20.0, 20.0]),
+               _f64([0.01, 0.0]))
+    relaxer = hybrid(model, creep=True)
+    dyn0 = relaxer.init(b, idx, p)
+    dyn = relaxer.step(dyn0, b.diam, idx, p)
+    assert int(dyn.phase) == PHASE_CREEP          # mean PE ~2e-4 < creep_switch 1e-3
+    half = dyn0.vel + 0.5 * dyn0.acc * p.dt       # the velocities the step's forces saw
+    dhalf = dyn0.dvel + 0.5 * dyn0.dacc * p.dt
+    f = model.forces(Bodies(dyn.pos, half, b.diam, dyn.dpos, dhalf), idx, p._replace(mu=jnp.zeros(())))
+    np.testing.assert_allclose(np.asarray(dyn.acc), np.asarray(f.grain_force), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(dyn.dacc), np.asarray(f.digger_force) / float(p.digger_mass),
+                               rtol=1e-12, atol=1e-15)
+    assert float(np.abs(np.asarray(half)).max()) > 1e-3   # the drag was not negligible
+
+
 @pytest.mark.parametrize("dt", [0.5, 2.0])
 def test_creep_keeps_the_digger_inertia_exactly(creeping_pair, dt):
     """The free digger (mass 4, mu = 5) decays as V0 exp(-mu t / m) and
@@ -472,21 +497,27 @@ def test_creep_keeps_the_digger_inertia_exactly(creeping_pair, dt):
     np.testing.assert_allclose(dpos, 20.0 + 4.0 * 0.3 / 5.0 * (1 - np.exp(-5.0 * t / 4.0)), rtol=1e-13)
 
 
-def test_creep_phase_saves_steps_and_keeps_the_damped_outcome(overlapping, verlet_relaxed):
+@pytest.mark.parametrize("scheme", ["one-eval", "exact-drag"])
+def test_creep_phase_saves_steps_and_keeps_the_damped_outcome(overlapping, verlet_relaxed,
+                                                              exact_drag_relaxed, scheme):
     """The hybrid with a creep phase between its damped and FIRE phases ends
     within the overlap left at the FIRE switch of the damped dynamics'
-    digger, like the hybrid without it, in far fewer steps (measured: 2,164
-    against 3,958 steps at dt 0.05, creep from 1e-6 at creep_dt 1)."""
+    digger, like the hybrid without it, in far fewer steps (measured with
+    one-eval: 2,164 against 3,958 steps at dt 0.05, creep from 1e-6 at
+    creep_dt 1). With exact-drag the damped phase's cached forces hold no
+    drag, so the handover to the creep keeps them as they are (compared
+    with the damped dynamics of the same scheme)."""
     pos, diam = overlapping
+    ref = verlet_relaxed if scheme == "one-eval" else exact_drag_relaxed
     n_bodies = len(diam) + 1
     base = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-10,
-                                 "relax.creep_switch": 0.0})
+                                 "relax.creep_switch": 0.0, "relax.scheme": scheme})
     plain = relax(base, pos, diam, base.digger_start)
     scene = base.replace({"relax.creep_switch": 1e-6, "relax.creep_dt": 1.0})
     result = relax(scene, pos, diam, scene.digger_start)
     _check_converged(scene, result, pos, diam)
     assert int(result.dyn.phase) == 1
-    err = float(np.linalg.norm(np.asarray(result.dyn.dpos) - np.asarray(verlet_relaxed.dyn.dpos)))
+    err = float(np.linalg.norm(np.asarray(result.dyn.dpos) - np.asarray(ref.dyn.dpos)))
     assert err < math.sqrt(2 * 1e-10 * n_bodies)
     assert int(result.steps) < 0.7 * int(plain.steps)
 
