@@ -317,8 +317,8 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
     Euler, step ``params.creep_dt``; ``F`` holds the elastic and contact
     damping forces, the latter from the previous step's velocities), stable
     while ``creep_dt`` stays below ``2 mu / lambda_max`` of the contact
-    stiffness. The digger keeps its inertia (``m / mu`` = 20 at D_d = 10
-    d_s is not small against the creep): ``m dV/dt = F - mu V`` is
+    stiffness. The digger keeps its inertia (``m / mu`` = 27 at the paper's D_d =
+    11.667 d_s is not small against the creep): ``m dV/dt = F - mu V`` is
     integrated exactly for the force at the start of the step. The damped
     phase's step is limited by ``mu dt / m < 2`` for a small grain (dt <
     0.4 at mu = 5); the creep's only by the contacts.
