@@ -89,8 +89,7 @@ class Dynamics(NamedTuple):
       fire_dt, fire_alpha, fire_npos: FIRE's adaptive step, mixing and count of
         steps with positive power (unused by Verlet).
       phase: the hybrid relaxer's phase, 0 damped dynamics, 2 overdamped
-        creep, 1 FIRE (always 0
-        for the other relaxers).
+        creep, 1 FIRE (always 0 for the other relaxers).
     """
     pos: jax.Array
     vel: jax.Array
@@ -331,7 +330,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
         n_bodies = diam.shape[0] + 1
         fire_on = dyn.phase == PHASE_FIRE
         creep_on = (dyn.phase == PHASE_CREEP) if creep else jnp.zeros((), bool)
-        dt = jnp.where(fire_on, dyn.fire_dt, jnp.where(creep_on, p.creep_dt, p.dt) if creep else p.dt)
+        dt = jnp.where(fire_on, dyn.fire_dt, jnp.where(creep_on, p.creep_dt, p.dt))
         off = lambda c: jnp.where(fire_on, jnp.zeros_like(c), c)
         # drag enters the forces only in the explicit damped phase
         no_mu = fire_on | creep_on
@@ -346,7 +345,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
         md = jnp.where(fire_on, jnp.ones_like(md0), md0)
         half = c * dyn.vel + 0.5 * dyn.acc * dt
         dhalf = cd * dyn.dvel + 0.5 * dyn.dacc * dt
-        pos_v = dhalf
+        dmove = dhalf * dt
         if creep:
             # grains: v = F / mu from the cached force (acc holds F / m);
             # digger: exact drag for the cached force F_d over the step
@@ -356,9 +355,9 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
             creep_dvel = u + (dyn.dvel - u) * decay
             creep_move = u * dt + (dyn.dvel - u) * (md0 / p.mu) * (1.0 - decay)
             dhalf = jnp.where(creep_on, creep_dvel, dhalf)
-            pos_v = jnp.where(creep_on, creep_move / dt, dhalf)
+            dmove = jnp.where(creep_on, creep_move, dmove)
         pos = dyn.pos + half * dt
-        dpos = dyn.dpos + pos_v * dt
+        dpos = dyn.dpos + dmove
         f = model.forces(Bodies(pos, half, diam, dpos, dhalf), nbr_idx, q)
         acc, dacc = f.grain_force / m[:, None], f.digger_force / md
         pe = f.energy / n_bodies

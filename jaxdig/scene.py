@@ -239,8 +239,8 @@ class Relax:
     the FIRE switch at 1e-10 relaxes a paper-0.762 push in 1/45 of the
     steps (1,945 against 87,770 per push), with a one-bump digger error of
     8.0e-5 d_s mean and 5.3e-4 max against a tight damped-Verlet reference
-    (the SPEC settings themselves are 5.7e-5 mean from it). ``method = "verlet"``, ``dt = 0.05`` is
-    SPEC 5's relaxation exactly."""
+    (the SPEC settings themselves are 5.7e-5 mean from it).
+    ``method = "verlet"``, ``dt = 0.05`` is SPEC 5's relaxation exactly."""
     method: str = "hybrid"
     scheme: str = "one-eval"
     dt: float = 0.2
