@@ -10,6 +10,11 @@ behind one ``lax.cond`` on "any lane", so they cost nothing on the steps
 where no lane needs them and a rebuild in one lane does not rebuild the
 others.
 
+The ``map`` and ``cores`` strategies run each lane alone, in a one-lane loop
+(``lane_chunk``) that takes the same steps, rebuilds and bumps without the
+batch's per-step selects and branches, and runs each phase of a relaxer with
+phases (the hybrid) in a step function compiled for that phase alone.
+
 The host runs the compiled loop in chunks of ``numerics.chunk_steps`` steps.
 Between chunks it re-allocates overflowed neighbour lists and repeats the
 chunk, collects the bump records, updates the progress bar and writes a
@@ -41,7 +46,7 @@ from jaxdig.physics.compose import (Model, allocate_neighbors, make_model, needs
 from jaxdig.physics.terms import Bodies, Params, digger_geometry
 from jaxdig.protocol import (STREAM_PUSH, capture, draw_push, push_digger,
                              realisation_key, stop_status, travel)
-from jaxdig.relax import Dynamics, converged, make_relaxer, outcome
+from jaxdig.relax import DIVERGENCE_KE, Dynamics, converged, make_relaxer, outcome
 from jaxdig.scene import Scene
 from jaxdig.status import Status
 
@@ -53,7 +58,7 @@ KIND_PUSH, KIND_EJECTION, KIND_INITIAL, KIND_PAD = 0, 1, 2, -1
 #: indices of captured grains kept per bump (the count is always exact)
 MAX_CAPTURE_IDS = 8
 
-#: integration steps per loop iteration. A lane that converges inside the
+#: integration steps per iteration of the batched loop. A lane that converges inside the
 #: block stops stepping at once (its state is that of the converging step)
 #: and starts its next bump at the end of the block; health checks and bump
 #: transitions run once per block. The neighbour lists are checked after
@@ -117,6 +122,7 @@ class Program(NamedTuple):
     model: Model
     init_lane: Any
     chunk: Any
+    lane_chunk: Any
 
 
 def make_program(scene: Scene, *, with_table: bool = False) -> Program:
@@ -259,7 +265,73 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         _, lanes = jax.lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), lanes))
         return lanes
 
-    return Program(scene, model, init_lane, chunk)
+    # the step functions the one-lane loop runs: one per phase of the relaxer
+    # (each carries only its phase's arithmetic), or the relaxer's one step
+    lane_steps = tuple(enumerate(relaxer.phases)) or ((None, relaxer.step),)
+
+    def lane_chunk(lane: Lane, p: Params, table) -> Lane:
+        """Advance one lane by up to ``chunk_steps`` steps (unbatched: the
+        ``map`` and ``cores`` strategies).
+
+        The same sequence of steps, rebuilds and bumps as :func:`chunk` (so
+        the same numbers, bit for bit), in a cheaper loop: an inner loop
+        steps while nothing else is due, with no selects and no branch per
+        step, and leaves at the first step after which the neighbour list is
+        stale, the relaxation converged, hit its step limit or blew up, or
+        (relaxers with phases) the phase changed; there the outer loop
+        rebuilds the list, checks the lane's health and starts the next
+        bump. Each phase of a relaxer runs its own step function
+        (:attr:`jaxdig.relax.Relaxer.phases`), chosen by one branch per
+        inner loop.
+        """
+        def steps_in(phase, step, dyn, nbrs, steps, it):
+            def go(c):
+                dyn, steps, it, stop = c
+                return ~stop & (it < chunk_steps)
+
+            def advance(c):
+                dyn, steps, it, _ = c
+                dyn = step(dyn, lane.diam, nbrs.idx, p)
+                steps = steps + 1
+                # scalar health checks (NaN compares false); outcome() has
+                # the full ones
+                ok = jnp.isfinite(dyn.pe) & (dyn.ke < DIVERGENCE_KE)
+                stop = (converged(dyn, p) | (steps >= p.max_steps) | ~ok
+                        | needs_rebuild(model, nbrs, dyn.pos))
+                if phase is not None:
+                    stop = stop | (dyn.phase != phase)
+                return dyn, steps, it + 1, stop
+
+            # (False, derived from the lane's data so that inside shard_map it
+            # varies over the lanes like the loop's output)
+            dyn, steps, it, _ = jax.lax.while_loop(go, advance, (dyn, steps, it, steps < 0))
+            return dyn, steps, it
+
+        def cond(c):
+            it, L = c
+            return ((it < chunk_steps) & (L.status == Status.RUNNING) & ~overflowed(L.nbrs)
+                    & (L.rec_count < capacity_c))
+
+        def body(c):
+            it, L = c
+            branches = [functools.partial(steps_in, k, s) for k, s in lane_steps]
+            if len(branches) == 1:
+                dyn, steps, it = branches[0](L.dyn, L.nbrs, L.steps, it)
+            else:
+                dyn, steps, it = jax.lax.switch(L.dyn.phase, branches, L.dyn, L.nbrs, L.steps, it)
+            nbrs = update_neighbors(model, L.nbrs, dyn.pos)  # jax-md's skin/2 rule
+            relax_status = outcome(dyn, steps, p)
+            done = converged(dyn, p) | (steps >= p.max_steps) | (relax_status != Status.RUNNING)
+            L = L._replace(dyn=dyn, nbrs=nbrs, steps=steps,
+                           total_steps=L.total_steps + steps - L.steps)
+            L = jax.lax.cond(done, lambda L: finish(L, jnp.asarray(True), relax_status, p, table),
+                             lambda L: L, L)
+            return it, L
+
+        _, lane = jax.lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), lane))
+        return lane
+
+    return Program(scene, model, init_lane, chunk, lane_chunk)
 
 
 # ---------------------------------------------------------------------------
@@ -283,12 +355,7 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
     if strategy == "vmap":
         return jax.jit(chunk)
     def mapped(lanes, params, table):
-        def one(args):
-            lane, p, t = args
-            add = lambda tree: jax.tree_util.tree_map(lambda x: x[None], tree)
-            out = chunk(add(lane), add(p), None if t is None else add(t))
-            return jax.tree_util.tree_map(lambda x: x[0], out)
-        return jax.lax.map(one, (lanes, params, table))
+        return jax.lax.map(lambda args: program.lane_chunk(*args), (lanes, params, table))
 
     if strategy == "map":
         return jax.jit(mapped)

@@ -106,8 +106,22 @@ class Dynamics(NamedTuple):
 
 
 class Relaxer(NamedTuple):
+    """``init`` and ``step`` of a relaxer (module docstring).
+
+    ``phases``: for a relaxer with phases (the hybrid), one step function per
+    phase code (``Dynamics.phase``), each compiled with its phase fixed, so
+    that it carries only that phase's arithmetic. Each gives what ``step``
+    gives for a state in that phase (bit for bit in the damped and creep
+    phases, to rounding in FIRE, where XLA orders a sum over grains
+    differently; tests/test_relax.py); a driver that knows a lane's
+    phase (one lane at a time: ``lax.switch`` on it) runs these instead of
+    ``step``, which evaluates every phase's arithmetic and selects (under
+    ``vmap`` the lanes are in different phases, so a branch on the phase
+    would become a select anyway). Empty for single-phase relaxers.
+    """
     init: Callable
     step: Callable
+    phases: tuple = ()
 
 
 def _masses(diam, p: Params):
@@ -326,10 +340,19 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
         raise ValueError(f"relax.scheme = {scheme!r}: the hybrid takes one-eval or exact-drag")
     exact = scheme == "exact-drag"
 
-    def step(dyn: Dynamics, diam, nbr_idx, p: Params) -> Dynamics:
+    def step(dyn: Dynamics, diam, nbr_idx, p: Params, phase: int | None = None) -> Dynamics:
+        # phase None: read from the state; a phase code: fixed at trace time,
+        # the flags become constants and XLA folds the other phases' selects
+        # (and the arithmetic only they used) away
         n_bodies = diam.shape[0] + 1
-        fire_on = dyn.phase == PHASE_FIRE
-        creep_on = (dyn.phase == PHASE_CREEP) if creep else jnp.zeros((), bool)
+        if phase is None:
+            fire_on = dyn.phase == PHASE_FIRE
+            creep_on = (dyn.phase == PHASE_CREEP) if creep else jnp.zeros((), bool)
+            damped_on = dyn.phase == PHASE_DAMPED
+        else:
+            fire_on = jnp.asarray(phase == PHASE_FIRE)
+            creep_on = jnp.asarray(creep and phase == PHASE_CREEP)
+            damped_on = jnp.asarray(phase == PHASE_DAMPED)
         dt = jnp.where(fire_on, dyn.fire_dt, jnp.where(creep_on, p.creep_dt, p.dt))
         off = lambda c: jnp.where(fire_on, jnp.zeros_like(c), c)
         # drag enters the forces only in the explicit damped phase
@@ -384,7 +407,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
         switch = ~fire_on & (pe < p.switch) & (ke < p.switch)
         phase = jnp.where(switch | fire_on, PHASE_FIRE, dyn.phase)
         if creep:
-            to_creep = (dyn.phase == PHASE_DAMPED) & ~switch & (pe < p.creep_switch) & (ke < p.creep_switch)
+            to_creep = damped_on & ~switch & (pe < p.creep_switch) & (ke < p.creep_switch)
             phase = jnp.where(to_creep, PHASE_CREEP, phase)
             if not exact:
                 # the creep caches the forces without drag: put back the
@@ -400,7 +423,9 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
             fire_npos=jnp.where(fire_on, npos, 0).astype(jnp.int32),
             phase=phase.astype(jnp.int32))
 
-    return Relaxer(_init_exact_drag(model) if exact else _init(model), step)
+    codes = (PHASE_DAMPED, PHASE_FIRE) + ((PHASE_CREEP,) if creep else ())
+    phases = tuple(functools.partial(step, phase=k) for k in sorted(codes))
+    return Relaxer(_init_exact_drag(model) if exact else _init(model), step, phases)
 
 
 def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -> Relaxer:

@@ -179,6 +179,28 @@ def test_strategies_agree(ensemble, strategy):
                                rtol=0, atol=1e-8)
 
 
+#: the hybrid through all three of its phases (damped, creep below 1e-7,
+#: FIRE below 1e-10) to tolerances of 1e-12
+TINY_HYBRID = TINY.replace({"relax.method": "hybrid", "relax.dt": 0.2,
+                            "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12})
+
+
+def test_one_lane_loop_follows_the_batched_loop_through_every_phase():
+    """``map`` runs each lane in the one-lane loop, with one step function
+    per hybrid phase and a branch on the phase; ``vmap`` runs the batched
+    loop, whose step evaluates every phase and selects. Same steps per
+    bump and the same digger to rounding: the one-lane loop leaves a phase's
+    step function the step the phase changes (without that, a lane goes on
+    with the damped step after the handover, and this fails)."""
+    one = run(TINY_HYBRID, 2, seed=0, max_bumps=3, strategy="map")
+    batched = run(TINY_HYBRID, 2, seed=0, max_bumps=3, strategy="vmap")
+    steps = one.relax_steps.values
+    assert np.all(steps[:, 1:] > 500)  # real relaxations, not the first bump's one step
+    assert np.array_equal(steps, batched.relax_steps.values)
+    np.testing.assert_allclose(one.digger_position.values, batched.digger_position.values,
+                               rtol=0, atol=1e-12)
+
+
 def test_cores_equals_map_bit_for_bit(ensemble):
     """``cores`` runs the same per-lane program as the default ``map``, split
     over the host devices: every member is bit-identical."""

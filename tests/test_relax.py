@@ -522,6 +522,51 @@ def test_creep_phase_saves_steps_and_keeps_the_damped_outcome(overlapping, verle
     assert int(result.steps) < 0.7 * int(plain.steps)
 
 
+@pytest.mark.parametrize("scheme", ["one-eval", pytest.param("exact-drag", marks=pytest.mark.slow)])
+def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme):
+    """``Relaxer.phases[k]`` (the step compiled with its phase fixed, which
+    the one-lane engine loop runs) gives what the general step gives for a
+    state in phase k: in the middle of a phase, and on the steps that hand
+    over to the creep and to FIRE (switch levels the state is below). Bit for
+    bit in the damped and creep phases; to rounding in FIRE, whose sums over
+    grains XLA reduces in another order once the other phases' row is gone."""
+    from jaxdig.physics import allocate_neighbors
+    from jaxdig.relax import PHASE_CREEP, PHASE_DAMPED, PHASE_FIRE, hybrid
+
+    pos, diam = overlapping
+    scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.scheme": scheme})
+    model = make_model(scene)
+    relaxer = hybrid(model, scheme, creep=True)
+    assert len(relaxer.phases) == 3
+    p = params_from_scene(scene)
+    diam = jnp.asarray(diam)
+    b = Bodies(jnp.asarray(pos), jnp.zeros((len(diam), 2)), diam, jnp.asarray(scene.digger_start),
+               jnp.zeros(2))
+    idx = allocate_neighbors(model, b.pos, model.capacity).idx
+    general = jax.jit(lambda d, p: relaxer.step(d, diam, idx, p))
+    # a moving state: 40 damped steps from the thrown grains
+    dyn = relaxer.init(b, idx, p)
+    for _ in range(40):
+        dyn = general(dyn, p)
+    assert float(dyn.ke) > 1e-6
+    levels = {"within": p, "to creep": p._replace(creep_switch=jnp.asarray(1e9)),
+              "to FIRE": p._replace(switch=jnp.asarray(1e9))}
+    for k in (PHASE_DAMPED, PHASE_CREEP, PHASE_FIRE):
+        fixed = jax.jit(lambda d, p, k=k: relaxer.phases[k](d, diam, idx, p))
+        state = dyn._replace(phase=jnp.asarray(k, jnp.int32))
+        for what, q in levels.items():
+            a, g = fixed(state, q), general(state, q)
+            for name, x, y in zip(a._fields, a, g):
+                if k == PHASE_FIRE:
+                    np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-13, atol=1e-16,
+                                               err_msg=f"{k} {what} {name}")
+                else:
+                    assert np.array_equal(np.asarray(x), np.asarray(y)), (k, what, name)
+    # the handovers happened where asked
+    assert int(general(dyn, levels["to creep"]).phase) == PHASE_CREEP
+    assert int(general(dyn, levels["to FIRE"]).phase) == PHASE_FIRE
+
+
 def test_creep_is_left_out_without_base_drag(overlapping):
     """Without base drag there is no overdamped limit: a creep switch is
     ignored and the hybrid is exactly the one without a creep phase."""
