@@ -128,9 +128,10 @@ def _probe_writable(out: Path, directory: Path) -> None:
     os.unlink(probe)
 
 
-def _check_checkpoint(ckpt: Path, scene: Scene, args: argparse.Namespace) -> None:
-    """Read the checkpoint ``--resume`` would continue, before anything runs:
-    a corrupt, foreign or other run's checkpoint gives one line naming it."""
+def _check_checkpoint(ckpt: Path, scene: Scene, args: argparse.Namespace, indices: list) -> None:
+    """Read a checkpoint ``--resume`` would continue (of realisations
+    ``indices``), before anything runs: a corrupt, foreign or other run's
+    checkpoint gives one line naming it."""
     from jaxdig import results
 
     _, meta = results.load_checkpoint(ckpt)
@@ -139,7 +140,7 @@ def _check_checkpoint(ckpt: Path, scene: Scene, args: argparse.Namespace) -> Non
     if missing:
         raise JaxdigError(f"{ckpt}: not a checkpoint of jaxdig run (no {missing[0]!r} entry)")
     if meta["scene"] != scene.to_dict() or meta["seed"] != args.seed \
-            or meta["indices"] != list(range(args.realisations)):
+            or meta["indices"] != indices:
         raise JaxdigError(f"{ckpt}: checkpoint of another run (scene, seed or realisations "
                           f"differ); resume with the arguments it was started with, or pass "
                           f"--force without --resume to start again")
@@ -173,10 +174,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise JaxdigError(f"{ckpt}: is a directory, where the checkpoint of {out} goes")
     if out.exists() and not args.resume and not args.force:
         raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
-    if ckpt.exists() and not args.resume and not args.force:
-        raise JaxdigError(f"{ckpt}: checkpoint of an interrupted run; pass --resume to continue "
-                          f"it or --force to start again")
-    if args.resume and not ckpt.exists():
+    from jaxdig.groups import checkpoint_files
+
+    parts = checkpoint_files(ckpt, args.realisations, args.workers)
+    for part, _ in parts:
+        if part.is_dir():
+            raise JaxdigError(f"{part}: is a directory, where a checkpoint of {out} goes")
+        if part.exists() and not args.resume and not args.force:
+            raise JaxdigError(f"{part}: checkpoint of an interrupted run; pass --resume to "
+                              f"continue it or --force to start again")
+    if args.resume and not any(part.exists() for part, _ in parts):
         if not out.exists():
             raise JaxdigError(f"{ckpt}: no checkpoint to resume from")
         from jaxdig import results
@@ -196,7 +203,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"jaxdig: {out} is already complete", file=sys.stderr)
         return 0
     if args.resume:
-        _check_checkpoint(ckpt, scene, args)
+        for part, indices in parts:
+            if part.exists():
+                _check_checkpoint(part, scene, args, indices)
     from jaxdig.engine import run_cli
 
     return run_cli(args, scene, out, ckpt)
@@ -397,6 +406,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="continue from the checkpoint next to --out")
     run.add_argument("--strategy", choices=STRATEGIES, default="auto",
                      help="how realisations share the device (default: %(default)s)")
+    run.add_argument("--workers", type=_positive_int, default=1, metavar="W",
+                     help="run the realisations in W groups, each in a process of its own, at "
+                          "once (one per CPU core; default: %(default)s)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     run.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",

@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxdig.groups import checkpoint_files, split_groups, worker_checkpoint  # noqa: F401
 from jaxdig.packing import Packings, make_packings
 from jaxdig.physics import api as physics_api
 from jaxdig.physics.compose import (Model, allocate_neighbors, make_model, needs_rebuild,
@@ -625,7 +626,8 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
         strategy: str = "auto", max_bumps: int | None = None, progress: bool = False,
         push_table=None, packings: Packings | None = None,
         checkpoint: str | os.PathLike | None = None, resume: bool = False,
-        checkpoint_every: float = 30.0, capacity: int | None = None):
+        checkpoint_every: float = 30.0, capacity: int | None = None,
+        workers: int = 1, executor=None):
     """Run realisations of the bump protocol of ``scene`` (SPEC 5).
 
     Args:
@@ -645,12 +647,18 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
       resume: continue from ``checkpoint`` if it exists.
       capacity: initial neighbour slots per grain (default from the scene);
         an overflow grows it and repeats the chunk.
+      workers: split the realisations into this many contiguous groups,
+        each run by a process of its own at the same time (see
+        :func:`run_groups`); the result is the same, bit for bit with
+        ``map``, as a run in one process. 1: run here.
+      executor: a ``concurrent.futures.Executor`` (for instance a Dask
+        ``Client.get_executor()``) to run the groups on instead of a local
+        process pool; needs ``workers`` >= 1 groups.
 
     Returns:
       An ``xarray.Dataset`` (see :mod:`jaxdig.results`).
     """
     from jaxdig import results
-    from jaxdig.errors import JaxdigError
 
     if max_bumps is not None:
         scene = scene.replace({"stop.max_bumps": max_bumps})
@@ -659,6 +667,27 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
         import warnings
         warnings.warn(f"jaxdig: {problem}", RuntimeWarning, stacklevel=2)
     indices = _indices(realisations)
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers = {workers!r}: must be an integer >= 1")
+    kwargs = dict(strategy=strategy, progress=progress, push_table=push_table, packings=packings,
+                  checkpoint=checkpoint, resume=resume, checkpoint_every=checkpoint_every,
+                  capacity=capacity)
+    if workers == 1 and executor is None:
+        record, used = _run_records(scene, indices, seed, **kwargs)
+    else:
+        record, used = run_groups(scene, indices, seed, workers=int(workers), executor=executor,
+                                  **kwargs)
+    return results.to_dataset(record, scene, seed=seed, extra_attrs={"strategy": used})
+
+
+def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progress: bool,
+                 push_table, packings, checkpoint, resume: bool, checkpoint_every: float,
+                 capacity) -> tuple[dict, str]:
+    """The body of :func:`run` in this process: the plain record (see
+    :func:`assemble_record`) and the strategy used."""
+    from jaxdig import results
+    from jaxdig.errors import JaxdigError
+
     state = None
     arrays = meta = None
     if resume and checkpoint is not None and Path(checkpoint).exists():
@@ -702,8 +731,101 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
             bar.close()
     if checkpoint is not None:
         results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
-    return results.to_dataset(engine.record(state), scene, seed=seed,
-                              extra_attrs={"strategy": engine.strategy})
+    return engine.record(state), engine.strategy
+
+
+def _group_job(scene_dict: dict, indices: list, seed: int, kwargs: dict) -> tuple[dict, str]:
+    """One group of :func:`run_groups`, in a worker process."""
+    return _run_records(Scene.from_dict(scene_dict), indices, seed, **kwargs)
+
+
+def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int, executor=None,
+               strategy: str = "auto", progress: bool = False, push_table=None,
+               packings: Packings | None = None, checkpoint=None, resume: bool = False,
+               checkpoint_every: float = 30.0, capacity: int | None = None) -> tuple[dict, str]:
+    """Run the realisations in ``workers`` contiguous groups at once, each in
+    a process of its own, and join their records (in the order of
+    ``indices``).
+
+    Why processes: on the CPU backend one process runs one compiled loop at
+    a time (measured on the 2-core machine: two host devices, or two threads
+    calling one device each, take as long as the two calls one after the
+    other), while two processes each run at full speed on a core of their
+    own. Each realisation depends only on (seed, index), so a group's
+    members are those of the whole ensemble, bit for bit with ``map``.
+
+    The groups go to ``executor`` (any ``concurrent.futures.Executor``, for
+    instance a Dask ``Client.get_executor()`` for a cluster) or to a local
+    pool of ``workers`` spawned processes. Each group checkpoints to its own
+    file (:func:`worker_checkpoint`); only the first shows a progress bar and
+    prints the run-time estimate (its group's wall time is the ensemble's,
+    as the groups run at once).
+    """
+    indices = list(indices)
+    groups = split_groups(indices, workers)
+    scene_dict = scene.to_dict()
+    start = 0
+    jobs = []
+    for k, g in enumerate(groups):
+        part = slice(start, start + len(g))
+        start += len(g)
+        kwargs = dict(strategy=strategy, progress=progress and k == 0,
+                      push_table=None if push_table is None else np.asarray(push_table)[part],
+                      packings=None if packings is None else Packings(
+                          *(None if a is None else np.asarray(a)[part] for a in packings)),
+                      checkpoint=None if checkpoint is None else worker_checkpoint(
+                          checkpoint, k, len(groups)),
+                      resume=resume, checkpoint_every=checkpoint_every, capacity=capacity)
+        jobs.append((scene_dict, g, seed, kwargs))
+    own = executor is None
+    if own:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        # spawn: a forked child would inherit JAX's threads mid-flight
+        executor = ProcessPoolExecutor(max_workers=len(groups),
+                                       mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures = [executor.submit(_group_job, *job) for job in jobs]
+        parts = [f.result() for f in futures]
+    except KeyboardInterrupt:
+        if own:
+            # Ctrl-C in a terminal reaches the workers too; a SIGINT sent to
+            # this process alone is passed on, so that every group saves its
+            # checkpoint after its chunk in flight and stops
+            import signal
+            for proc in list(getattr(executor, "_processes", {}).values()):
+                if proc.is_alive():
+                    os.kill(proc.pid, signal.SIGINT)
+        raise
+    finally:
+        if own:
+            executor.shutdown(wait=True, cancel_futures=True)
+    return join_records([r for r, _ in parts]), parts[0][1]
+
+
+def join_records(parts: Sequence[dict]) -> dict:
+    """Concatenate plain records of disjoint realisation groups along the
+    realisation axis, padding the per-bump fields to the longest group with
+    :func:`assemble_record`'s fills; ``wall_time`` is the longest group's."""
+    n_bumps = max(int(r["n_bumps"].max()) if r["n_bumps"].size else 0 for r in parts)
+    fills = {"bump_kind": KIND_PAD}
+    out = {}
+    for name, first in parts[0].items():
+        if name == "wall_time":
+            out[name] = np.float64(max(float(r[name]) for r in parts))
+            continue
+        arrays = [np.asarray(r[name]) for r in parts]
+        if name in _PER_BUMP:
+            fill = fills.get(name, np.nan if np.issubdtype(first.dtype, np.floating) else -1)
+            arrays = [np.concatenate([a, np.full((a.shape[0], n_bumps - a.shape[1]) + a.shape[2:],
+                                                 fill, a.dtype)], axis=1) for a in arrays]
+        out[name] = np.concatenate(arrays)
+    return out
+
+
+#: the fields of a plain record that are padded per bump
+_PER_BUMP = ("digger_position", "bump_kind", "n_ejected", "ejected_grains", "n_push", "relax_steps",
+             "pe", "ke", "resistance_force", "resistance_abs", "push_displacement", "relax_status")
 
 
 #: SPEC 7 (Table I) pushes plus ejections per realisation of the paper
@@ -804,20 +926,24 @@ def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
     if not args.quiet:
         print(f"jaxdig: {scene.name}, {args.realisations} realisations, seed {args.seed}, "
               f"{scene.n_grains} grains -> {out}", file=sys.stderr)
+    workers = getattr(args, "workers", 1)
+    saved = [path for path, _ in checkpoint_files(ckpt, args.realisations, workers)]
     try:
         ds = run(scene, args.realisations, args.seed, strategy=args.strategy,
                  progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
-                 checkpoint_every=args.checkpoint_every)
+                 checkpoint_every=args.checkpoint_every, workers=workers)
     except KeyboardInterrupt:
-        if not ckpt.exists():
+        if not any(path.exists() for path in saved):
             print("jaxdig: interrupted before the first chunk finished; nothing to resume "
                   "(run the same command again)", file=sys.stderr)
             return 130
-        print(f"jaxdig: interrupted; progress saved to {ckpt}. Continue with: "
+        where = ckpt if workers == 1 else ", ".join(str(p) for p in saved)
+        print(f"jaxdig: interrupted; progress saved to {where}. Continue with: "
               f"{resume_command(args, out)}", file=sys.stderr)
         return 130
     results.save(ds, out)
-    ckpt.unlink(missing_ok=True)
+    for path in saved:
+        path.unlink(missing_ok=True)
     if not args.quiet:
         _summary(ds)
     return 0
@@ -834,6 +960,8 @@ def resume_command(args, out: Path) -> str:
         words += ["--max-bumps", str(args.max_bumps)]
     if getattr(args, "strategy", "auto") != "auto":
         words += ["--strategy", args.strategy]
+    if getattr(args, "workers", 1) != 1:
+        words += ["--workers", str(args.workers)]
     if getattr(args, "checkpoint_every", None) is not None:
         words += ["--checkpoint-every", f"{args.checkpoint_every:g}"]
     if getattr(args, "quiet", False):

@@ -193,6 +193,8 @@ def test_run_defaults():
     ["run", "--seed", "-1"],
     ["run", "--max-bumps", "0"],
     ["run", "--strategy", "threads"],
+    ["run", "--workers", "0"],
+    ["run", "--workers", "two"],
     ["nosuch"],
 ])
 def test_run_bad_arguments(argv, capsys):
@@ -284,11 +286,12 @@ def test_resume_command_repeats_every_argument_that_decides_the_run():
 
     parser = build_parser()
     args = parser.parse_args(["run", "--scene", "my scene.toml", "--realisations", "3", "--seed", "7",
-                              "--max-bumps", "6", "--strategy", "map", "--out", "a b.nc", "--quiet"])
+                              "--max-bumps", "6", "--strategy", "map", "--out", "a b.nc", "--quiet",
+                              "--workers", "2"])
     words = shlex.split(resume_command(args, Path(args.out)))
     assert words[:2] == ["jaxdig", "run"]
     again = parser.parse_args(words[1:])
     for field in ("scene", "realisations", "seed", "max_bumps", "strategy", "out", "quiet",
-                  "checkpoint_every"):
+                  "checkpoint_every", "workers"):
         assert getattr(again, field) == getattr(args, field), field
     assert again.resume and not args.resume

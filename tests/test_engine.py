@@ -210,6 +210,30 @@ def test_cores_equals_map_bit_for_bit(ensemble):
         assert np.array_equal(cores[name].values, ensemble[name].values, equal_nan=True), name
 
 
+def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path):
+    """``workers=2`` runs realisations 0-1 and 2-3 in two spawned processes
+    at once: every member and record is bit-identical to the one-process
+    run, the groups' bump records are padded to the longer one, and each
+    group checkpoints to its own file."""
+    ckpt = tmp_path / "run.ckpt"
+    two = run(TINY, 4, seed=0, max_bumps=BUMPS, workers=2, checkpoint=ckpt)
+    assert two.realisation.values.tolist() == [0, 1, 2, 3]
+    for name in ensemble.data_vars:
+        if name != "wall_time":
+            a, b = two[name].values, ensemble[name].values
+            same = (np.array_equal(a, b, equal_nan=True) if np.issubdtype(a.dtype, np.number)
+                    else np.array_equal(a, b))
+            assert same, name
+    assert float(two.wall_time) > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.w1of2.ckpt", "run.w2of2.ckpt"]
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True])
+def test_bad_worker_count_is_refused(workers):
+    with pytest.raises(ValueError, match="workers"):
+        run(TINY, 2, seed=0, max_bumps=1, workers=workers)
+
+
 def test_seeds_differ(ensemble):
     other = run(TINY, 4, seed=1, max_bumps=2)
     assert not np.allclose(other.initial_positions.values, ensemble.initial_positions.values)
