@@ -3,18 +3,24 @@ process, on the default relaxer of a paper scene (issue 4).
 
 On the CPU backend one process runs one compiled loop at a time, so an
 ensemble in one process uses one core whatever the strategy; ``workers``
-runs contiguous groups of realisations in processes of their own at once
+runs the realisations as tasks on that many processes at once
 (:func:`jaxdig.engine.run_groups`). For each worker count the ensemble is
 run twice, to ``--bumps`` and to ``--bumps + --extra`` bumps, from the same
 packings; the difference of the two wall times over the difference of
 their realisation-steps is the cost of a step with compile, start-up and
 the first bumps taken out. Rows: wall times, realisation-steps, us per
-realisation-step, bumps per second, and the speed-up over one process.
+realisation-step, bumps per second, the speed-up over one process, and the
+wall time of one Table I row at that rate (``EXPECTED_BUMPS`` bumps per
+realisation x the measured steps per bump x us per realisation-step x
+realisations). The numba loop of ``step_throughput`` runs first, in the
+same process, and the bump's cost is compared with it: the SPEC baseline's
+``--spec-steps`` steps per push (``accuracy_cost``) at numba's speed
+against the measured steps per bump at jaxdig's.
 
 Writes ``results/workers.{json,md}``.
 
-    python benchmarks/workers.py                     # about 5 minutes
-    python benchmarks/workers.py --workers 1,2 --bumps 10 --extra 60
+    python benchmarks/workers.py                     # about 6 minutes
+    python benchmarks/workers.py --workers 1,2 --bumps 10 --extra 100
 """
 
 from __future__ import annotations
@@ -43,28 +49,43 @@ def main():
     ap.add_argument("--realisations", type=int, default=10)
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--bumps", type=int, default=10, help="bumps of the short run")
-    ap.add_argument("--extra", type=int, default=60, help="bumps the long run adds")
+    ap.add_argument("--extra", type=int, default=100, help="bumps the long run adds")
+    ap.add_argument("--spec-steps", type=float, default=87_770,
+                    help="steps per push of the SPEC baseline (accuracy_cost)")
     args = ap.parse_args()
 
     import jaxdig
+    from jaxdig.engine import EXPECTED_BUMPS
+    from step_throughput import numba_rows
     scene = jaxdig.preset(args.scene)
     packings = jaxdig.make_packings(scene, indices=list(range(args.realisations)), seed=0)
+    numba = numba_rows(scene.replace({"relax.method": "verlet", "relax.dt": 0.05}), packings, 20_000)
+    numba_bump_s = args.spec_steps * numba["us_per_realisation_step"] * 1e-6
+    print(numba, flush=True)
+    bumps = EXPECTED_BUMPS.get(args.scene, scene.stop.max_bumps)
     rows = []
     for w in (int(x) for x in args.workers.split(",")):
         short = timed_run(scene, packings, args.realisations, args.bumps, w)
         long = timed_run(scene, packings, args.realisations, args.bumps + args.extra, w)
         steps = long[1] - short[1]
         seconds = long[0] - short[0]
+        n_bumps = long[2] - short[2]
+        us = 1e6 * seconds / steps
         rows.append({"workers": w, "realisations": args.realisations,
                      "wall_short_s": short[0], "wall_long_s": long[0],
-                     "extra_realisation_steps": steps, "extra_bumps": long[2] - short[2],
-                     "us_per_realisation_step": 1e6 * seconds / steps,
-                     "bumps_per_s": (long[2] - short[2]) / seconds})
+                     "extra_realisation_steps": steps, "extra_bumps": n_bumps,
+                     "steps_per_bump": steps / n_bumps, "us_per_realisation_step": us,
+                     "bumps_per_s": n_bumps / seconds,
+                     "bump_cheaper_than_numba": numba_bump_s / (steps / n_bumps * us * 1e-6),
+                     "table1_row_h": bumps * steps / n_bumps * us * 1e-6 * args.realisations / 3600})
         print(rows[-1], flush=True)
     base = rows[0]["us_per_realisation_step"]
     for r in rows:
         r["speedup_vs_first_row"] = base / r["us_per_realisation_step"]
     write_tables("workers", rows, {"scene": args.scene, "relaxer": scene.relax.method,
+                                   "numba_us_per_step": numba["us_per_realisation_step"],
+                                   "spec_steps_per_push": args.spec_steps,
+                                   "expected_bumps": bumps,
                                    **machine_info(),
                                    "command": "python benchmarks/workers.py " + " ".join(sys.argv[1:])})
 

@@ -7,9 +7,10 @@ import sys
 
 
 # Eigen's thread pool costs more than it gives on the small arrays of one
-# packing (XLA's own intra-op partitioning still spreads each kernel over the
-# cores, which is what the default ``map`` strategy uses); one host device per
-# core serves the ``cores`` strategies.
+# packing; one host device per core serves the ``cores`` strategies. (In one
+# process the host devices were measured to run one after the other, and a
+# one-lane loop runs on one core whatever the flags: ``run(workers=2)`` puts
+# a process on each core.)
 # These flags only take effect if jaxdig is imported before JAX starts; set
 # JAXDIG_XLA_FLAGS=0 to leave XLA_FLAGS alone.
 CPU_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)

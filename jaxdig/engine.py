@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdig.groups import checkpoint_files, split_groups, worker_checkpoint  # noqa: F401
+from jaxdig.groups import checkpoint_files, realisation_checkpoint  # noqa: F401
 from jaxdig.packing import Packings, make_packings
 from jaxdig.physics import api as physics_api
 from jaxdig.physics.compose import (Model, allocate_neighbors, make_model, needs_rebuild,
@@ -399,15 +399,13 @@ def _compiled_init(program: Program):
 def default_strategy() -> str:
     """The strategy the measurements favour: on an accelerator ``vmap``; on
     a CPU ``map``, the fastest strategy that keeps every lane bit-identical
-    to a run of that lane alone. Each lane's kernels use XLA's intra-op
-    threads, so ``map`` keeps both cores of a 2-core machine busy. On this
-    project's 2-core machine (``benchmarks/step_throughput.py``, 2026-12-15,
-    paper-0.762, 10 realisations) it measured 69 / 63 us per
-    realisation-step (damped Verlet / plain hybrid), against 128 / 268 for
-    ``cores``, whose two host devices contend for the same cores, and 50 / 61
-    for ``vmap``, which agrees with ``map`` only to rounding (a later run:
-    ``map`` 49.5 / 68.1, ``vmap`` 47.6 / 60.3, the hybrid with its creep
-    phase)."""
+    to a run of that lane alone, and the only one with the one-lane loop's
+    per-phase steps and no per-step selects. On this project's 2-core
+    machine (``benchmarks/step_throughput.py``, 2026-12-15 07:05, paper-0.762,
+    10 realisations) it measured 36.6 / 31.7 us per realisation-step (damped
+    Verlet / default hybrid) against 45.2 / 85.1 for ``vmap`` (earlier, before
+    the one-lane loop: ``map`` 49.5 / 68.1, ``vmap`` 47.6 / 60.3). One
+    process uses one core: for both, ``run(..., workers=2)``."""
     if jax.default_backend() != "cpu":
         return "vmap"
     return "map"
@@ -647,13 +645,13 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
       resume: continue from ``checkpoint`` if it exists.
       capacity: initial neighbour slots per grain (default from the scene);
         an overflow grows it and repeats the chunk.
-      workers: split the realisations into this many contiguous groups,
-        each run by a process of its own at the same time (see
-        :func:`run_groups`); the result is the same, bit for bit with
-        ``map``, as a run in one process. 1: run here.
+      workers: run the realisations as tasks on this many processes at
+        once (see :func:`run_groups`); each member is that of a run of its
+        realisation alone, bit for bit with ``map``. 1: run here.
       executor: a ``concurrent.futures.Executor`` (for instance a Dask
-        ``Client.get_executor()``) to run the groups on instead of a local
-        process pool; needs ``workers`` >= 1 groups.
+        ``Client.get_executor()``) to run the tasks on instead of a local
+        pool of ``workers`` processes (``workers`` then only scales the
+        printed estimate).
 
     Returns:
       An ``xarray.Dataset`` (see :mod:`jaxdig.results`).
@@ -682,9 +680,11 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
 
 def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progress: bool,
                  push_table, packings, checkpoint, resume: bool, checkpoint_every: float,
-                 capacity) -> tuple[dict, str]:
+                 capacity, estimate_lanes: float | None = None) -> tuple[dict, str]:
     """The body of :func:`run` in this process: the plain record (see
-    :func:`assemble_record`) and the strategy used."""
+    :func:`assemble_record`) and the strategy used. ``estimate_lanes``: the
+    realisations' worth of steps the printed estimate is for (default: this
+    run's)."""
     from jaxdig import results
     from jaxdig.errors import JaxdigError
 
@@ -716,7 +716,7 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
                 _update_bar(bar, state)
                 if state.chunks == before.chunks + 1 and timing is None and before.chunks >= 1:
                     # the first chunk compiles; time the second
-                    timing = estimate(engine, before, state)
+                    timing = estimate(engine, before, state, lanes=estimate_lanes)
                     bar.write(f"jaxdig: {timing}", file=sys.stderr)
             if checkpoint is not None and state.wall_time - last_save >= checkpoint_every:
                 results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
@@ -743,54 +743,59 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
                strategy: str = "auto", progress: bool = False, push_table=None,
                packings: Packings | None = None, checkpoint=None, resume: bool = False,
                checkpoint_every: float = 30.0, capacity: int | None = None) -> tuple[dict, str]:
-    """Run the realisations in ``workers`` contiguous groups at once, each in
-    a process of its own, and join their records (in the order of
-    ``indices``).
+    """Run every realisation as a task of its own on ``workers`` processes
+    at once, and join their records (in the order of ``indices``).
 
     Why processes: on the CPU backend one process runs one compiled loop at
     a time (measured on the 2-core machine: two host devices, or two threads
     calling one device each, take as long as the two calls one after the
     other), while two processes each run at full speed on a core of their
-    own. Each realisation depends only on (seed, index), so a group's
-    members are those of the whole ensemble, bit for bit with ``map``.
+    own. One task per realisation balances the load (realisations run to
+    the stop rule in very different numbers of bumps); each process
+    compiles the one-lane program once. Each realisation depends only on
+    (seed, index), so every member is that of a one-process run, bit for
+    bit with ``map`` unless the one-process run's neighbour capacity (one
+    for all its lanes) grew past the member's own, in which case they agree
+    to rounding (README, "Strategies").
 
-    The groups go to ``executor`` (any ``concurrent.futures.Executor``, for
+    The tasks go to ``executor`` (any ``concurrent.futures.Executor``, for
     instance a Dask ``Client.get_executor()`` for a cluster) or to a local
-    pool of ``workers`` spawned processes. Each group checkpoints to its own
-    file (:func:`worker_checkpoint`); only the first shows a progress bar and
-    prints the run-time estimate (its group's wall time is the ensemble's,
-    as the groups run at once).
+    pool of ``workers`` spawned processes. Each realisation checkpoints to a
+    file of its own (:func:`jaxdig.groups.realisation_checkpoint`), so a run
+    resumes with any number of workers. Only the first task shows a
+    progress bar; its run-time estimate is scaled to the ensemble
+    (realisations / workers realisations' worth of steps per process).
     """
     indices = list(indices)
-    groups = split_groups(indices, workers)
+    workers = min(workers, len(indices))
     scene_dict = scene.to_dict()
-    start = 0
     jobs = []
-    for k, g in enumerate(groups):
-        part = slice(start, start + len(g))
-        start += len(g)
+    for k, index in enumerate(indices):
+        one = slice(k, k + 1)
         kwargs = dict(strategy=strategy, progress=progress and k == 0,
-                      push_table=None if push_table is None else np.asarray(push_table)[part],
+                      push_table=None if push_table is None else np.asarray(push_table)[one],
                       packings=None if packings is None else Packings(
-                          *(None if a is None else np.asarray(a)[part] for a in packings)),
-                      checkpoint=None if checkpoint is None else worker_checkpoint(
-                          checkpoint, k, len(groups)),
-                      resume=resume, checkpoint_every=checkpoint_every, capacity=capacity)
-        jobs.append((scene_dict, g, seed, kwargs))
+                          *(None if a is None else np.asarray(a)[one] for a in packings)),
+                      checkpoint=None if checkpoint is None else realisation_checkpoint(
+                          checkpoint, index),
+                      resume=resume, checkpoint_every=checkpoint_every, capacity=capacity,
+                      estimate_lanes=len(indices) / workers)
+        jobs.append((scene_dict, [index], seed, kwargs))
     own = executor is None
     if own:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
         # spawn: a forked child would inherit JAX's threads mid-flight
-        executor = ProcessPoolExecutor(max_workers=len(groups),
+        executor = ProcessPoolExecutor(max_workers=workers,
                                        mp_context=multiprocessing.get_context("spawn"))
+    t0 = time.perf_counter()
     try:
         futures = [executor.submit(_group_job, *job) for job in jobs]
         parts = [f.result() for f in futures]
     except KeyboardInterrupt:
         if own:
             # Ctrl-C in a terminal reaches the workers too; a SIGINT sent to
-            # this process alone is passed on, so that every group saves its
+            # this process alone is passed on, so that every task saves its
             # checkpoint after its chunk in flight and stops
             import signal
             for proc in list(getattr(executor, "_processes", {}).values()):
@@ -800,13 +805,16 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
     finally:
         if own:
             executor.shutdown(wait=True, cancel_futures=True)
-    return join_records([r for r, _ in parts]), parts[0][1]
+    record = join_records([r for r, _ in parts])
+    record["wall_time"] = np.float64(time.perf_counter() - t0)
+    return record, parts[0][1]
 
 
 def join_records(parts: Sequence[dict]) -> dict:
     """Concatenate plain records of disjoint realisation groups along the
     realisation axis, padding the per-bump fields to the longest group with
-    :func:`assemble_record`'s fills; ``wall_time`` is the longest group's."""
+    :func:`assemble_record`'s fills; ``wall_time`` is the longest group's
+    (:func:`run_groups` puts its own wall time there)."""
     n_bumps = max(int(r["n_bumps"].max()) if r["n_bumps"].size else 0 for r in parts)
     fills = {"bump_kind": KIND_PAD}
     out = {}
@@ -849,11 +857,12 @@ class Estimate(NamedTuple):
                 f"realisation-step, measured on the first timed chunk)")
 
 
-def estimate(engine: Engine, before: RunState, after: RunState) -> Estimate:
+def estimate(engine: Engine, before: RunState, after: RunState, lanes: float | None = None) -> Estimate:
     """Expected wall time of the whole run from the chunk between two states:
     bumps per realisation (Table I's count for a paper preset, else the stop
     rule's ``max_bumps``) x steps per bump so far x the chunk's wall time
-    per realisation-step x realisations."""
+    per realisation-step x realisations (``lanes``, default the engine's:
+    with worker processes, realisations per worker)."""
     b0, b1 = jax.device_get((before.lanes, after.lanes))
     steps = float(np.sum(b1.total_steps) - np.sum(b0.total_steps))
     seconds = after.wall_time - before.wall_time
@@ -861,7 +870,7 @@ def estimate(engine: Engine, before: RunState, after: RunState) -> Estimate:
     per_bump = float(np.sum(b1.total_steps)) / max(1.0, float(np.sum(b1.bump)))
     bumps = min(engine.scene.stop.max_bumps, EXPECTED_BUMPS.get(engine.scene.name,
                                                                 engine.scene.stop.max_bumps))
-    n = len(engine.indices)
+    n = len(engine.indices) if lanes is None else lanes
     return Estimate(int(bumps), per_bump, us, bumps * per_bump * us * 1e-6 * n)
 
 

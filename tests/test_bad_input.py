@@ -222,13 +222,13 @@ CASES = [
          lambda d: _checkpoint(d / CKPT, scene=TINY.replace({"relax.dt": 0.05})), CKPT),
     Case("resume-checkpoint-other-seed", [*RUN, "--out", "{d}/out.nc", "--resume"],
          lambda d: _checkpoint(d / CKPT, seed=7), CKPT),
-    # --- with --workers, each group's checkpoint is checked
-    Case("stale-group-checkpoint-without-resume", [*RUN, "--workers", "2", "--out", "{d}/out.nc"],
-         lambda d: _checkpoint(d / "out.nc.w2of2.ckpt", realisations=2), "out.nc.w2of2.ckpt"),
-    Case("resume-group-checkpoint-of-other-indices",
+    # --- with --workers, each realisation's checkpoint is checked
+    Case("stale-realisation-checkpoint-without-resume", [*RUN, "--workers", "2", "--out", "{d}/out.nc"],
+         lambda d: _checkpoint(d / "out.nc.r1.ckpt", realisations=1), "out.nc.r1.ckpt"),
+    Case("resume-realisation-checkpoint-of-other-indices",
          [*RUN, "--workers", "2", "--out", "{d}/out.nc", "--resume"],
-         # group 1 of 2 holds realisation 0 alone, not 0 and 1
-         lambda d: _checkpoint(d / "out.nc.w1of2.ckpt", realisations=2), "out.nc.w1of2.ckpt"),
+         # realisation 0's checkpoint holds realisation 0 alone, not 0 and 1
+         lambda d: _checkpoint(d / "out.nc.r0.ckpt", realisations=2), "out.nc.r0.ckpt"),
     Case("resume-checkpoint-is-netcdf", [*RUN, "--out", "{d}/out.nc", "--resume"],
          lambda d: _results_file(d / CKPT), CKPT),
     # --- --resume of a finished run whose results file is corrupt or foreign

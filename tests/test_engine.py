@@ -211,10 +211,10 @@ def test_cores_equals_map_bit_for_bit(ensemble):
 
 
 def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path):
-    """``workers=2`` runs realisations 0-1 and 2-3 in two spawned processes
-    at once: every member and record is bit-identical to the one-process
-    run, the groups' bump records are padded to the longer one, and each
-    group checkpoints to its own file."""
+    """``workers=2`` runs the four realisations as tasks on two spawned
+    processes at once: every member and record is bit-identical to the
+    one-process run (the bump records padded to the longest), and each
+    realisation checkpoints to its own file."""
     ckpt = tmp_path / "run.ckpt"
     two = run(TINY, 4, seed=0, max_bumps=BUMPS, workers=2, checkpoint=ckpt)
     assert two.realisation.values.tolist() == [0, 1, 2, 3]
@@ -225,7 +225,7 @@ def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path):
                     else np.array_equal(a, b))
             assert same, name
     assert float(two.wall_time) > 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.w1of2.ckpt", "run.w2of2.ckpt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"run.r{i}.ckpt" for i in range(4)]
 
 
 @pytest.mark.parametrize("workers", [0, -1, 1.5, True])
