@@ -710,7 +710,7 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
         while engine.running(state):
             before = state
             state = engine.advance(state)
-            if interrupt.pending:
+            if interrupt.pending or (_WORKER_STOP is not None and _WORKER_STOP.is_set()):
                 raise KeyboardInterrupt
             if bar is not None:
                 _update_bar(bar, state)
@@ -732,6 +732,23 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
     if checkpoint is not None:
         results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
     return engine.record(state), engine.strategy
+
+
+#: in a worker process of :func:`run_groups`: the pool's stop event (the
+#: parent sets it on Ctrl-C; a task saves its checkpoint after its chunk in
+#: flight and stops)
+_WORKER_STOP = None
+
+
+def _worker_init(stop) -> None:
+    """Start of a worker process: keep the stop event; ignore SIGINT, which
+    a terminal sends to the whole process group: the parent alone decides,
+    through the event, so that a task is never interrupted twice or while
+    idle."""
+    import signal
+    global _WORKER_STOP
+    _WORKER_STOP = stop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _group_job(scene_dict: dict, indices: list, seed: int, kwargs: dict) -> tuple[dict, str]:
@@ -782,25 +799,24 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
                       estimate_lanes=len(indices) / workers)
         jobs.append((scene_dict, [index], seed, kwargs))
     own = executor is None
+    stop = None
     if own:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
         # spawn: a forked child would inherit JAX's threads mid-flight
-        executor = ProcessPoolExecutor(max_workers=workers,
-                                       mp_context=multiprocessing.get_context("spawn"))
+        context = multiprocessing.get_context("spawn")
+        stop = context.Event()
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                                       initializer=_worker_init, initargs=(stop,))
     t0 = time.perf_counter()
     try:
         futures = [executor.submit(_group_job, *job) for job in jobs]
         parts = [f.result() for f in futures]
     except KeyboardInterrupt:
-        if own:
-            # Ctrl-C in a terminal reaches the workers too; a SIGINT sent to
-            # this process alone is passed on, so that every task saves its
-            # checkpoint after its chunk in flight and stops
-            import signal
-            for proc in list(getattr(executor, "_processes", {}).values()):
-                if proc.is_alive():
-                    os.kill(proc.pid, signal.SIGINT)
+        if stop is not None:
+            # every running task saves its checkpoint after its chunk in
+            # flight and stops; tasks not started are cancelled
+            stop.set()
         raise
     finally:
         if own:
@@ -946,7 +962,7 @@ def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
             print("jaxdig: interrupted before the first chunk finished; nothing to resume "
                   "(run the same command again)", file=sys.stderr)
             return 130
-        where = ckpt if workers == 1 else ", ".join(str(p) for p in saved)
+        where = ckpt if workers == 1 else ", ".join(str(p) for p in saved if p.exists())
         print(f"jaxdig: interrupted; progress saved to {where}. Continue with: "
               f"{resume_command(args, out)}", file=sys.stderr)
         return 130

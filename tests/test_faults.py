@@ -212,3 +212,42 @@ def test_sigint_saves_and_says_how_to_resume(env, scene_file, reference, tmp_pat
     assert resumed.returncode == 0, resumed.stderr
     assert not ckpt.exists()
     _assert_same(results.load(out), ref)
+
+
+def test_sigint_with_workers_saves_every_realisation_and_resumes(env, scene_file, reference,
+                                                                 tmp_path):
+    """``--workers 2``: SIGINT to the parent process alone, once the first
+    realisation's checkpoint has been written twice. The parent tells its
+    worker processes to stop (they ignore SIGINT themselves); each saves its
+    realisation's checkpoint after its chunk in flight. Exit status 130, one
+    line naming the saved checkpoints and the resume command (with
+    ``--workers 2``), no results file; the resumed run ends in the
+    uninterrupted (one-process) results and removes the checkpoints."""
+    ref, _, _ = reference
+    out = tmp_path / "parallel.nc"
+    parts = [tmp_path / f"parallel.nc.r{i}.ckpt" for i in range(2)]
+    proc = subprocess.Popen(_command(scene_file, out, "--workers", "2"), env=env, cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    _wait_for_checkpoints(proc, parts[0], 2)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert str(parts[0]) in lines[0] and "--resume" in lines[0]
+    assert not out.exists()
+    for part in parts:
+        if part.exists():
+            results.load_checkpoint(part)
+    # stopped early, not run to the end: fewer chunks than realisation 0 needs
+    _, meta = results.load_checkpoint(parts[0])
+    assert meta["chunks"] < np.ceil(ref.total_steps.values[0] / SCENE.numerics.chunk_steps)
+    command = shlex.split(lines[0].split("Continue with:", 1)[1])
+    assert command[command.index("--workers") + 1] == "2"
+    resumed = _run([sys.executable, "-m", "jaxdig.cli", *command[1:]], env, tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert not any(part.exists() for part in parts)
+    _assert_same(results.load(out), ref)
