@@ -274,8 +274,10 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         """Advance one lane by up to ``chunk_steps`` steps (unbatched: the
         ``map`` and ``cores`` strategies).
 
-        The same sequence of steps, rebuilds and bumps as :func:`chunk` (so
-        the same numbers, bit for bit), in a cheaper loop: an inner loop
+        The same sequence of steps, rebuilds and bumps as :func:`chunk`
+        (the same numbers to rounding: the batched step fuses differently,
+        and the hybrid's FIRE step sums in another order; tests/test_engine.py
+        finds the same steps per bump), in a cheaper loop: an inner loop
         steps while nothing else is due, with no selects and no branch per
         step, and leaves at the first step after which the neighbour list is
         stale, the relaxation converged, hit its step limit or blew up, or
