@@ -228,6 +228,19 @@ def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"run.r{i}.ckpt" for i in range(4)]
 
 
+def test_tasks_go_to_any_executor(ensemble):
+    """``executor=``: the per-realisation tasks go to a given
+    ``concurrent.futures`` executor (here threads of this process, as a
+    Dask ``Client.get_executor()`` would take them to a cluster); the
+    members are those of the one-process run."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:
+        ds = run(TINY, 4, seed=0, max_bumps=BUMPS, workers=2, executor=pool)
+    for name in ("digger_position", "relax_steps", "final_positions", "n_push"):
+        assert np.array_equal(ds[name].values, ensemble[name].values, equal_nan=True), name
+
+
 @pytest.mark.parametrize("workers", [0, -1, 1.5, True])
 def test_bad_worker_count_is_refused(workers):
     with pytest.raises(ValueError, match="workers"):
