@@ -76,6 +76,9 @@ def main():
     ap.add_argument("--strategy", default="vmap",
                     help="engine strategy (vmap is the fastest on 2 CPU cores; a distribution "
                          "comparison does not need per-lane bit-identity)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="worker processes (jaxdig.run(workers=...)): one per core; the "
+                         "strategy inside each is --strategy")
     ap.add_argument("--baseline-cache", type=Path, default=None,
                     help="npz file to keep (or reuse) the SPEC baseline's observables; it is "
                          "reused only if scene, realisations, bumps, tol and max-steps match")
@@ -105,7 +108,7 @@ def main():
                   flush=True)
         t0 = time.perf_counter()
         ds = jaxdig.run(scene, args.realisations, seed=0, max_bumps=args.bumps, packings=packings,
-                        strategy=args.strategy)
+                        strategy=args.strategy, workers=args.workers)
         runs[label] = (observables(ds), time.perf_counter() - t0,
                        float(ds.relax_steps.where(ds.bump_kind == 0).mean()),
                        " ".join(sorted(set(str(v) for v in ds.stop_reason.values))))
