@@ -170,8 +170,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise JaxdigError(f"{out}: is a directory")
     _probe_writable(out, directory)
-    if ckpt.is_dir():
-        raise JaxdigError(f"{ckpt}: is a directory, where the checkpoint of {out} goes")
     if out.exists() and not args.resume and not args.force:
         raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
     from jaxdig.groups import checkpoint_files
@@ -179,7 +177,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     parts = checkpoint_files(ckpt, args.realisations, args.workers)
     for part, _ in parts:
         if part.is_dir():
-            raise JaxdigError(f"{part}: is a directory, where a checkpoint of {out} goes")
+            raise JaxdigError(f"{part}: is a directory, where the checkpoint of {out} goes")
         if part.exists() and not args.resume and not args.force:
             raise JaxdigError(f"{part}: checkpoint of an interrupted run; pass --resume to "
                               f"continue it or --force to start again")

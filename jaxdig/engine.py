@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdig.groups import checkpoint_files, realisation_checkpoint  # noqa: F401
+from jaxdig.groups import checkpoint_files, realisation_checkpoint
 from jaxdig.packing import Packings, make_packings
 from jaxdig.physics import api as physics_api
 from jaxdig.physics.compose import (Model, allocate_neighbors, make_model, needs_rebuild,
@@ -324,7 +324,8 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
                 dyn, steps, it = jax.lax.switch(L.dyn.phase, branches, L.dyn, L.nbrs, L.steps, it)
             nbrs = update_neighbors(model, L.nbrs, dyn.pos)  # jax-md's skin/2 rule
             relax_status = outcome(dyn, steps, p)
-            done = converged(dyn, p) | (steps >= p.max_steps) | (relax_status != Status.RUNNING)
+            # at the step limit unconverged, outcome() says STEP_LIMIT
+            done = converged(dyn, p) | (relax_status != Status.RUNNING)
             L = L._replace(dyn=dyn, nbrs=nbrs, steps=steps,
                            total_steps=L.total_steps + steps - L.steps)
             L = jax.lax.cond(done, lambda L: finish(L, jnp.asarray(True), relax_status, p, table),
@@ -559,6 +560,24 @@ def _grow(capacity: int) -> int:
     return int(capacity * 1.5) + 1
 
 
+#: the per-bump fields of a plain record: name -> (field of :class:`Records`,
+#: fill of the bumps a realisation did not reach, dtype)
+PER_BUMP = {
+    "digger_position": ("digger_position", np.nan, np.float64),
+    "bump_kind": ("kind", KIND_PAD, np.int8),
+    "n_ejected": ("n_ejected", -1, np.int64),
+    "ejected_grains": ("ejected", -1, np.int64),
+    "n_push": ("n_push", -1, np.int64),
+    "relax_steps": ("relax_steps", -1, np.int64),
+    "pe": ("pe", np.nan, np.float64),
+    "ke": ("ke", np.nan, np.float64),
+    "resistance_force": ("resistance_force", np.nan, np.float64),
+    "resistance_abs": ("resistance_abs", np.nan, np.float64),
+    "push_displacement": ("push_displacement", np.nan, np.float64),
+    "relax_status": ("relax_status", -1, np.int64),
+}
+
+
 def assemble_record(engine: Engine, state: RunState) -> dict[str, np.ndarray]:
     """Concatenate every lane's records into arrays padded to the longest lane
     (fills: NaN for floats, -1 for integers, bump_kind -1)."""
@@ -583,18 +602,7 @@ def assemble_record(engine: Engine, state: RunState) -> dict[str, np.ndarray]:
         "realisation": np.asarray(engine.indices, dtype=np.int64),
         "status": np.asarray(lanes.status, dtype=np.int64),
         "n_bumps": n_bumps,
-        "digger_position": pad("digger_position", np.nan, np.float64),
-        "bump_kind": pad("kind", KIND_PAD, np.int8),
-        "n_ejected": pad("n_ejected", -1, np.int64),
-        "ejected_grains": pad("ejected", -1, np.int64),
-        "n_push": pad("n_push", -1, np.int64),
-        "relax_steps": pad("relax_steps", -1, np.int64),
-        "pe": pad("pe", np.nan, np.float64),
-        "ke": pad("ke", np.nan, np.float64),
-        "resistance_force": pad("resistance_force", np.nan, np.float64),
-        "resistance_abs": pad("resistance_abs", np.nan, np.float64),
-        "push_displacement": pad("push_displacement", np.nan, np.float64),
-        "relax_status": pad("relax_status", -1, np.int64),
+        **{name: pad(field, fill, dtype) for name, (field, fill, dtype) in PER_BUMP.items()},
         "initial_positions": np.asarray(pk.positions, np.float64),
         "initial_digger_position": np.asarray(pk.digger_position, np.float64),
         "diameters": np.asarray(pk.diameters, np.float64),
@@ -754,7 +762,7 @@ def _worker_init(stop) -> None:
 
 
 def _group_job(scene_dict: dict, indices: list, seed: int, kwargs: dict) -> tuple[dict, str]:
-    """One group of :func:`run_groups`, in a worker process."""
+    """One task of :func:`run_groups` (a realisation), in a worker process."""
     return _run_records(Scene.from_dict(scene_dict), indices, seed, **kwargs)
 
 
@@ -830,28 +838,21 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
 
 def join_records(parts: Sequence[dict]) -> dict:
     """Concatenate plain records of disjoint realisation groups along the
-    realisation axis, padding the per-bump fields to the longest group with
-    :func:`assemble_record`'s fills; ``wall_time`` is the longest group's
-    (:func:`run_groups` puts its own wall time there)."""
+    realisation axis, padding the per-bump fields (:data:`PER_BUMP`) to the
+    longest group with their fills. ``wall_time`` is left out: the caller
+    knows the run's."""
     n_bumps = max(int(r["n_bumps"].max()) if r["n_bumps"].size else 0 for r in parts)
-    fills = {"bump_kind": KIND_PAD}
     out = {}
-    for name, first in parts[0].items():
+    for name in parts[0]:
         if name == "wall_time":
-            out[name] = np.float64(max(float(r[name]) for r in parts))
             continue
         arrays = [np.asarray(r[name]) for r in parts]
-        if name in _PER_BUMP:
-            fill = fills.get(name, np.nan if np.issubdtype(first.dtype, np.floating) else -1)
+        if name in PER_BUMP:
+            fill = PER_BUMP[name][1]
             arrays = [np.concatenate([a, np.full((a.shape[0], n_bumps - a.shape[1]) + a.shape[2:],
                                                  fill, a.dtype)], axis=1) for a in arrays]
         out[name] = np.concatenate(arrays)
     return out
-
-
-#: the fields of a plain record that are padded per bump
-_PER_BUMP = ("digger_position", "bump_kind", "n_ejected", "ejected_grains", "n_push", "relax_steps",
-             "pe", "ke", "resistance_force", "resistance_abs", "push_displacement", "relax_status")
 
 
 #: SPEC 7 (Table I) pushes plus ejections per realisation of the paper

@@ -179,23 +179,19 @@ def test_sigkill_trials(env, scene_file, reference, warm_duration, tmp_path, tri
     _kill_and_resume(delay, env, scene_file, tmp_path, ref)
 
 
-def test_sigint_saves_and_says_how_to_resume(env, scene_file, reference, tmp_path):
-    """Ctrl-C in the middle of the run (after a random number of chunks):
-    exit status 130, a checkpoint that loads, no results file, and one line
-    that ends in the resume command; running that command ends in the
-    uninterrupted results."""
-    ref, _, _ = reference
-    out, ckpt = tmp_path / "interrupted.nc", tmp_path / "interrupted.nc.ckpt"
-    # a pytest-xdist worker ignores SIGINT and a child would inherit that
-    # (Python then leaves SIGINT ignored, as for a background job): give
-    # the run the default disposition an interactive shell gives it
-    proc = subprocess.Popen(_command(scene_file, out), env=env, cwd=tmp_path,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+def _start_interruptible(cmd, env, cwd):
+    """Start ``jaxdig run`` as a terminal would: a pytest-xdist worker
+    ignores SIGINT and a child would inherit that (Python then leaves SIGINT
+    ignored, as for a background job), so the run gets the default
+    disposition an interactive shell gives it."""
+    return subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    chunks = int(np.ceil(ref.total_steps.values.max() / SCENE.numerics.chunk_steps))
-    rng = random.Random(7)
-    _wait_for_checkpoints(proc, ckpt, rng.randint(1, max(1, chunks - 2)))
-    time.sleep(rng.uniform(0.0, 0.05))
+
+
+def _interrupt(proc) -> str:
+    """SIGINT to the running ``proc``: it must exit with status 130 and
+    print one line, no traceback, that holds the resume command; the line."""
     assert proc.poll() is None, "the run ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
@@ -203,13 +199,37 @@ def test_sigint_saves_and_says_how_to_resume(env, scene_file, reference, tmp_pat
     assert "Traceback" not in err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
-    assert str(ckpt) in lines[0] and "--resume" in lines[0]
+    assert "--resume" in lines[0]
+    return lines[0]
+
+
+def _resume(line: str, env, cwd) -> list[str]:
+    """Run the command after "Continue with:" in ``line``; it must succeed.
+    Its words."""
+    command = shlex.split(line.split("Continue with:", 1)[1])
+    resumed = _run([sys.executable, "-m", "jaxdig.cli", *command[1:]], env, cwd)
+    assert resumed.returncode == 0, resumed.stderr
+    return command
+
+
+def test_sigint_saves_and_says_how_to_resume(env, scene_file, reference, tmp_path):
+    """Ctrl-C in the middle of the run (after a random number of chunks):
+    exit status 130, a checkpoint that loads, no results file, and one line
+    that ends in the resume command; running that command ends in the
+    uninterrupted results."""
+    ref, _, _ = reference
+    out, ckpt = tmp_path / "interrupted.nc", tmp_path / "interrupted.nc.ckpt"
+    proc = _start_interruptible(_command(scene_file, out), env, tmp_path)
+    chunks = int(np.ceil(ref.total_steps.values.max() / SCENE.numerics.chunk_steps))
+    rng = random.Random(7)
+    _wait_for_checkpoints(proc, ckpt, rng.randint(1, max(1, chunks - 2)))
+    time.sleep(rng.uniform(0.0, 0.05))
+    line = _interrupt(proc)
+    assert str(ckpt) in line
     assert ckpt.exists() and not out.exists()
     results.load_checkpoint(ckpt)
-    command = shlex.split(lines[0].split("Continue with:", 1)[1])
+    command = _resume(line, env, tmp_path)
     assert command[0] == "jaxdig" and command[1] == "run"
-    resumed = _run([sys.executable, "-m", "jaxdig.cli", *command[1:]], env, tmp_path)
-    assert resumed.returncode == 0, resumed.stderr
     assert not ckpt.exists()
     _assert_same(results.load(out), ref)
 
@@ -226,18 +246,10 @@ def test_sigint_with_workers_saves_every_realisation_and_resumes(env, scene_file
     ref, _, _ = reference
     out = tmp_path / "parallel.nc"
     parts = [tmp_path / f"parallel.nc.r{i}.ckpt" for i in range(2)]
-    proc = subprocess.Popen(_command(scene_file, out, "--workers", "2"), env=env, cwd=tmp_path,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = _start_interruptible(_command(scene_file, out, "--workers", "2"), env, tmp_path)
     _wait_for_checkpoints(proc, parts[0], 2)
-    assert proc.poll() is None, "the run ended before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert str(parts[0]) in lines[0] and "--resume" in lines[0]
+    line = _interrupt(proc)
+    assert str(parts[0]) in line
     assert not out.exists()
     for part in parts:
         if part.exists():
@@ -245,9 +257,7 @@ def test_sigint_with_workers_saves_every_realisation_and_resumes(env, scene_file
     # stopped early, not run to the end: fewer chunks than realisation 0 needs
     _, meta = results.load_checkpoint(parts[0])
     assert meta["chunks"] < np.ceil(ref.total_steps.values[0] / SCENE.numerics.chunk_steps)
-    command = shlex.split(lines[0].split("Continue with:", 1)[1])
+    command = _resume(line, env, tmp_path)
     assert command[command.index("--workers") + 1] == "2"
-    resumed = _run([sys.executable, "-m", "jaxdig.cli", *command[1:]], env, tmp_path)
-    assert resumed.returncode == 0, resumed.stderr
     assert not any(part.exists() for part in parts)
     _assert_same(results.load(out), ref)
