@@ -43,7 +43,7 @@ from jaxdig.packing import make_packings  # noqa: E402
 #: (2026-12-15 07:05; the numba loop measured 8.68 us in that run)
 STEP_US = 31.7
 SPEC_LABEL = "verlet dt=0.05 tol=1e-12 (SPEC)"
-DEFAULT_LABEL = "hybrid dt=0.2 switch=1e-10 creep=1e-07 creep_dt=1.5"
+DEFAULT_LABEL = "hybrid dt=0.2 switch=1e-10 creep=1e-07 creep_dt=1.5 stages=3"
 
 #: (label, scene changes, fraction of the bumps to run). The SPEC default
 #: (verlet, dt 0.05, tol 1e-12) is the baseline of the step ratios.
@@ -84,10 +84,16 @@ SETTINGS = [
     # the hybrid's overdamped creep phase (relax.creep_switch, creep_dt)
     (f"hybrid dt=0.2 switch={sw:.0e} creep={cs:.0e} creep_dt={cdt}",
      {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": sw, "relax.creep_switch": cs,
-      "relax.creep_dt": cdt}, 1.0)
+      "relax.creep_dt": cdt, "relax.creep_stages": 1}, 1.0)
     for sw, cs, cdt in ((1e-10, 1e-8, 1.0), (1e-10, 1e-8, 0.5), (1e-10, 1e-7, 1.0),
                         (1e-10, 1e-6, 1.0), (1e-10, 1e-5, 1.0), (1e-11, 1e-7, 1.0),
                         (1e-10, 1e-7, 1.5), (1e-10, 1e-7, 2.0), (1e-10, 1e-7, 3.0))
+] + [
+    # the creep by the s-stage Runge-Kutta-Chebyshev step (relax.creep_stages)
+    (f"hybrid dt=0.2 switch=1e-10 creep=1e-07 creep_dt={cdt} stages={st}",
+     {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": 1e-7,
+      "relax.creep_dt": cdt, "relax.creep_stages": st}, 1.0)
+    for cdt, st in ((1.5, 2), (1.5, 3), (1.5, 4), (1.5, 6), (2.0, 4))
 ] + [
     # float32 cannot relax paper-0.762 below a mean energy of ~6e-7
     # (Scene.float32_pe_floor), so it is compared at a tolerance it reaches
@@ -143,6 +149,11 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ref-dt", type=float, default=0.05)
     ap.add_argument("--ref-tol", type=float, default=1e-16)
+    ap.add_argument("--reference", choices=("tight", "euler-creep"), default="tight",
+                    help="tight: damped Verlet at --ref-dt, --ref-tol (the accuracy reference); "
+                         "euler-creep: the hybrid with the Euler creep (creep_stages 1) at the "
+                         "scene's other settings, to measure a setting against it cheaply "
+                         "(writes accuracy_cost_vs_euler_creep)")
     ap.add_argument("--cache", type=Path, default=None,
                     help="npz file to keep (or reuse) the reference trajectory")
     ap.add_argument("--only", default=None, help="run only settings whose label contains this")
@@ -152,8 +163,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     scene = jaxdig.preset(args.scene)
-    ref = scene.replace({"relax.method": "verlet", "relax.dt": args.ref_dt, "relax.tol_pe": args.ref_tol,
-                         "relax.tol_ke": args.ref_tol, "relax.max_steps": 10_000_000})
+    if args.reference == "tight":
+        ref = scene.replace({"relax.method": "verlet", "relax.dt": args.ref_dt, "relax.tol_pe": args.ref_tol,
+                             "relax.tol_ke": args.ref_tol, "relax.max_steps": 10_000_000})
+        ref_text = f"damped Verlet one-eval, dt {args.ref_dt}, tol {args.ref_tol}"
+    else:
+        ref = scene.replace({"relax.method": "hybrid", "relax.creep_stages": 1})
+        ref_text = (f"hybrid, Euler creep (dt {ref.relax.dt}, creep {ref.relax.creep_switch:g} "
+                    f"at creep_dt {ref.relax.creep_dt}, switch {ref.relax.switch:g}, tol {ref.relax.tol_pe:g})")
     t0 = time.perf_counter()
     data = reference_trajectory(scene, ref, args.realisations, args.bumps, args.seed, args.cache)
     ref_seconds = time.perf_counter() - t0
@@ -212,14 +229,17 @@ def main(argv=None):
     meta = machine_info() | {
         "scene": args.scene, "realisations": args.realisations, "bumps": args.bumps,
         "pairs": n_all, "captures": int(np.sum(data["captured"])),
-        "reference": f"damped Verlet one-eval, dt {args.ref_dt}, tol {args.ref_tol}",
+        "reference": ref_text,
         "reference_steps_mean": float(np.mean(data["ref_steps"])),
         "reference_seconds": ref_seconds,
         "command": "python benchmarks/accuracy_cost.py " + " ".join(argv or sys.argv[1:]),
     }
     name = "accuracy_cost" if args.scene == "paper-0.762" else f"accuracy_cost_{args.scene}"
+    if args.reference != "tight":
+        name += "_vs_" + args.reference.replace("-", "_")
     write_tables(name, rows, meta)
-    pareto(rows, RESULTS / f"{name}.png", meta)
+    if args.reference == "tight":  # errors against a relaxer, not the reference, are no Pareto front
+        pareto(rows, RESULTS / f"{name}.png", meta)
 
 
 def pareto(rows, path: Path, meta, step_us: float = STEP_US) -> None:

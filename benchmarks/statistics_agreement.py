@@ -21,6 +21,7 @@ protocol amplifies small differences), so only distributions can agree.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
@@ -37,7 +38,10 @@ SETTINGS = {
                                    "relax.creep_switch": 0.0},
     "hybrid dt=0.2 switch=1e-10 creep=1e-7 creep_dt=1.5": {
         "relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": 1e-7,
-        "relax.creep_dt": 1.5},
+        "relax.creep_dt": 1.5, "relax.creep_stages": 1},
+    "hybrid dt=0.2 switch=1e-10 creep=1e-7 creep_dt=1.5 stages=3": {
+        "relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": 1e-7,
+        "relax.creep_dt": 1.5, "relax.creep_stages": 3},
     "verlet dt=0.2": {"relax.method": "verlet", "relax.dt": 0.2},
 }
 
@@ -79,6 +83,10 @@ def main():
     ap.add_argument("--workers", type=int, default=1,
                     help="worker processes (jaxdig.run(workers=...)): one per core; the "
                          "strategy inside each is --strategy")
+    ap.add_argument("--baseline", default="spec",
+                    help="spec (SPEC's damped Verlet, the default) or a --settings label to compare "
+                         "the others with instead (e.g. the Euler creep against the Chebyshev creep; "
+                         "the table's name then carries _vs_ and the label)")
     ap.add_argument("--baseline-cache", type=Path, default=None,
                     help="npz file to keep (or reuse) the SPEC baseline's observables; it is "
                          "reused only if scene, realisations, bumps, tol and max-steps match")
@@ -94,7 +102,10 @@ def main():
     packings = jaxdig.make_packings(base, args.realisations, seed=0)
     runs = {}
     key = np.asarray([args.scene, args.realisations, args.bumps, args.tol, args.max_steps], str)
-    for label in ["SPEC damped Verlet dt=0.05"] + args.settings.split(","):
+    first = "SPEC damped Verlet dt=0.05" if args.baseline == "spec" else args.baseline
+    if first != "SPEC damped Verlet dt=0.05" and first not in SETTINGS:
+        raise SystemExit(f"--baseline {first!r}: must be spec or one of {sorted(SETTINGS)}")
+    for label in [first] + [x for x in args.settings.split(",") if x != first]:
         scene = base if label.startswith("SPEC") else base.replace(SETTINGS[label])
         cache = args.baseline_cache if label.startswith("SPEC") else None
         if cache is not None and cache.exists():
@@ -116,7 +127,7 @@ def main():
         if cache is not None:
             (adv, dn, ej, pu), sec, steps, status = runs[label]
             np.savez(cache, key=key, adv=adv, dn=dn, ej=ej, pu=pu, sec=sec, steps=steps, status=status)
-    (adv0, dn0, ej0, pu0), _, _, _ = runs["SPEC damped Verlet dt=0.05"]
+    (adv0, dn0, ej0, pu0), _, _, _ = runs[first]
     rows = []
     for label, ((adv, dn, ej, pu), sec, steps, _) in runs.items():
         status = runs[label][3]
@@ -132,6 +143,8 @@ def main():
         })
         print(rows[-1], flush=True)
     name = "statistics_agreement" + ("" if args.scene == "tiny" else f"_{args.scene}")
+    if args.baseline != "spec":
+        name += "_vs_" + re.sub(r"[^A-Za-z0-9.]+", "_", args.baseline).strip("_")
     write_tables(name, rows, {"scene": args.scene, "tol": args.tol, "realisations": args.realisations,
                               "bumps": args.bumps, **machine_info(),
                               "command": "python benchmarks/statistics_agreement.py " + " ".join(sys.argv[1:])})

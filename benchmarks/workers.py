@@ -17,6 +17,10 @@ same process, and the bump's cost is compared with it: the SPEC baseline's
 ``--spec-steps`` steps per push (``accuracy_cost``) at numba's speed
 against the measured steps per bump at jaxdig's.
 
+``--stages`` runs each worker count with each ``relax.creep_stages``
+(1: the Euler creep; s > 1: the s-stage Chebyshev creep), so that their
+steps per bump and cost per step come from the same run.
+
 Writes ``results/workers.{json,md}``.
 
     python benchmarks/workers.py                     # about 6 minutes
@@ -50,6 +54,9 @@ def main():
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--bumps", type=int, default=10, help="bumps of the short run")
     ap.add_argument("--extra", type=int, default=100, help="bumps the long run adds")
+    ap.add_argument("--stages", default=None,
+                    help="comma-separated relax.creep_stages to run each worker count with "
+                         "(default: the scene's)")
     ap.add_argument("--spec-steps", type=float, default=87_770,
                     help="steps per push of the SPEC baseline (accuracy_cost)")
     args = ap.parse_args()
@@ -64,14 +71,16 @@ def main():
     print(numba, flush=True)
     bumps = EXPECTED_BUMPS.get(args.scene, scene.stop.max_bumps)
     rows = []
-    for w in (int(x) for x in args.workers.split(",")):
-        short = timed_run(scene, packings, args.realisations, args.bumps, w)
-        long = timed_run(scene, packings, args.realisations, args.bumps + args.extra, w)
+    stages = [int(x) for x in args.stages.split(",")] if args.stages else [scene.relax.creep_stages]
+    for w, st in ((int(x), st) for x in args.workers.split(",") for st in stages):
+        sc = scene.replace({"relax.creep_stages": st})
+        short = timed_run(sc, packings, args.realisations, args.bumps, w)
+        long = timed_run(sc, packings, args.realisations, args.bumps + args.extra, w)
         steps = long[1] - short[1]
         seconds = long[0] - short[0]
         n_bumps = long[2] - short[2]
         us = 1e6 * seconds / steps
-        rows.append({"workers": w, "realisations": args.realisations,
+        rows.append({"workers": w, "creep_stages": st, "realisations": args.realisations,
                      "wall_short_s": short[0], "wall_long_s": long[0],
                      "extra_realisation_steps": steps, "extra_bumps": n_bumps,
                      "steps_per_bump": steps / n_bumps, "us_per_realisation_step": us,

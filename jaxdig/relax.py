@@ -90,6 +90,9 @@ class Dynamics(NamedTuple):
         steps with positive power (unused by Verlet).
       phase: the hybrid relaxer's phase, 0 damped dynamics, 2 overdamped
         creep, 1 FIRE (always 0 for the other relaxers).
+      stage, prev_pos, prev_dpos, prev_dvel: the hybrid's Chebyshev creep
+        (``relax.creep_stages`` > 1): the stage reached in the current step
+        and the grains' and digger's state one stage back (unused otherwise).
     """
     pos: jax.Array
     vel: jax.Array
@@ -103,6 +106,10 @@ class Dynamics(NamedTuple):
     fire_alpha: jax.Array
     fire_npos: jax.Array
     phase: jax.Array
+    stage: jax.Array
+    prev_pos: jax.Array
+    prev_dpos: jax.Array
+    prev_dvel: jax.Array
 
 
 class Relaxer(NamedTuple):
@@ -111,9 +118,10 @@ class Relaxer(NamedTuple):
     ``phases``: for a relaxer with phases (the hybrid), one step function per
     phase code (``Dynamics.phase``), each compiled with its phase fixed, so
     that it carries only that phase's arithmetic. Each gives what ``step``
-    gives for a state in that phase (bit for bit in the damped and creep
+    gives for a state in that phase (bit for bit in the damped and Euler creep
     phases, to rounding in FIRE, where XLA orders a sum over grains
-    differently; tests/test_relax.py); a driver that knows a lane's
+    differently, and in the Chebyshev creep, whose stage combination the
+    two programs contract differently; tests/test_relax.py); a driver that knows a lane's
     phase (one lane at a time: ``lax.switch`` on it) runs these instead of
     ``step``, which evaluates every phase's arithmetic and selects (under
     ``vmap`` the lanes are in different phases, so a branch on the phase
@@ -154,7 +162,7 @@ def _init(model: Model):
         izero = jnp.zeros_like(p.max_steps)
         return Dynamics(b.pos, b.vel, b.dpos, b.dvel, acc, dacc, pe,
                         kinetic_energy(b.vel, b.dvel, b.diam, p),
-                        p.dt, zero + FIRE_ALPHA_START, izero, izero)
+                        p.dt, zero + FIRE_ALPHA_START, izero, izero, izero, b.pos, b.dpos, b.dvel)
     return init
 
 
@@ -296,7 +304,74 @@ HYBRID_FIRE_DT_MAX = 0.5
 PHASE_DAMPED, PHASE_FIRE, PHASE_CREEP = 0, 1, 2
 
 
-def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relaxer:
+#: damping of the Chebyshev creep's stability polynomial (Verwer et al.'s
+#: first-order RKC): shrinks the real stability interval by ~2 % and keeps
+#: |P| <= 1 / T_s(1 + eps/s^2) < 1 inside it, so that no mode sits on |P| = 1
+CHEBYSHEV_DAMPING = 0.05
+#: the longest time one Chebyshev creep stage may advance the digger, as a
+#: fraction of its drag time m_d / mu (tests/test_relax.py: a light digger
+#: with stages of ~2 m_d / mu ended 0.02 d_s away from the damped outcome)
+CHEBYSHEV_DIGGER_FRACTION = 0.5
+
+
+def chebyshev_creep(stages: int, damping: float = CHEBYSHEV_DAMPING):
+    """Coefficients of the first-order Runge-Kutta-Chebyshev step (RKC1:
+    van der Houwen & Sommeijer 1980; Verwer, Hundsdorfer & Sommeijer 1990)
+    with ``stages`` force evaluations, for ``y' = f(y)``:
+
+    ``Y_0 = y_n``, ``Y_j = mu_j Y_{j-1} + nu_j Y_{j-2} + mut_j h f(Y_{j-1})``
+    (j = 1..s, ``Y_{-1}`` unused: mu_1 = 1, nu_1 = 0), ``y_{n+1} = Y_s``.
+    With ``w0 = 1 + damping/s^2``, ``w1 = T_s(w0) / T_s'(w0)`` and
+    ``b_j = 1 / T_j(w0)`` (Chebyshev polynomials T_j): ``mu_j = 2 w0 b_j /
+    b_{j-1}``, ``nu_j = -b_j / b_{j-2}``, ``mut_j = 2 w1 b_j / b_{j-1}``,
+    ``mut_1 = w1 / w0``. The step's stability polynomial is
+    ``T_s(w0 + w1 z) / T_s(w0)``: stable for ``h lambda`` in ``[-beta, 0]``,
+    ``beta = (1 + w0) / w1 ~ (2 - 4 damping / 3) s^2``, where explicit
+    Euler's interval is ``[-2, 0]``. Every stage is itself a stable
+    first-order approximation (internal stability).
+
+    Returns ``(mu, nu, mut, gain)``: the per-stage coefficients (numpy
+    arrays of length ``stages``) and ``gain = beta / 2``, the step ``h`` as
+    a multiple of the explicit Euler step with the same stability margin.
+    """
+    import numpy as np
+    s = int(stages)
+    w0 = 1.0 + damping / s ** 2
+    t = [1.0, w0]            # T_j(w0)
+    dt_ = [0.0, 1.0]         # T_j'(w0)
+    for _ in range(2, s + 1):
+        t.append(2 * w0 * t[-1] - t[-2])
+        dt_.append(2 * t[-2] + 2 * w0 * dt_[-1] - dt_[-2])
+    w1 = t[s] / dt_[s]
+    b = [1.0 / x for x in t]
+    mu, nu, mut = [1.0], [0.0], [w1 / w0]
+    for j in range(2, s + 1):
+        mu.append(2 * w0 * b[j] / b[j - 1])
+        nu.append(-b[j] / b[j - 2])
+        mut.append(2 * w1 * b[j] / b[j - 1])
+    beta = (1.0 + w0) / w1
+    return np.array(mu), np.array(nu), np.array(mut), beta / 2
+
+
+def chebyshev_advance(stages: int, damping: float = CHEBYSHEV_DAMPING):
+    """How far in time (in units of the step h) each stage of
+    :func:`chebyshev_creep` advances: ``c_j - c_{j-1}`` with the stage
+    abscissae ``c_j = w1 T_j'(w0) / T_j(w0)`` (``c_0 = 0``, ``c_s = 1``), at
+    which stage j approximates the solution to first order."""
+    import numpy as np
+    s = int(stages)
+    w0 = 1.0 + damping / s ** 2
+    t, d = [1.0, w0], [0.0, 1.0]
+    for _ in range(2, s + 1):
+        t.append(2 * w0 * t[-1] - t[-2])
+        d.append(2 * t[-2] + 2 * w0 * d[-1] - d[-2])
+    w1 = t[s] / d[s]
+    c = np.array([w1 * d[j] / t[j] for j in range(s + 1)])
+    return np.diff(c)
+
+
+def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
+           creep_stages: int = 1) -> Relaxer:
     """Damped dynamics until the outcome is decided, then FIRE to finish.
 
     Phase 0 is the damped velocity Verlet of :func:`damped_verlet` (the
@@ -335,10 +410,40 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
     integrated exactly for the force at the start of the step. The damped
     phase's step is limited by ``mu dt / m < 2`` for a small grain (dt <
     0.4 at mu = 5); the creep's only by the contacts.
+
+    ``creep_stages`` s > 1 (``relax.creep_stages``): the creep integrates the
+    same overdamped equations (grains ``dx/dt = F / mu``; digger ``dX/dt =
+    V``, ``m dV/dt = F - mu V``) with the s-stage Runge-Kutta-Chebyshev step
+    of :func:`chebyshev_creep` instead of explicit Euler. Its real stability
+    interval grows as s^2, so a step of s force evaluations covers
+    ``h = creep_dt * beta_s / 2 ~ 0.98 s^2 creep_dt`` of time with the
+    stability margin Euler has at ``creep_dt``: s times fewer evaluations
+    per unit of creep time than Euler. Each step() call is one stage (one
+    force evaluation), so step counts stay counts of evaluations. The
+    contact damping uses the grain velocities ``F / mu`` of the previous
+    stage, as Euler's uses the previous step's. The digger keeps the Euler
+    creep's exact drag for the force of the stage before, over the time
+    each stage advances (:func:`chebyshev_advance`); the step is cut so
+    that no stage advances it by more than ``CHEBYSHEV_DIGGER_FRACTION``
+    of its drag time ``m_d / mu`` (the paper's digger, 27: no cut at
+    creep_dt 1.5 and 4 stages; a light digger gets little from the
+    Chebyshev step). Two alternatives were tried and dropped: the digger
+    in the Chebyshev recursion as a second-order ODE (its oscillation
+    against the grains has complex eigenvalues, outside the step's
+    stability region near the real axis: a light digger ended 1.1 d_s
+    off), and an overdamped digger ``V = F / mu`` (its lost inertia put a
+    paper-0.762 digger 8e-4 to 1.5e-2 d_s off the Euler creep's).
+    Internal stages overshoot stiff modes (the stability polynomial
+    changes sign there), so a contact may open transiently inside a step;
+    the step as a whole stays stable and the stiff modes decay.
     """
     if scheme not in ("one-eval", "exact-drag"):
         raise ValueError(f"relax.scheme = {scheme!r}: the hybrid takes one-eval or exact-drag")
     exact = scheme == "exact-drag"
+    chebyshev = creep and creep_stages > 1
+    if chebyshev:
+        c_mu, c_nu, c_mut, gain = chebyshev_creep(creep_stages)
+        c_adv = chebyshev_advance(creep_stages)
 
     def step(dyn: Dynamics, diam, nbr_idx, p: Params, phase: int | None = None) -> Dynamics:
         # phase None: read from the state; a phase code: fixed at trace time,
@@ -381,6 +486,26 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
             dmove = jnp.where(creep_on, creep_move, dmove)
         pos = dyn.pos + half * dt
         dpos = dyn.dpos + dmove
+        if chebyshev:
+            # one stage of the RKC step (grains dx/dt = F/mu, which ``half``
+            # holds in the creep; digger dX/dt = V, dV/dt = F/m - mu V/m)
+            stage = dyn.stage
+            cm = jnp.asarray(c_mu, dt.dtype)[stage]
+            cn = jnp.asarray(c_nu, dt.dtype)[stage]
+            # the step: creep_dt's stability margin, but no stage may advance
+            # the digger by more than half its drag time m / mu (its update
+            # holds the force of the stage before fixed)
+            h = jnp.minimum(gain * p.creep_dt, CHEBYSHEV_DIGGER_FRACTION * md0 / p.mu / max(c_adv))
+            ch = jnp.asarray(c_mut, dt.dtype)[stage] * h
+            pos = jnp.where(creep_on, cm * dyn.pos + cn * dyn.prev_pos + ch * half, pos)
+            # the digger: the Euler creep's exact drag for the cached force,
+            # over the time this stage advances (c_j - c_{j-1}) h
+            tau = jnp.asarray(c_adv, dt.dtype)[stage] * h
+            u = dyn.dacc * md0 / p.mu
+            decay = jnp.exp(-p.mu * tau / md0)
+            dhalf = jnp.where(creep_on, u + (dyn.dvel - u) * decay, dhalf)
+            dpos = jnp.where(creep_on, dyn.dpos + u * tau + (dyn.dvel - u) * (md0 / p.mu) * (1.0 - decay),
+                             dpos)
         f = model.forces(Bodies(pos, half, diam, dpos, dhalf), nbr_idx, q)
         acc, dacc = f.grain_force / m[:, None], f.digger_force / md
         pe = f.energy / n_bodies
@@ -415,6 +540,12 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False) -> Relax
                 acc = jnp.where(to_creep, acc + (p.mu / m0)[:, None] * half, acc)
                 dacc = jnp.where(to_creep, dacc + p.mu / md0 * dhalf, dacc)
         zero = lambda x: jnp.where(switch, jnp.zeros_like(x), x)
+        if chebyshev:
+            dyn = dyn._replace(
+                stage=jnp.where(creep_on & ~switch, (dyn.stage + 1) % creep_stages, 0).astype(jnp.int32),
+                prev_pos=jnp.where(creep_on, dyn.pos, dyn.prev_pos),
+                prev_dpos=jnp.where(creep_on, dyn.dpos, dyn.prev_dpos),
+                prev_dvel=jnp.where(creep_on, dyn.dvel, dyn.prev_dvel))
         return dyn._replace(
             pos=pos, vel=zero(vel), dpos=dpos, dvel=zero(dvel), acc=zero(acc), dacc=zero(dacc),
             pe=pe, ke=zero(ke),
@@ -433,7 +564,8 @@ def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -
     if scene.relax.method == "hybrid":
         # the hybrid's damped phase is one-eval unless exact-drag is asked for
         return hybrid(model, "exact-drag" if scene.relax.scheme == "exact-drag" else "one-eval",
-                      creep=scene.relax.creep_switch > 0 and scene.contact.mu > 0)
+                      creep=scene.relax.creep_switch > 0 and scene.contact.mu > 0,
+                      creep_stages=scene.relax.creep_stages)
     if scene.relax.method == "fire":
         if conservative_model is None:
             raise ValueError("FIRE needs the conservative model (make_model(scene, conservative=True))")

@@ -231,15 +231,24 @@ class Relax:
     creep, the grains following ``mu dx/dt = F`` with steps of ``creep_dt``
     and the digger keeping its inertia (``jaxdig.relax.hybrid``); without
     base drag (``contact.mu = 0``) there is no overdamped limit and the
-    phase is left out.
+    phase is left out. ``creep_stages`` (1-64): 1 integrates the creep by
+    explicit Euler; s > 1 by the s-stage Runge-Kutta-Chebyshev step, s
+    force evaluations covering ~0.97 s^2 creep_dt of time with Euler's
+    stability margin at creep_dt (``jaxdig.relax.chebyshev_creep``); the
+    step is cut so that no stage advances the digger by more than half its
+    drag time m_d / mu, so it pays off for heavy diggers (m_d / mu = 27 on
+    the paper scenes).
 
     Defaults (a deviation from SPEC 5's ``verlet`` at dt 0.05, chosen from
     ``benchmarks/accuracy_cost.py`` and ``statistics_agreement.py``, see the
     README): ``hybrid`` with dt 0.2, creep from 1e-7 at creep_dt 1.5 and
     the FIRE switch at 1e-10 relaxes a paper-0.762 push in 1/45 of the
-    steps (1,945 against 87,770 per push), with a one-bump digger error of
-    8.0e-5 d_s mean and 5.3e-4 max against a tight damped-Verlet reference
-    (the SPEC settings themselves are 5.7e-5 mean from it).
+    steps with the Euler creep (1,945 against 87,770 per push), with a
+    one-bump digger error of 8.0e-5 d_s mean and 5.3e-4 max against a tight
+    damped-Verlet reference (the SPEC settings themselves are 5.7e-5 mean
+    from it); the 3-stage Chebyshev creep (default ``creep_stages``) takes
+    1.7x fewer steps than the Euler creep, landing 3.2e-5 mean and 2.8e-4
+    max from it (``benchmarks/accuracy_cost.py --reference euler-creep``).
     ``method = "verlet"``, ``dt = 0.05`` is SPEC 5's relaxation exactly."""
     method: str = "hybrid"
     scheme: str = "one-eval"
@@ -250,6 +259,7 @@ class Relax:
     switch: float = 1e-10
     creep_switch: float = 1e-7
     creep_dt: float = 1.5
+    creep_stages: int = 3
 
     def __post_init__(self):
         _set(self, "method", _choice("relax.method", self.method, RELAX_METHODS))
@@ -261,6 +271,7 @@ class Relax:
         _set(self, "switch", _range("relax.switch", self.switch, 0.0, 1.0, lo_open=True))
         _set(self, "creep_switch", _range("relax.creep_switch", self.creep_switch, 0.0, 1.0))
         _set(self, "creep_dt", _range("relax.creep_dt", self.creep_dt, 0.0, 100.0, lo_open=True))
+        _set(self, "creep_stages", _range("relax.creep_stages", self.creep_stages, 1, 64, integer=True))
 
 
 @dataclass(frozen=True)

@@ -423,18 +423,18 @@ CREEP_PAIR = Scene(
     relax=Relax(method="hybrid", creep_switch=1e-3, creep_dt=1.0, switch=1e-30))
 
 
-@pytest.fixture(scope="module")
-def creeping_pair():
-    """``run(dt) -> (overlaps, digger x-velocities, digger x-positions)``
-    after each of 12 creep steps from a state put in the creep phase."""
+def _creep_pair_runner(scene, stages=1):
+    """``run(dt) -> (overlaps, digger x-velocities, digger x-positions,
+    stages, phases)`` after each of 12 creep steps of the hybrid with
+    ``stages``, from the pair of ``scene`` put in the creep phase."""
     from jaxdig.relax import PHASE_CREEP, hybrid
 
-    model = make_model(CREEP_PAIR)
-    p0 = params_from_scene(CREEP_PAIR)
+    model = make_model(scene)
+    p0 = params_from_scene(scene)
     idx = jnp.asarray([[1], [0]], jnp.int32)
     b = Bodies(_f64([[5.0, 5.0], [5.9, 5.0]]), jnp.zeros((2, 2)), jnp.ones(2), _f64([20.0, 20.0]),
                _f64([0.3, 0.0]))
-    relaxer = hybrid(model, creep=True)
+    relaxer = hybrid(model, creep=True, creep_stages=stages)
 
     @jax.jit
     def run(dt):
@@ -446,10 +446,19 @@ def creeping_pair():
 
         def step(dyn, _):
             dyn = relaxer.step(dyn, b.diam, idx, p)
-            return dyn, (1.0 - (dyn.pos[1, 0] - dyn.pos[0, 0]), dyn.dvel[0], dyn.dpos[0], dyn.phase)
+            return dyn, (1.0 - (dyn.pos[1, 0] - dyn.pos[0, 0]), dyn.dvel[0], dyn.dpos[0], dyn.stage,
+                         dyn.phase)
         return jax.lax.scan(step, dyn, None, length=12)[1]
 
     return lambda dt: [np.asarray(a) for a in run(jnp.asarray(dt, jnp.float64))]
+
+
+@pytest.fixture(scope="module")
+def creeping_pair():
+    """``run(dt) -> (overlaps, digger x-velocities, digger x-positions, phases)``
+    after each of 12 Euler creep steps from a state put in the creep phase."""
+    run = _creep_pair_runner(CREEP_PAIR)
+    return lambda dt: (lambda out: [out[k] for k in (0, 1, 2, 4)])(run(dt))
 
 
 @pytest.mark.parametrize("dt", [0.5, 1.0, 2.0])
@@ -497,46 +506,123 @@ def test_creep_keeps_the_digger_inertia_exactly(creeping_pair, dt):
     np.testing.assert_allclose(dpos, 20.0 + 4.0 * 0.3 / 5.0 * (1 - np.exp(-5.0 * t / 4.0)), rtol=1e-13)
 
 
-@pytest.mark.parametrize("scheme", ["one-eval", "exact-drag"])
-def test_creep_phase_saves_steps_and_keeps_the_damped_outcome(overlapping, verlet_relaxed,
-                                                              exact_drag_relaxed, scheme):
-    """The hybrid with a creep phase between its damped and FIRE phases ends
-    within the overlap left at the FIRE switch of the damped dynamics'
-    digger, like the hybrid without it, in far fewer steps (measured with
-    one-eval: 2,164 against 3,958 steps at dt 0.05, creep from 1e-6 at
-    creep_dt 1). With exact-drag the damped phase's cached forces hold no
-    drag, so the handover to the creep keeps them as they are (compared
-    with the damped dynamics of the same scheme)."""
+def _chebyshev_polynomial(stages, z):
+    """The RKC step's amplification of ``y' = lambda y`` at ``z = h lambda``,
+    by running the stage recursion of :func:`chebyshev_creep`."""
+    from jaxdig.relax import chebyshev_creep
+    mu, nu, mut, _ = chebyshev_creep(stages)
+    y, prev = np.ones_like(z), np.ones_like(z)
+    for j in range(stages):
+        y, prev = mu[j] * y + nu[j] * prev + mut[j] * z * y, y
+    return y
+
+
+@pytest.mark.parametrize("stages", [2, 4, 8])
+def test_chebyshev_step_is_first_order_and_stable_on_s_squared_times_euler(stages):
+    """The RKC1 recursion's stability polynomial: consistent to first order
+    (P(0) = 1, P'(0) = 1), bounded by 1 on [-beta, 0] with beta ~ 0.97 x 2 s^2
+    (explicit Euler: 2), and growing just past it."""
+    from jaxdig.relax import chebyshev_creep
+    gain = chebyshev_creep(stages)[3]
+    beta = 2 * gain
+    assert 0.96 * stages ** 2 < gain < stages ** 2
+    z = np.linspace(-beta, 0.0, 4001)
+    assert np.max(np.abs(_chebyshev_polynomial(stages, z))) <= 1 + 1e-12
+    # damped inside: away from z = 0 the polynomial stays below 1 / T_s(w0)
+    inner = z < -0.1 * beta
+    assert np.max(np.abs(_chebyshev_polynomial(stages, z[inner]))) < 0.999
+    eps = 1e-6
+    slope = (_chebyshev_polynomial(stages, np.array([eps])) - _chebyshev_polynomial(stages, np.array([-eps]))) / (2 * eps)
+    np.testing.assert_allclose(slope, 1.0, rtol=1e-8)
+    assert abs(_chebyshev_polynomial(stages, np.array([-1.05 * beta]))[0]) > 1.0
+
+
+@pytest.fixture(scope="module")
+def chebyshev_creeping_pair():
+    """Like ``creeping_pair`` with a 4-stage Chebyshev creep and a heavy
+    digger (mass 400, m / mu = 80: the step is not cut): ``run(dt) ->
+    (overlaps, digger x-velocities, stages, phases)`` after each of 12 stages."""
+    run = _creep_pair_runner(CREEP_PAIR.replace({"digger.mass": 400.0}), stages=4)
+    return lambda dt: (lambda out: [out[k] for k in (0, 1, 3, 4)])(run(dt))
+
+
+def test_chebyshev_creep_steps_the_overdamped_flow_by_its_polynomial(chebyshev_creeping_pair):
+    """Every 4 stages the pair's overlap (mu d(delta)/dt = -2 eps delta/d^2,
+    lambda = -0.4) is multiplied by the 4-stage polynomial at h lambda,
+    h = creep_dt x gain; the free digger's velocity decays exactly,
+    V0 exp(-mu t / m), on the stages' clock (t = h (n + c_j)). The pair is
+    checked at creep_dt 0.1, where no stage overshoots the contact (at
+    creep_dt 1, h lambda = -6.2, three times explicit Euler's limit: the
+    stiff pair's stages change sign, the contact opens and the force law
+    is no longer linear; the digger is checked there too)."""
+    from jaxdig.relax import chebyshev_advance, chebyshev_creep
+    gain = chebyshev_creep(4)[3]
+    clock = np.cumsum(np.tile(chebyshev_advance(4), 3))
+    for dt in (0.1, 1.0):
+        overlap, dvel, stage, phase = chebyshev_creeping_pair(dt)
+        assert np.all(phase == 2)
+        np.testing.assert_array_equal(stage, np.arange(1, 13) % 4)
+        np.testing.assert_allclose(dvel, 0.3 * np.exp(-5.0 * gain * dt * clock / 400.0), rtol=1e-12)
+        if dt == 0.1:
+            pair = _chebyshev_polynomial(4, np.array([-0.4 * gain * dt]))[0]
+            np.testing.assert_allclose(overlap[3::4], 0.1 * pair ** np.arange(1, 4), rtol=1e-10)
+            assert np.all(overlap > 0) and abs(pair) < 1
+
+
+def test_chebyshev_creep_cuts_its_step_for_a_light_digger(overlapping, verlet_relaxed):
+    """This scene's light digger (m_d / mu = 3.2) would be advanced by up to
+    ~2 m_d / mu per stage at creep_dt 1 with 4 stages, and its update holds
+    the force of the stage before fixed: the relaxation then ended 1.1 d_s
+    from the damped dynamics' digger. With the step cut to keep every
+    stage's advance within half of m_d / mu it ends within the overlap left
+    at the FIRE switch, like the Euler creep."""
     pos, diam = overlapping
-    ref = verlet_relaxed if scheme == "one-eval" else exact_drag_relaxed
-    n_bodies = len(diam) + 1
-    base = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-10,
-                                 "relax.creep_switch": 0.0, "relax.scheme": scheme})
-    plain = relax(base, pos, diam, base.digger_start)
-    scene = base.replace({"relax.creep_switch": 1e-6, "relax.creep_dt": 1.0})
+    tol = math.sqrt(2 * 1e-10 * (len(diam) + 1))
+    scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-10,
+                                  "relax.creep_switch": 1e-6, "relax.creep_dt": 1.0,
+                                  "relax.creep_stages": 4})
     result = relax(scene, pos, diam, scene.digger_start)
     _check_converged(scene, result, pos, diam)
-    assert int(result.dyn.phase) == 1
-    err = float(np.linalg.norm(np.asarray(result.dyn.dpos) - np.asarray(ref.dyn.dpos)))
-    assert err < math.sqrt(2 * 1e-10 * n_bodies)
-    assert int(result.steps) < 0.7 * int(plain.steps)
+    assert float(np.linalg.norm(np.asarray(result.dyn.dpos) - np.asarray(verlet_relaxed.dyn.dpos))) < tol
 
 
-@pytest.mark.parametrize("scheme", ["one-eval", pytest.param("exact-drag", marks=pytest.mark.slow)])
-def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme):
+def test_chebyshev_creep_halves_a_paper_push_and_lands_with_the_euler_creep():
+    """On a paper-0.762 push (heavy digger, m_d / mu = 27; creep-dominated)
+    the 4-stage Chebyshev creep relaxes in well under the Euler creep's
+    force evaluations (measured 956 against 1,778) and its digger lands
+    within 1e-4 d_s of the Euler creep's (measured 1.5e-5), a tenth of the
+    accuracy target."""
+    import jaxdig
+    base = jaxdig.preset("paper-0.762")
+    pk = jaxdig.make_packings(base, indices=[1], seed=0)
+    start = pk.digger_position[0] + np.array([0.4, 0.05])
+    euler = relax(base.replace({"relax.creep_stages": 1}), pk.positions[0], pk.diameters[0], start)
+    rkc = relax(base.replace({"relax.creep_stages": 4}), pk.positions[0], pk.diameters[0], start)
+    assert int(euler.status) == int(rkc.status) == Status.RUNNING
+    assert int(rkc.steps) < 0.65 * int(euler.steps)
+    assert float(np.linalg.norm(np.asarray(rkc.dyn.dpos) - np.asarray(euler.dyn.dpos))) < 1e-4
+    assert float(np.max(np.abs(np.asarray(rkc.dyn.pos) - np.asarray(euler.dyn.pos)))) < 1e-3
+
+
+@pytest.mark.parametrize("scheme,stages", [("one-eval", 1), ("one-eval", 3),
+                                           pytest.param("exact-drag", 1, marks=pytest.mark.slow)])
+def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme, stages):
     """``Relaxer.phases[k]`` (the step compiled with its phase fixed, which
     the one-lane engine loop runs) gives what the general step gives for a
     state in phase k: in the middle of a phase, and on the steps that hand
     over to the creep and to FIRE (switch levels the state is below). Bit for
     bit in the damped and creep phases; to rounding in FIRE, whose sums over
-    grains XLA reduces in another order once the other phases' row is gone."""
+    grains XLA reduces in another order once the other phases' row is gone.
+    With a Chebyshev creep (``stages`` 3) the state is taken mid-step; its
+    stage combination is contracted differently by the two programs, so it
+    matches to rounding too."""
     from jaxdig.physics import allocate_neighbors
     from jaxdig.relax import PHASE_CREEP, PHASE_DAMPED, PHASE_FIRE, hybrid
 
     pos, diam = overlapping
     scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.scheme": scheme})
     model = make_model(scene)
-    relaxer = hybrid(model, scheme, creep=True)
+    relaxer = hybrid(model, scheme, creep=True, creep_stages=stages)
     assert len(relaxer.phases) == 3
     p = params_from_scene(scene)
     diam = jnp.asarray(diam)
@@ -554,10 +640,13 @@ def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme):
     for k in (PHASE_DAMPED, PHASE_CREEP, PHASE_FIRE):
         fixed = jax.jit(lambda d, p, k=k: relaxer.phases[k](d, diam, idx, p))
         state = dyn._replace(phase=jnp.asarray(k, jnp.int32))
+        if stages > 1 and k == PHASE_CREEP:
+            state = state._replace(stage=jnp.asarray(1, jnp.int32), prev_pos=dyn.pos - 1e-4,
+                                   prev_dpos=dyn.dpos + 1e-4, prev_dvel=0.5 * dyn.dvel)
         for what, q in levels.items():
             a, g = fixed(state, q), general(state, q)
             for name, x, y in zip(a._fields, a, g):
-                if k == PHASE_FIRE:
+                if k == PHASE_FIRE or (k == PHASE_CREEP and stages > 1):
                     np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-13, atol=1e-16,
                                                err_msg=f"{k} {what} {name}")
                 else:

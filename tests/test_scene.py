@@ -67,12 +67,12 @@ SPEC_DEFAULTS = [
 
 def test_default_relaxer_is_the_documented_deviation():
     """SPEC 5's relaxation is damped Verlet at dt 0.05; jaxdig's default is
-    the hybrid at dt 0.2, creep from 1e-7 at creep_dt 1.5, switch 1e-10
-    (chosen from the accuracy-cost benchmarks, README "Performance"), and
-    SPEC's is two values away."""
+    the hybrid at dt 0.2, creep from 1e-7 at creep_dt 1.5 by the 3-stage
+    Chebyshev step, switch 1e-10 (chosen from the accuracy-cost benchmarks,
+    README "Performance"), and SPEC's is two values away."""
     rx = Scene().relax
     assert (rx.method, rx.dt, rx.switch, rx.scheme) == ("hybrid", 0.2, 1e-10, "one-eval")
-    assert (rx.creep_switch, rx.creep_dt) == (1e-7, 1.5)
+    assert (rx.creep_switch, rx.creep_dt, rx.creep_stages) == (1e-7, 1.5, 3)
     spec = Scene().replace({"relax.method": "verlet", "relax.dt": 0.05}).relax
     assert (spec.method, spec.dt, spec.tol_pe, spec.tol_ke) == ("verlet", 0.05, 1e-12, 1e-12)
 
@@ -367,6 +367,9 @@ BAD_TOML = [
     ("creep-switch-nan", "[relax]\ncreep_switch = nan", "relax.creep_switch"),
     ("creep-dt-zero", "[relax]\ncreep_dt = 0.0", "relax.creep_dt"),
     ("creep-dt-huge", "[relax]\ncreep_dt = 1e6", "relax.creep_dt"),
+    ("creep-stages-zero", "[relax]\ncreep_stages = 0", "relax.creep_stages"),
+    ("creep-stages-huge", "[relax]\ncreep_stages = 65", "relax.creep_stages"),
+    ("creep-stages-fraction", "[relax]\ncreep_stages = 2.5", "relax.creep_stages"),
     ("tol-pe-zero", "[relax]\ntol_pe = 0.0", "relax.tol_pe"),
     ("tol-ke-above-one", "[relax]\ntol_ke = 2.0", "relax.tol_ke"),
     ("max-steps-zero", "[relax]\nmax_steps = 0", "relax.max_steps"),

@@ -1,0 +1,63 @@
+"""The whole engine with the Euler creep against the Chebyshev creep
+(``relax.creep_stages``), runs alternating in one process so that the
+machine's drift hits both alike (issue 4).
+
+Each setting is compiled by a 2-bump run first; then ``--repeats`` rounds
+of one run per setting, ``--realisations`` realisations to ``--bumps``
+bumps from the same packings (same pushes while the outcomes agree). Rows:
+wall time (compile excluded), realisation-steps, bumps, microseconds per
+realisation-step and per realisation-bump.
+
+Writes ``results/creep_engine.{json,md}``.
+
+    python benchmarks/creep_engine.py                 # about 3 minutes
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine_info, write_tables  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="paper-0.762")
+    ap.add_argument("--stages", default="1,3")
+    ap.add_argument("--realisations", type=int, default=4)
+    ap.add_argument("--bumps", type=int, default=14)
+    ap.add_argument("--repeats", type=int, default=2)
+    args = ap.parse_args()
+
+    import jaxdig
+    from jaxdig.engine import run
+    base = jaxdig.preset(args.scene)
+    n = args.realisations
+    packings = jaxdig.make_packings(base, indices=list(range(n)), seed=0)
+    stages = [int(x) for x in args.stages.split(",")]
+    scenes = {st: base.replace({"relax.creep_stages": st}) for st in stages}
+    for sc in scenes.values():
+        run(sc, n, seed=0, max_bumps=2, packings=packings)   # compile
+    rows = []
+    for rep in range(args.repeats):
+        for st, sc in scenes.items():
+            t0 = time.perf_counter()
+            ds = run(sc, n, seed=0, max_bumps=args.bumps, packings=packings)
+            wall = time.perf_counter() - t0
+            steps = int(ds.total_steps.values.sum())
+            bumps = int(ds.n_bumps.values.sum())
+            rows.append({"round": rep + 1, "creep_stages": st, "wall_s": wall, "realisation_steps": steps,
+                         "bumps": bumps, "steps_per_bump": steps / bumps,
+                         "us_per_realisation_step": 1e6 * wall / steps,
+                         "ms_per_realisation_bump": 1e3 * wall / bumps})
+            print(rows[-1], flush=True)
+    write_tables("creep_engine", rows, {"scene": args.scene, "realisations": n, **machine_info(),
+                                        "command": "python benchmarks/creep_engine.py " + " ".join(sys.argv[1:])})
+
+
+if __name__ == "__main__":
+    main()
