@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine_info, write_tables  # noqa: E402
+from workers import timed_run  # noqa: E402
 
 
 def main():
@@ -34,22 +34,17 @@ def main():
     args = ap.parse_args()
 
     import jaxdig
-    from jaxdig.engine import run
     base = jaxdig.preset(args.scene)
     n = args.realisations
     packings = jaxdig.make_packings(base, indices=list(range(n)), seed=0)
     stages = [int(x) for x in args.stages.split(",")]
     scenes = {st: base.replace({"relax.creep_stages": st}) for st in stages}
     for sc in scenes.values():
-        run(sc, n, seed=0, max_bumps=2, packings=packings)   # compile
+        timed_run(sc, packings, n, 2, workers=1)   # compile
     rows = []
     for rep in range(args.repeats):
         for st, sc in scenes.items():
-            t0 = time.perf_counter()
-            ds = run(sc, n, seed=0, max_bumps=args.bumps, packings=packings)
-            wall = time.perf_counter() - t0
-            steps = int(ds.total_steps.values.sum())
-            bumps = int(ds.n_bumps.values.sum())
+            wall, steps, bumps = timed_run(sc, packings, n, args.bumps, workers=1)
             rows.append({"round": rep + 1, "creep_stages": st, "wall_s": wall, "realisation_steps": steps,
                          "bumps": bumps, "steps_per_bump": steps / bumps,
                          "us_per_realisation_step": 1e6 * wall / steps,

@@ -314,6 +314,19 @@ CHEBYSHEV_DAMPING = 0.05
 CHEBYSHEV_DIGGER_FRACTION = 0.5
 
 
+def _chebyshev_values(stages: int, damping: float):
+    """``(w0, w1, T, dT)`` of the s-stage RKC1 step: ``w0 = 1 + damping/s^2``,
+    the Chebyshev polynomials ``T_j(w0)`` and derivatives ``T_j'(w0)`` for
+    j = 0..s (three-term recurrences), and ``w1 = T_s(w0) / T_s'(w0)``."""
+    s = int(stages)
+    w0 = 1.0 + damping / s ** 2
+    t, d = [1.0, w0], [0.0, 1.0]
+    for _ in range(2, s + 1):
+        t.append(2 * w0 * t[-1] - t[-2])
+        d.append(2 * t[-2] + 2 * w0 * d[-1] - d[-2])
+    return w0, t[s] / d[s], t, d
+
+
 def chebyshev_creep(stages: int, damping: float = CHEBYSHEV_DAMPING):
     """Coefficients of the first-order Runge-Kutta-Chebyshev step (RKC1:
     van der Houwen & Sommeijer 1980; Verwer, Hundsdorfer & Sommeijer 1990)
@@ -335,17 +348,10 @@ def chebyshev_creep(stages: int, damping: float = CHEBYSHEV_DAMPING):
     a multiple of the explicit Euler step with the same stability margin.
     """
     import numpy as np
-    s = int(stages)
-    w0 = 1.0 + damping / s ** 2
-    t = [1.0, w0]            # T_j(w0)
-    dt_ = [0.0, 1.0]         # T_j'(w0)
-    for _ in range(2, s + 1):
-        t.append(2 * w0 * t[-1] - t[-2])
-        dt_.append(2 * t[-2] + 2 * w0 * dt_[-1] - dt_[-2])
-    w1 = t[s] / dt_[s]
+    w0, w1, t, _ = _chebyshev_values(stages, damping)
     b = [1.0 / x for x in t]
     mu, nu, mut = [1.0], [0.0], [w1 / w0]
-    for j in range(2, s + 1):
+    for j in range(2, int(stages) + 1):
         mu.append(2 * w0 * b[j] / b[j - 1])
         nu.append(-b[j] / b[j - 2])
         mut.append(2 * w1 * b[j] / b[j - 1])
@@ -359,15 +365,8 @@ def chebyshev_advance(stages: int, damping: float = CHEBYSHEV_DAMPING):
     abscissae ``c_j = w1 T_j'(w0) / T_j(w0)`` (``c_0 = 0``, ``c_s = 1``), at
     which stage j approximates the solution to first order."""
     import numpy as np
-    s = int(stages)
-    w0 = 1.0 + damping / s ** 2
-    t, d = [1.0, w0], [0.0, 1.0]
-    for _ in range(2, s + 1):
-        t.append(2 * w0 * t[-1] - t[-2])
-        d.append(2 * t[-2] + 2 * w0 * d[-1] - d[-2])
-    w1 = t[s] / d[s]
-    c = np.array([w1 * d[j] / t[j] for j in range(s + 1)])
-    return np.diff(c)
+    _, w1, t, d = _chebyshev_values(stages, damping)
+    return np.diff(np.array([w1 * dj / tj for tj, dj in zip(t, d)]))
 
 
 def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
@@ -475,37 +474,34 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
         dhalf = cd * dyn.dvel + 0.5 * dyn.dacc * dt
         dmove = dhalf * dt
         if creep:
-            # grains: v = F / mu from the cached force (acc holds F / m);
-            # digger: exact drag for the cached force F_d over the step
+            # grains: v = F / mu from the cached force (acc holds F / m)
             half = jnp.where(creep_on, dyn.acc * (m0 / p.mu)[:, None], half)
+            if chebyshev:
+                # one stage of the RKC step: its step h has creep_dt's
+                # stability margin, but no stage may advance the digger by
+                # more than half its drag time m / mu (its update holds the
+                # force of the stage before fixed); the digger's advance
+                # is the stage's share (c_j - c_{j-1}) h
+                stage = dyn.stage
+                h = jnp.minimum(gain * p.creep_dt, CHEBYSHEV_DIGGER_FRACTION * md0 / p.mu / max(c_adv))
+                tau = jnp.asarray(c_adv, dt.dtype)[stage] * h
+            else:
+                tau = dt
+            # digger: exact drag for the cached force F_d over tau
             u = dyn.dacc * md0 / p.mu
-            decay = jnp.exp(-p.mu * dt / md0)
+            decay = jnp.exp(-p.mu * tau / md0)
             creep_dvel = u + (dyn.dvel - u) * decay
-            creep_move = u * dt + (dyn.dvel - u) * (md0 / p.mu) * (1.0 - decay)
+            creep_move = u * tau + (dyn.dvel - u) * (md0 / p.mu) * (1.0 - decay)
             dhalf = jnp.where(creep_on, creep_dvel, dhalf)
             dmove = jnp.where(creep_on, creep_move, dmove)
         pos = dyn.pos + half * dt
         dpos = dyn.dpos + dmove
         if chebyshev:
-            # one stage of the RKC step (grains dx/dt = F/mu, which ``half``
-            # holds in the creep; digger dX/dt = V, dV/dt = F/m - mu V/m)
-            stage = dyn.stage
+            # the grains' RKC stage (dx/dt = F/mu, which ``half`` holds)
             cm = jnp.asarray(c_mu, dt.dtype)[stage]
             cn = jnp.asarray(c_nu, dt.dtype)[stage]
-            # the step: creep_dt's stability margin, but no stage may advance
-            # the digger by more than half its drag time m / mu (its update
-            # holds the force of the stage before fixed)
-            h = jnp.minimum(gain * p.creep_dt, CHEBYSHEV_DIGGER_FRACTION * md0 / p.mu / max(c_adv))
             ch = jnp.asarray(c_mut, dt.dtype)[stage] * h
             pos = jnp.where(creep_on, cm * dyn.pos + cn * dyn.prev_pos + ch * half, pos)
-            # the digger: the Euler creep's exact drag for the cached force,
-            # over the time this stage advances (c_j - c_{j-1}) h
-            tau = jnp.asarray(c_adv, dt.dtype)[stage] * h
-            u = dyn.dacc * md0 / p.mu
-            decay = jnp.exp(-p.mu * tau / md0)
-            dhalf = jnp.where(creep_on, u + (dyn.dvel - u) * decay, dhalf)
-            dpos = jnp.where(creep_on, dyn.dpos + u * tau + (dyn.dvel - u) * (md0 / p.mu) * (1.0 - decay),
-                             dpos)
         f = model.forces(Bodies(pos, half, diam, dpos, dhalf), nbr_idx, q)
         acc, dacc = f.grain_force / m[:, None], f.digger_force / md
         pe = f.energy / n_bodies
