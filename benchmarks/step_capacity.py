@@ -9,7 +9,7 @@ import numpy as np, time, jaxdig, jax, jax.numpy as jnp
 from jaxdig import preset
 from jaxdig.physics import make_model, params_from_scene, allocate_neighbors, Bodies
 from jaxdig.relax import damped_verlet
-sc=preset('paper-0.762'); pk=jaxdig.make_packings(sc,1)
+sc=preset('paper-0.762').replace({'numerics.neighbor_format': 'dense'}); pk=jaxdig.make_packings(sc,1)  # K: dense slots per grain
 m=make_model(sc); p=params_from_scene(sc); rl=damped_verlet(m)
 pos=jnp.array(pk.positions[0]); dia=jnp.array(pk.diameters[0]); X=jnp.array(pk.digger_position[0])
 b=Bodies(pos,jnp.zeros_like(pos)+1e-3,dia,X+jnp.array([0.3,0.0]),jnp.zeros(2))

@@ -40,7 +40,9 @@ def main():
     from jaxdig.relax import make_relaxer
     from step_throughput import numba_rows
 
-    scene = jaxdig.preset("paper-0.762").replace({"relax.method": "verlet"})
+    # the dense list: this benchmark copies its [N, K] slots
+    scene = jaxdig.preset("paper-0.762").replace({"relax.method": "verlet",
+                                                  "numerics.neighbor_format": "dense"})
     pk = jaxdig.make_packings(scene, indices=[0], seed=0)
     rows = [numba_rows(scene, pk, 20_000)]
     print(rows[-1], flush=True)

@@ -59,7 +59,12 @@ def numba_rows(scene, packings, steps):
             "compile_s": compile_s, "force_check_max_abs_diff": err}
 
 
-def bare_step_row(scene, packings, steps, lanes=1):
+def compile_bare_step(scene, packings, steps, lanes=1, *, lane_lists=False):
+    """The compiled ``fori_loop`` of ``steps`` bare ``relax.step`` calls with
+    a fixed neighbour list, from packing 0 with the digger pushed 0.3 d_s.
+    ``lanes`` > 1: the same lane repeated, vmapped on one device, sharing
+    one list (or, ``lane_lists``, each lane its own, as in the ``vmap``
+    strategy). Returns ``(compiled, start state, compile s, list)``."""
     import jax
     import jax.numpy as jnp
     from jaxdig.physics import Bodies, allocate_neighbors, make_model, params_from_scene
@@ -72,16 +77,28 @@ def bare_step_row(scene, packings, steps, lanes=1):
     diam = jnp.asarray(packings.diameters[0])
     b = Bodies(pos, jnp.zeros_like(pos) + 1e-3, diam,
                jnp.asarray(packings.digger_position[0]) + jnp.array([0.3, 0.0]), jnp.zeros(2))
-    idx = allocate_neighbors(m, pos, m.capacity).idx
+    nbrs = allocate_neighbors(m, pos, m.capacity)
+    idx = nbrs.idx
     dyn = relaxer.init(b, idx, p)
     step = relaxer.step
-    if lanes > 1:  # the same lane repeated: a vmapped batch on one device
-        dyn = jax.tree_util.tree_map(lambda x: jnp.stack([x] * lanes), dyn)
-        step = jax.vmap(relaxer.step, (0, None, None, None))
+    if lanes > 1:
+        stack = lambda tree: jax.tree_util.tree_map(lambda x: jnp.stack([x] * lanes), tree)
+        dyn = stack(dyn)
+        if lane_lists:
+            idx, diam = stack((idx, diam))
+            step = jax.vmap(relaxer.step, (0, 0, 0, None))
+        else:
+            step = jax.vmap(relaxer.step, (0, None, None, None))
     loop = jax.jit(lambda d: jax.lax.fori_loop(0, steps, lambda i, d: step(d, diam, idx, p), d))
     t0 = time.perf_counter()
     compiled = loop.lower(dyn).compile()
-    compile_s = time.perf_counter() - t0
+    return compiled, dyn, time.perf_counter() - t0, nbrs
+
+
+def bare_step_row(scene, packings, steps, lanes=1):
+    import jax
+
+    compiled, dyn, compile_s, _ = compile_bare_step(scene, packings, steps, lanes)
     ops = _loop_body_ops(compiled.as_text())
     fusions = ops.pop("fusion", 0)
     others = sum(ops.values())

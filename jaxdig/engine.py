@@ -653,8 +653,10 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
       checkpoint: a file to save progress to (atomically, every
         ``checkpoint_every`` seconds of compute and at the end).
       resume: continue from ``checkpoint`` if it exists.
-      capacity: initial neighbour slots per grain (default from the scene);
-        an overflow grows it and repeats the chunk.
+      capacity: initial neighbour-list capacity (default from the scene):
+        slots per grain for the dense list, pair slots in all for the half
+        list (``numerics.neighbor_format``); an overflow grows it and
+        repeats the chunk.
       workers: run the realisations as tasks on this many processes at
         once (see :func:`run_groups`); each member is that of a run of its
         realisation alone, bit for bit with ``map``. 1: run here.

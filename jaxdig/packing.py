@@ -304,7 +304,10 @@ def _growth_scene(scene: Scene) -> Scene:
                       count=scene.n_base_grains),
         digger=Digger(diameter=scene.digger.diameter, recess=0.0, start=scene.digger_start),
         contact=Contact(eps=scene.contact.eps, b_n=0.0, b_t=0.0, mu=0.0),
-        numerics=Numerics(dtype="float64", skin=nu.skin, capacity=nu.capacity))
+        # the dense list: the growth's packings do not depend on the engine's
+        # neighbour format (packing_capacity counts slots per grain)
+        numerics=Numerics(dtype="float64", skin=nu.skin, capacity=nu.capacity,
+                          neighbor_format="dense"))
 
 
 def packing_capacity(scene: Scene) -> int:

@@ -295,17 +295,25 @@ class Numerics:
 
     ``dtype``: ``float64`` or ``float32``. ``skin``: neighbour-list skin in
     d_s (a list is rebuilt when a grain has moved skin/2). ``capacity``:
-    neighbour-list capacity multiplier (slots per grain = capacity x the mean
-    count within the list radius at the densest disk packing; 1.2 gives 10
-    for the paper scenes, whose packings need 8-10; an overflow grows the
-    lists and repeats the chunk). ``chunk_steps``: integration steps per
+    neighbour-list capacity multiplier (dense list: slots per grain =
+    capacity x the mean count within the list radius at the densest disk
+    packing, 1.2 giving 10 for the paper scenes, whose packings need 8-10;
+    half list: pair slots = capacity x the mean count at the scene's phi x
+    N/2, 983 for paper-0.762, whose packings hold ~700 pairs; an overflow
+    grows the lists and repeats the chunk). ``chunk_steps``: integration steps per
     compiled chunk between host check-ins; ``record_capacity``: bumps a lane can
-    record within one chunk. Changing any of these recompiles."""
+    record within one chunk. ``neighbor_format``: ``half`` (each grain pair
+    once, in jax-md's ``OrderedSparse`` list; the pair arithmetic is done
+    once and the force added to both grains by scatter-adds) or ``dense``
+    (each pair twice, in per-grain slots summed without a scatter; the
+    packing generator's list). The two give the same forces to rounding.
+    Changing any of these recompiles."""
     dtype: str = "float64"
     skin: float = 0.3
     capacity: float = 1.2
     chunk_steps: int = 20_000
     record_capacity: int = 64
+    neighbor_format: str = "half"
 
     def __post_init__(self):
         _set(self, "dtype", _choice("numerics.dtype", self.dtype, ("float64", "float32")))
@@ -313,6 +321,7 @@ class Numerics:
         _set(self, "capacity", _range("numerics.capacity", self.capacity, 1.0, 100.0))
         _set(self, "chunk_steps", _range("numerics.chunk_steps", self.chunk_steps, 1, 10**9, integer=True))
         _set(self, "record_capacity", _range("numerics.record_capacity", self.record_capacity, 1, 10**6, integer=True))
+        _set(self, "neighbor_format", _choice("numerics.neighbor_format", self.neighbor_format, ("half", "dense")))
 
 
 SECTIONS: dict[str, type] = {

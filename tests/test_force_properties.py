@@ -23,7 +23,7 @@ from jaxdig import _backend  # noqa: F401  (x64 before JAX starts)
 import jax
 import jax.numpy as jnp
 
-from jaxdig.physics import Bodies, make_model, params_from_scene
+from jaxdig.physics import Bodies, all_pairs, make_model, params_from_scene
 from jaxdig.scene import Contact, Container, Digger, Grains, Scene
 
 N = 6
@@ -47,7 +47,7 @@ PROPERTY = settings(max_examples=30, deadline=None, derandomize=True)
 def _compiled(name: str):
     scene = SCENES[name]
     model = make_model(scene)
-    idx = jnp.asarray([[j for j in range(N) if j != i] for i in range(N)], jnp.int32)
+    idx = all_pairs(model, N)
     forces = jax.jit(lambda b, p: model.forces(b, idx, p))
     return scene, forces, params_from_scene(scene)
 

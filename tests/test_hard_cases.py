@@ -32,8 +32,10 @@ import pytest
 
 import jaxdig
 from jaxdig import results
+import jax
 from jaxdig.engine import Engine, run
 from jaxdig.packing import PackingOptions, Packings, make_packings
+from jaxdig.physics import overflowed
 from jaxdig.relax import relax
 from jaxdig.status import STOP_REASONS, Status
 
@@ -423,18 +425,22 @@ def test_whole_ensemble_beyond_the_edge(base):
 # --------------------------------------------------------------------------
 
 def test_neighbour_overflow_mid_run_recovers_identically(base, reference):
-    """After one chunk the lanes' lists are rebuilt with 6 slots per grain,
-    fewer than the packing needs: the next chunk overflows, the engine grows
-    the lists (to the default 10), repeats the chunk, and the run ends bit
-    for bit as the one that always had room."""
+    """After one chunk the lanes' lists are rebuilt with two thirds of the
+    default capacity, fewer slots than the packing needs: the next chunk
+    overflows, the engine grows the lists (by half, back to about the
+    default), repeats the chunk, and the run ends bit for bit as the one
+    that always had room."""
     engine = Engine(BASE, list(range(LANES)), packings=_packings(*base))
+    default = engine.capacity
     state = engine.advance(engine.initial_state())
-    assert state.capacity == 10
-    small = engine.with_capacity(state.lanes, 6)
-    state = state._replace(lanes=small, capacity=6)
+    assert state.capacity == default
+    small_capacity = (default - 1) * 2 // 3          # 10 -> 6 for a dense list
+    small = engine.with_capacity(state.lanes, small_capacity)
+    assert bool(np.any(jax.vmap(overflowed)(small.nbrs)))   # too few slots
+    state = state._replace(lanes=small, capacity=small_capacity)
     while engine.running(state):
         state = engine.advance(state)
-    assert state.capacity == 10
+    assert state.capacity == int(small_capacity * 1.5) + 1
     ds = results.to_dataset(engine.record(state), BASE, seed=0)
     assert_clean(ds)
     _same(ds, reference)

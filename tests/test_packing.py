@@ -163,6 +163,16 @@ def test_reproducible_and_seeds_differ(tiny, packs):
     assert not np.allclose(packs.positions[0], packs.positions[1])
 
 
+def test_packings_do_not_depend_on_the_neighbour_format(tiny, packs):
+    """The growth always uses the dense list: a scene run with the half
+    list (the default) or the dense one gets the same packings, bit for bit."""
+    assert tiny.numerics.neighbor_format == "half"
+    assert P._growth_scene(tiny).numerics.neighbor_format == "dense"
+    dense = make_packings(tiny.replace({"numerics.neighbor_format": "dense"}), 3, seed=0)
+    np.testing.assert_array_equal(dense.positions, packs.positions)
+    np.testing.assert_array_equal(dense.diameters, packs.diameters)
+
+
 def test_second_call_does_not_recompile(tiny, packs):
     gscene = P._growth_scene(tiny)
     grower = P._grower(gscene, PackingOptions(), P.packing_capacity(gscene))

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from jaxdig.physics import (Bodies, allocate_neighbors, make_model, overflowed,
                             params_from_scene)
-from jaxdig.physics import api
+from jaxdig.physics import api, compose
 from jaxdig.scene import Contact, Container, Digger, Grains, Scene
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "small_walled_case.json"
@@ -82,9 +82,13 @@ def _forces(scene, pos, diam, dpos=X0, vel=None, dvel=None):
     return np.asarray(gf), np.asarray(df), float(pe)
 
 
-def all_pairs(n):
-    """A dense neighbour list holding every j != i: [N, N-1]."""
-    return jnp.asarray([[j for j in range(n) if j != i] for i in range(n)], jnp.int32)
+_DEFAULT_FORMAT = make_model(Scene())
+
+
+def all_pairs(n, model=None):
+    """Every pair of n grains as a neighbour list in ``model``'s format
+    (default: the default scene's, the half list)."""
+    return compose.all_pairs(model or _DEFAULT_FORMAT, n)
 
 
 def _random_config(scene, n, seed, margin=0.0):
@@ -481,6 +485,31 @@ def test_neighbour_list_equals_all_pairs(nl_case):
     f_all = evaluate(b, all_pairs(b.pos.shape[0]), p)
     assert np.max(np.abs(f_all.grain_force)) > 0.1
     for a, c in zip(f_nl, f_all):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), **TIGHT)
+
+
+def test_half_and_dense_lists_give_the_same_forces(nl_case):
+    """numerics.neighbor_format: the half list holds every pair of the dense
+    list once (j < i), and the forces, energy and digger force agree with
+    the dense list's to rounding, walls and periodic images included."""
+    scene, model, evaluate, b = nl_case
+    assert model.half
+    dense_scene = scene.replace({"numerics.neighbor_format": "dense"})
+    dense_model, dense_evaluate = api._compiled(dense_scene)
+    assert not dense_model.half
+    n = b.pos.shape[0]
+    half_idx = np.asarray(allocate_neighbors(model, b.pos, model.capacity).idx)
+    dense_idx = np.asarray(allocate_neighbors(dense_model, b.pos, dense_model.capacity).idx)
+    real = half_idx[1] < n
+    assert half_idx.shape[0] == 2 and np.all(half_idx[0, real] < half_idx[1, real])
+    half_pairs = set(zip(half_idx[0, real], half_idx[1, real]))
+    dense_pairs = {(min(i, j), max(i, j)) for i in range(n) for j in dense_idx[i] if j < n}
+    assert len(half_pairs) == real.sum() and half_pairs == dense_pairs
+    p = params_from_scene(scene)
+    f_half = evaluate(b, jnp.asarray(half_idx), p)
+    f_dense = dense_evaluate(b, jnp.asarray(dense_idx), p)
+    assert np.max(np.abs(f_half.grain_force)) > 0.1
+    for a, c in zip(f_half, f_dense):
         np.testing.assert_allclose(np.asarray(a), np.asarray(c), **TIGHT)
 
 

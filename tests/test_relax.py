@@ -23,7 +23,7 @@ from jaxdig import _backend  # noqa: F401  (x64 before JAX starts)
 import jax
 import jax.numpy as jnp
 
-from jaxdig.physics import Bodies, make_model, params_from_scene
+from jaxdig.physics import Bodies, compose, make_model, params_from_scene
 from jaxdig.relax import damped_verlet, relax
 from jaxdig.scene import Contact, Container, Digger, Grains, Relax, Scene
 from jaxdig.status import Status
@@ -35,8 +35,13 @@ if not REFERENCE.exists():
 SCHEMES = ("reference", "one-eval")
 
 
-def all_pairs(n):
-    return jnp.asarray([[j for j in range(n) if j != i] for i in range(n)], jnp.int32)
+_DEFAULT_FORMAT = make_model(Scene())
+
+
+def all_pairs(n, model=None):
+    """Every pair of n grains in ``model``'s list format (default: the
+    default scene's)."""
+    return compose.all_pairs(model or _DEFAULT_FORMAT, n)
 
 
 def _f64(x):

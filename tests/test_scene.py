@@ -73,6 +73,9 @@ def test_default_relaxer_is_the_documented_deviation():
     rx = Scene().relax
     assert (rx.method, rx.dt, rx.switch, rx.scheme) == ("hybrid", 0.2, 1e-10, "one-eval")
     assert (rx.creep_switch, rx.creep_dt, rx.creep_stages) == (1e-7, 1.5, 3)
+    # the half list (numerics.neighbor_format), measured faster
+    # (benchmarks/neighbor_format.py); the same forces to rounding
+    assert Scene().numerics.neighbor_format == "half"
     spec = Scene().replace({"relax.method": "verlet", "relax.dt": 0.05}).relax
     assert (spec.method, spec.dt, spec.tol_pe, spec.tol_ke) == ("verlet", 0.05, 1e-12, 1e-12)
 
@@ -381,6 +384,7 @@ BAD_TOML = [
     ("skin-negative", "[numerics]\nskin = -0.1", "numerics.skin"),
     ("capacity-below-one", "[numerics]\ncapacity = 0.5", "numerics.capacity"),
     ("chunk-steps-zero", "[numerics]\nchunk_steps = 0", "numerics.chunk_steps"),
+    ("neighbor-format-unknown", '[numerics]\nneighbor_format = "sparse"', "numerics.neighbor_format"),
     ("unknown-key", "[container]\nheight = 3.0", "container.height"),
     ("unknown-section", "[walls]\nstiffness = 1.0", "walls"),
     ("unknown-top-level-key", "foo = 1", "foo"),

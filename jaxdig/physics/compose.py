@@ -43,11 +43,14 @@ class Model(NamedTuple):
       digger_contacts: ``(bodies, params) -> (rows [C, N, 2], energy [N])``,
         the elastic forces the digger exerts per contact (resistance force).
       displacement: the jax-md displacement function (free or periodic).
-      neighbor_fn: jax-md neighbour-list functions (dense format).
+      neighbor_fn: jax-md neighbour-list functions (``Dense`` or, for
+        ``numerics.neighbor_format = "half"``, ``OrderedSparse``).
       to_cells: maps positions to the frame the neighbour list is built in.
-      capacity: default neighbour-list capacity (slots per grain).
+      capacity: default neighbour-list capacity: slots per grain (dense) or
+        pair slots in all (half).
       term_names: names of the active terms, in order.
       skin: neighbour-list skin (a list is rebuilt when a grain moved skin/2).
+      half: True for the half list (each pair once, forces scattered).
     """
     forces: Callable
     digger_contacts: Callable
@@ -57,6 +60,7 @@ class Model(NamedTuple):
     capacity: int
     term_names: tuple
     skin: float
+    half: bool = False
 
 
 def params_from_scene(scene: Scene, dtype=None) -> Params:
@@ -103,13 +107,24 @@ def make_space(scene: Scene):
 
 
 def default_capacity(scene: Scene) -> int:
-    """Neighbour slots per grain, from the scene alone (never from the data,
-    so a realisation's arithmetic does not depend on its batch-mates): the
-    mean count within the list radius at the densest possible packing, times
-    ``numerics.capacity``."""
+    """Neighbour-list capacity from the scene alone (never from the data,
+    so a realisation's arithmetic does not depend on its batch-mates).
+
+    Dense list: slots per grain, the mean count within the list radius at
+    the densest possible disk packing (area fraction 0.9069), times
+    ``numerics.capacity``. Half list: pair slots in all, the mean count at
+    the scene's own area fraction times ``numerics.capacity``, times N/2
+    (every pair once; the slots are shared by all grains, so a crowded
+    grain takes what a sparse one leaves, and the scene's phi is enough).
+    Either grows by half on an overflow (the engine repeats the chunk).
+    """
     r_list = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
-    density = 0.9069 / scene.mean_grain_area
-    mean = density * math.pi * r_list ** 2
+    area = math.pi * r_list ** 2
+    if scene.numerics.neighbor_format == "half":
+        mean = scene.grains.phi / scene.mean_grain_area * area
+        n = scene.n_grains
+        return min(int(math.ceil(scene.numerics.capacity * mean * n / 2)) + 1, n * (n - 1) // 2)
+    mean = 0.9069 / scene.mean_grain_area * area
     return int(math.ceil(scene.numerics.capacity * mean)) + 1
 
 
@@ -147,8 +162,9 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
     if fx.drag:
         active.append(("base_drag", T.base_drag()))
 
+    half = scene.numerics.neighbor_format == "half"
     pairs = T.pair_geometry(scene.box, scene.periodic,
-                            velocities=fx.normal_damping or fx.tangential_damping)
+                            velocities=fx.normal_damping or fx.tangential_damping, half=half)
 
     def forces(b: Bodies, nbr_idx: jax.Array, p: Params) -> Forces:
         gf = jnp.zeros_like(b.pos)
@@ -157,7 +173,7 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
         per_grain = []  # [N] arrays summed over grains in one reduction
         reaction = None
         with jax.named_scope("pair_geometry"):
-            geometry = pairs(b, nbr_idx)
+            geometry = pairs.geometry(b, nbr_idx)
         slots = None
         for name, term in active:
             with jax.named_scope(name):
@@ -173,8 +189,8 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
             if c.grain_energy is not None:
                 per_grain.append(c.grain_energy)
         if slots is not None:
-            sf, se = slots.total()
-            gf = gf + sf
+            sf, se, pair_energy = pairs.total(slots, nbr_idx, b.pos.shape[0])
+            gf, energy = gf + sf, energy + pair_energy
             if se is not None:
                 per_grain.append(se)
         rows = [T.sum_rows(jnp.stack(per_grain))] if per_grain else []
@@ -194,24 +210,43 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
         displacement, jnp.asarray(cell_box), r_cut, dr_threshold=scene.numerics.skin,
         capacity_multiplier=scene.numerics.capacity,
         disable_cell_list=scene.n_base_grains < CELL_LIST_MIN_GRAINS,
-        format=partition.Dense)
+        format=partition.OrderedSparse if half else partition.Dense)
     return Model(forces, dcontacts, displacement, neighbor_fn, to_cells,
-                 default_capacity(scene), tuple(n for n, _ in active), scene.numerics.skin)
+                 default_capacity(scene), tuple(n for n, _ in active), scene.numerics.skin, half)
 
 
 def allocate_neighbors(model: Model, pos: jax.Array, capacity: int):
-    """A dense neighbour list for ``pos`` [N, 2] with exactly ``capacity``
-    slots per grain (static, so every lane of a batch shares it)."""
+    """A neighbour list for ``pos`` [N, 2] with exactly ``capacity`` slots
+    (static, so every lane of a batch shares it): per grain, ``idx``
+    [N, capacity], for the dense list; in all, ``idx`` [2, capacity], for
+    the half list."""
     cells = model.to_cells(pos)
     with warnings.catch_warnings():
         # jax-md 0.2.29 scatters int64 into int32 while pruning under x64
         warnings.filterwarnings("ignore", "scatter inputs have incompatible types", FutureWarning)
         template = model.neighbor_fn.allocate(cells)
     n = pos.shape[0]
-    capacity = min(int(capacity), n)  # jax-md never gives a grain more than N slots
+    if model.half:
+        capacity = min(int(capacity), n * (n - 1) // 2)  # jax-md's limit: every pair
+        shape = (2, capacity)
+    else:
+        capacity = min(int(capacity), n)  # jax-md never gives a grain more than N slots
+        shape = (n, capacity)
     template = dataclasses.replace(template, max_occupancy=capacity,
-                                   idx=jnp.full((n, capacity), n, template.idx.dtype))
+                                   idx=jnp.full(shape, n, template.idx.dtype))
     return rebuild_neighbors(model, template, pos)
+
+
+def all_pairs(model: Model, n: int) -> jax.Array:
+    """Every pair of ``n`` grains, as the ``idx`` of a neighbour list in the
+    model's format: dense ``[n, n-1]`` (every j != i for each i) or half
+    ``[2, n(n-1)/2]`` (row 0 j, row 1 i, j < i). For small systems and
+    tests, where a list radius is not worth its bookkeeping."""
+    if model.half:
+        i, j = np.tril_indices(n, -1)
+        return jnp.asarray(np.stack([j, i]), jnp.int32)
+    others = [[j for j in range(n) if j != i] for i in range(n)]
+    return jnp.asarray(np.asarray(others, np.int64).reshape(n, max(n - 1, 0)), jnp.int32)
 
 
 def rebuild_neighbors(model: Model, nbrs, pos: jax.Array):

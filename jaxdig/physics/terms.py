@@ -142,20 +142,46 @@ def _perp(v: jax.Array) -> jax.Array:
 
 
 class PairGeometry(NamedTuple):
-    """Grain-grain contacts over a dense neighbour list, laid out ``[K, N]``
-    (slot-major, so elementwise work vectorises along the grains). Computed
-    once per force evaluation and shared by the pair terms."""
-    nx: jax.Array        # n_ij, x component [K, N]
-    ny: jax.Array        # n_ij, y component [K, N]
-    overlap: jax.Array   # delta_ij [K, N] (0 where no contact)
-    d_ij: jax.Array      # [K, N]
-    contact: jax.Array   # H(delta_ij) and a real neighbour [K, N]
-    dvx: jax.Array | None  # relative velocity v_i - v_j, x [K, N] (damped scenes)
+    """Grain-grain contacts over a neighbour list, computed once per force
+    evaluation and shared by the pair terms. Every field has the list's
+    layout: ``[K, N]`` for the dense list (slot-major, so elementwise work
+    vectorises along the grains), ``[P]`` for the half list (one entry per
+    candidate pair)."""
+    nx: jax.Array        # n_ij, x component
+    ny: jax.Array        # n_ij, y component
+    overlap: jax.Array   # delta_ij (0 where no contact)
+    d_ij: jax.Array
+    contact: jax.Array   # H(delta_ij) and a real neighbour
+    dvx: jax.Array | None  # relative velocity v_i - v_j, x (damped scenes)
     dvy: jax.Array | None
+    share: float = 0.5   # the fraction of a pair's energy one entry carries
 
 
-def pair_geometry(box, periodic: bool, *, velocities: bool) -> Callable[[Bodies, jax.Array], PairGeometry]:
-    """Geometry of every candidate pair in a dense jax-md neighbour list.
+class PairLayout(NamedTuple):
+    """How a neighbour-list format turns into pair geometry and back into
+    forces on grains.
+
+    Attributes:
+      geometry: ``(bodies, nbr_idx) -> PairGeometry``.
+      total: ``(slot_force, nbr_idx, n_grains) -> (force [N, 2],
+        grain_energy [N] or None, energy [])``: the pair terms' summed
+        entries as forces on every grain and the pairs' potential energy.
+    """
+    geometry: Callable
+    total: Callable
+
+
+def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False) -> PairLayout:
+    """Geometry of every candidate pair in a jax-md neighbour list.
+
+    ``half=False``: a dense list ``[N, K]``, where every pair appears twice
+    (once per grain), so each grain sums its own slots without a scatter
+    and carries half the pair's energy. ``half=True``: jax-md's
+    ``OrderedSparse`` list ``[2, P]`` (row 0 the receiver j, row 1 the
+    sender i, j < i), where every pair appears once: the pair arithmetic
+    is done once and the force is added to i and subtracted from j by two
+    scatter-adds (``numerics.neighbor_format``; 1.3-2x cheaper per step on
+    the CPU, ``benchmarks/neighbor_format.py``).
 
     Each neighbour's position, diameter and (with ``velocities``) velocity is
     gathered once per evaluation. Differences ``r_i - r_j`` are taken per
@@ -168,49 +194,78 @@ def pair_geometry(box, periodic: bool, *, velocities: bool) -> Callable[[Bodies,
 
     lx, ly = float(box[0]), float(box[1])
 
-    def geometry(b: Bodies, nbr_idx: jax.Array) -> PairGeometry:
-        n_grains = b.pos.shape[0]
-        idx = nbr_idx.T
-        real = idx < n_grains
-        j = jnp.where(real, idx, 0)
+    def contacts(b: Bodies, i, j, real) -> PairGeometry:
+        """``i`` None: the dense list's own grain, broadcast along the slots
+        (no gather)."""
+        own = (lambda a: a[None, :]) if i is None else (lambda a: a[i])
         # one 1-D gather per component: measured faster on CPU than one
         # gather of packed rows
         px, py = b.pos[:, 0], b.pos[:, 1]
-        dx = px[None, :] - px[j]
-        dy = py[None, :] - py[j]
+        dx = own(px) - px[j]
+        dy = own(py) - py[j]
         if periodic:
             dx = space.periodic_displacement(jnp.asarray(lx, dx.dtype), dx)
             dy = space.periodic_displacement(jnp.asarray(ly, dy.dtype), dy)
         r2 = dx * dx + dy * dy
         apart = r2 > 0
         inv_r = jnp.where(apart, jax.lax.rsqrt(jnp.where(apart, r2, 1.0)), 0.0)
-        i = jnp.arange(n_grains)[None, :]
-        nx = jnp.where(apart, dx * inv_r, jnp.where(i > j, 1.0, -1.0))
+        if i is None:
+            i_gt_j = jnp.arange(b.pos.shape[0])[None, :] > j
+        else:
+            i_gt_j = i > j
+        nx = jnp.where(apart, dx * inv_r, jnp.where(i_gt_j, 1.0, -1.0))
         ny = dy * inv_r
-        d_ij = 0.5 * (b.diam[None, :] + b.diam[j])
+        d_ij = 0.5 * (own(b.diam) + b.diam[j])
         delta = d_ij - r2 * inv_r
         contact = real & (delta > 0)
-        dvx = b.vel[None, :, 0] - b.vel[:, 0][j] if velocities else None
-        dvy = b.vel[None, :, 1] - b.vel[:, 1][j] if velocities else None
-        return PairGeometry(nx, ny, jnp.where(contact, delta, 0.0), d_ij, contact, dvx, dvy)
+        dvx = own(b.vel[:, 0]) - b.vel[:, 0][j] if velocities else None
+        dvy = own(b.vel[:, 1]) - b.vel[:, 1][j] if velocities else None
+        return PairGeometry(nx, ny, jnp.where(contact, delta, 0.0), d_ij, contact, dvx, dvy,
+                            1.0 if half else 0.5)
 
-    return geometry
+    if half:
+        def geometry(b: Bodies, nbr_idx: jax.Array) -> PairGeometry:
+            n_grains = b.pos.shape[0]
+            real = nbr_idx[1] < n_grains
+            i = jnp.where(real, nbr_idx[1], 0)
+            j = jnp.where(real, nbr_idx[0], 0)
+            return contacts(b, i, j, real)
+
+        def total(f: "SlotForce", nbr_idx: jax.Array, n_grains: int):
+            # padding entries carry index N: dropped by the scatter
+            i, j = nbr_idx[1], nbr_idx[0]
+            fxy = jnp.stack([f.x, f.y], axis=-1)
+            out = jnp.zeros((n_grains, 2), fxy.dtype).at[i].add(fxy, mode="drop")
+            out = out.at[j].add(-fxy, mode="drop")
+            energy = jnp.zeros((), fxy.dtype) if f.energy is None else jnp.sum(f.energy)
+            return out, None, energy
+    else:
+        def geometry(b: Bodies, nbr_idx: jax.Array) -> PairGeometry:
+            n_grains = b.pos.shape[0]
+            idx = nbr_idx.T
+            real = idx < n_grains
+            return contacts(b, None, jnp.where(real, idx, 0), real)
+
+        def total(f: "SlotForce", nbr_idx: jax.Array, n_grains: int):
+            force, grain_energy = f.total()
+            return force, grain_energy, jnp.zeros((), force.dtype)
+
+    return PairLayout(geometry, total)
 
 
 def grain_elastic() -> Term:
     """Elastic normal force between grains (SPEC 3).
 
     ``f_ij = eps / d_ij^2 * delta_ij * H(delta_ij) * n_ij``, energy
-    ``eps/2 (1 - r_ij/d_ij)^2`` per contact. Every pair appears twice in the
-    dense list (once per grain), so each grain sums its own slots without a
-    scatter and the energy is halved. ``ctx`` is the :class:`PairGeometry`;
-    the force comes back per slot (:class:`SlotForce`) and the composer sums
-    all pair terms' slots at once (grain i's share of a pair's energy
-    is half of it).
+    ``eps/2 (1 - r_ij/d_ij)^2`` per contact. ``ctx`` is the
+    :class:`PairGeometry`; the force comes back per list entry
+    (:class:`SlotForce`) with the entry's share of the pair energy (half in
+    the dense list, where every pair appears twice; all of it in the half
+    list), and the composer sums all pair terms' entries at once.
     """
     def term(b: Bodies, g: PairGeometry, p: Params) -> Contribution:
         mag = p.eps * g.overlap / g.d_ij ** 2
-        energy = 0.25 * p.eps * (g.overlap / g.d_ij) ** 2
+        energy = (0.5 * g.share) * p.eps * (g.overlap / g.d_ij) ** 2
         zero = jnp.zeros((), b.pos.dtype)
         return Contribution(SlotForce(mag * g.nx, mag * g.ny, energy), jnp.zeros(2, b.pos.dtype), zero)
     return term
@@ -237,9 +292,9 @@ def grain_damping(*, normal: bool, tangential: bool) -> Term:
 
 
 class SlotForce(NamedTuple):
-    """A pair term's force on grain i from its neighbour in each slot,
-    x and y [K, N], and (elastic term) grain i's share of the pair energy
-    [K, N] (None otherwise)."""
+    """A pair term's force on grain i from its neighbour j in each list
+    entry, x and y (the list's layout: [K, N] dense, [P] half), and (elastic
+    term) the entry's share of the pair energy (None otherwise)."""
     x: jax.Array
     y: jax.Array
     energy: jax.Array | None = None
@@ -250,7 +305,7 @@ class SlotForce(NamedTuple):
         return SlotForce(self.x + other.x, self.y + other.y, e)
 
     def total(self) -> tuple[jax.Array, jax.Array | None]:
-        """Summed over slots: (force on each grain [N, 2], energy [N] or None)."""
+        """Dense layout, summed over slots: (force on each grain [N, 2], energy [N] or None)."""
         e = None if self.energy is None else sum_rows(self.energy)
         return jnp.stack([sum_rows(self.x), sum_rows(self.y)], axis=-1), e
 

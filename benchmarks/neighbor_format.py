@@ -1,0 +1,137 @@
+"""The half neighbour list against the dense one (``numerics.neighbor_format``),
+alternating in one process so that the machine's drift hits both alike
+(issue 4).
+
+The dense list holds every pair twice (per-grain slots, summed without a
+scatter); the half list (jax-md ``OrderedSparse``) holds it once, does the
+pair arithmetic once and adds the force to both grains by scatter-adds.
+
+Rows:
+- ``numba``: the single-core yardstick of ``step_throughput.py``, same run.
+- ``bare step``: ``fori_loop`` of ``relax.step`` with a fixed list, for
+  each ``--methods`` relaxer and format, on one lane and on ``--vmap-lanes``
+  lanes under ``vmap`` (each lane its own list, as in the ``vmap``
+  strategy, so the scatter is batched); ``--repeats`` rounds of every
+  variant, the minimum kept (and every round listed).
+- ``engine``: the whole engine (``map``, one process) on ``--realisations``
+  realisations to ``--bumps`` bumps from the same packings, compiled by a
+  first round that is not kept, then ``--repeats`` alternating rounds;
+  ``chunk_s`` is the compiled chunks' time alone (``RunState.wall_time``),
+  ``wall_s`` adds the set-up (lists, lanes) that a round repeats.
+
+Writes ``results/neighbor_format.{json,md}`` (``--name``).
+
+    python benchmarks/neighbor_format.py --vmap-lanes 0      # about 6 minutes
+    python benchmarks/neighbor_format.py --methods verlet --steps 1000 --no-engine --name neighbor_format_vmap
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine_info, write_tables  # noqa: E402
+from step_throughput import compile_bare_step, numba_rows  # noqa: E402
+
+
+def engine_round(engine):
+    """One run of ``engine`` from its packings: (wall s, chunk s, steps, bumps)."""
+    t0 = time.perf_counter()
+    state = engine.initial_state()
+    while engine.running(state):
+        state = engine.advance(state)
+    wall = time.perf_counter() - t0
+    rec = engine.record(state)
+    return wall, state.wall_time, int(np.sum(rec["total_steps"])), int(np.sum(rec["n_bumps"]))
+
+FORMATS = ("dense", "half")
+
+
+def bare_steps(scene, packings, steps, lanes=1):
+    """The compiled bare-step loop, its start state, compile time, list
+    shape and real entries for one format (``lanes`` > 1: vmapped, a list
+    per lane)."""
+    compiled, dyn, compile_s, nbrs = compile_bare_step(scene, packings, steps, lanes, lane_lists=True)
+    idx = np.asarray(nbrs.idx)
+    n = np.asarray(packings.positions[0]).shape[0]
+    real = int(np.sum((idx[1] if scene.numerics.neighbor_format == "half" else idx) < n))
+    return compiled, dyn, compile_s, tuple(idx.shape), real
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="paper-0.762")
+    ap.add_argument("--methods", default="verlet,hybrid")
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--realisations", type=int, default=4)
+    ap.add_argument("--bumps", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--vmap-lanes", type=int, default=10, help="0: no vmap rows")
+    ap.add_argument("--no-engine", action="store_true")
+    ap.add_argument("--name", default="neighbor_format", help="results/NAME.{json,md}")
+    args = ap.parse_args()
+
+    import jax
+    import jaxdig
+
+    base = jaxdig.preset(args.scene)
+    n = args.realisations
+    packings = jaxdig.make_packings(base, indices=list(range(n)), seed=0)
+    rows = [numba_rows(base.replace({"relax.method": "verlet"}), packings, 20_000)]
+    rows[0]["what"] = "numba single core (min of 3)"
+    print(rows[-1], flush=True)
+
+    loops = {}
+    for lanes in [1] + ([args.vmap_lanes] if args.vmap_lanes > 1 else []):
+        for method in args.methods.split(","):
+            for fmt in FORMATS:
+                sc = base.replace({"relax.method": method, "numerics.neighbor_format": fmt})
+                loops[method, fmt, lanes] = bare_steps(sc, packings, args.steps, lanes)
+    times = {k: [] for k in loops}
+    for _ in range(args.repeats):
+        for k, (compiled, dyn, *_rest) in loops.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(dyn))
+            times[k].append(1e6 * (time.perf_counter() - t0) / args.steps / k[2])
+    for (method, fmt, lanes), (_, _, compile_s, shape, real) in loops.items():
+        t = times[method, fmt, lanes]
+        how = "one lane" if lanes == 1 else f"vmap x{lanes}"
+        rows.append({"what": f"bare step {method} {fmt}, {how} (min of {len(t)})", "format": fmt,
+                     "realisations": lanes,
+                     "us_per_realisation_step": min(t),
+                     "rounds_us": " / ".join(f"{x:.1f}" for x in t), "compile_s": compile_s,
+                     "idx_shape": "x".join(map(str, shape)), "real_entries": real})
+        print(rows[-1], flush=True)
+
+    if not args.no_engine:
+        from jaxdig.engine import Engine
+        engines = {fmt: Engine(base.replace({"numerics.neighbor_format": fmt,
+                                             "stop.max_bumps": args.bumps}),
+                               list(range(n)), seed=0, strategy="map", packings=packings)
+                   for fmt in FORMATS}
+        for e in engines.values():
+            engine_round(e)   # compiles
+        for rep in range(args.repeats):
+            for fmt, e in engines.items():
+                wall, chunk_s, steps, bumps = engine_round(e)
+                rows.append({"what": f"engine map, round {rep + 1}", "format": fmt, "wall_s": wall,
+                             "chunk_s": chunk_s, "realisation_steps": steps, "bumps": bumps,
+                             "steps_per_bump": steps / bumps,
+                             "us_per_realisation_step": 1e6 * chunk_s / steps,
+                             "ms_per_realisation_bump": 1e3 * chunk_s / bumps})
+                print(rows[-1], flush=True)
+    numba_us = rows[0]["us_per_realisation_step"]
+    for r in rows:
+        r["speedup_vs_numba"] = numba_us / r["us_per_realisation_step"]
+    write_tables(args.name, rows, {"scene": args.scene, "realisations": n, **machine_info(),
+                                           "command": "python benchmarks/neighbor_format.py "
+                                                      + " ".join(sys.argv[1:])})
+
+
+if __name__ == "__main__":
+    main()
