@@ -49,6 +49,7 @@ def engine_round(engine):
     rec = engine.record(state)
     return wall, state.wall_time, int(np.sum(rec["total_steps"])), int(np.sum(rec["n_bumps"]))
 
+
 FORMATS = ("dense", "half")
 
 
@@ -129,8 +130,8 @@ def main():
     for r in rows:
         r["speedup_vs_numba"] = numba_us / r["us_per_realisation_step"]
     write_tables(args.name, rows, {"scene": args.scene, "realisations": n, **machine_info(),
-                                           "command": "python benchmarks/neighbor_format.py "
-                                                      + " ".join(sys.argv[1:])})
+                                   "command": "python benchmarks/neighbor_format.py "
+                                              + " ".join(sys.argv[1:])})
 
 
 if __name__ == "__main__":

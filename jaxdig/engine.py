@@ -42,8 +42,9 @@ import numpy as np
 from jaxdig.groups import checkpoint_files, realisation_checkpoint
 from jaxdig.packing import Packings, make_packings
 from jaxdig.physics import api as physics_api
-from jaxdig.physics.compose import (Model, allocate_neighbors, make_model, needs_rebuild,
-                                    overflowed, params_from_scene, update_neighbors)
+from jaxdig.physics.compose import (Model, allocate_neighbors, grow_capacity, make_model,
+                                    needs_rebuild, overflowed, params_from_scene,
+                                    update_neighbors)
 from jaxdig.physics.terms import Bodies, Params, digger_geometry
 from jaxdig.protocol import (STREAM_PUSH, capture, draw_push, push_digger,
                              realisation_key, stop_status, travel)
@@ -468,7 +469,7 @@ class Engine:
             nbrs = self._neighbors(pk.positions, capacity)
             if not bool(jnp.any(jax.vmap(overflowed)(nbrs))):
                 break
-            capacity = _grow(capacity)
+            capacity = grow_capacity(capacity)
         keys = jnp.stack([realisation_key(self.seed, STREAM_PUSH, i) for i in self.indices])
         lanes = self._init(jnp.asarray(pk.positions, self.dtype), jnp.asarray(pk.diameters, self.dtype),
                            jnp.asarray(pk.digger_position, self.dtype), keys, nbrs, self.params)
@@ -489,7 +490,7 @@ class Engine:
             out = self._chunk(lanes, self.params, self.push_table)
             if not bool(jnp.any(jax.vmap(overflowed)(out.nbrs))):
                 break
-            capacity = _grow(capacity)
+            capacity = grow_capacity(capacity)
             lanes = self.with_capacity(lanes, capacity)
         counts, rec = jax.device_get((out.rec_count, out.rec))
         records = {f: [list(v) for v in vals] for f, vals in state.records.items()}
@@ -554,10 +555,6 @@ def _restore(engine: Engine, arrays: dict, meta: dict) -> RunState:
 
 def _packings_from(arrays: dict) -> Packings:
     return Packings(**{name: arrays.get(f"packing_{name}") for name in Packings._fields})
-
-
-def _grow(capacity: int) -> int:
-    return int(capacity * 1.5) + 1
 
 
 #: the per-bump fields of a plain record: name -> (field of :class:`Records`,

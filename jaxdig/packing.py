@@ -59,7 +59,7 @@ import optax
 from jax_md import minimize, space
 
 from jaxdig import _backend
-from jaxdig.physics.compose import (allocate_neighbors, make_model, make_space,
+from jaxdig.physics.compose import (all_pairs, allocate_neighbors, make_model, make_space,
                                     needs_rebuild, params_from_scene, rebuild_neighbors,
                                     update_neighbors)
 from jaxdig.physics.terms import Bodies
@@ -413,12 +413,11 @@ def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
         indices = lambda nbrs: nbrs.idx
         overflow = lambda nbrs: jnp.asarray(nbrs.did_buffer_overflow, bool)
     else:
-        others = (np.arange(n_base)[:, None] + 1 + np.arange(n_base - 1)[None, :]) % n_base
-        all_pairs = jnp.asarray(np.sort(others, axis=1), jnp.int32)
+        every_pair = all_pairs(model, n_base)
         build = lambda pos: ()
         update = lambda nbrs, pos: ()
         valid = lambda nbrs, pos: jnp.bool_(True)
-        indices = lambda nbrs: all_pairs
+        indices = lambda nbrs: every_pair
         overflow = lambda nbrs: jnp.bool_(False)
 
     def grow(pos0):

@@ -637,7 +637,7 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
       positions: grain centres [N, 2]; diameters: [N]; digger_position: [2].
       velocities, digger_velocity: starting velocities (zero if None).
     """
-    from jaxdig.physics.compose import allocate_neighbors, params_from_scene
+    from jaxdig.physics.compose import allocate_neighbors, grow_capacity, params_from_scene
 
     from jaxdig.engine import static_part
 
@@ -655,7 +655,7 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
         result, nbrs = run(b, nbrs, params_from_scene(scene, dtype))
         if int(result.status) != Status.NEIGHBOR_OVERFLOW:
             return result
-        capacity = int(capacity * 1.5) + 1
+        capacity = grow_capacity(capacity)
 
 
 @functools.lru_cache(maxsize=16)

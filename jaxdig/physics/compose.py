@@ -245,8 +245,14 @@ def all_pairs(model: Model, n: int) -> jax.Array:
     if model.half:
         i, j = np.tril_indices(n, -1)
         return jnp.asarray(np.stack([j, i]), jnp.int32)
-    others = [[j for j in range(n) if j != i] for i in range(n)]
-    return jnp.asarray(np.asarray(others, np.int64).reshape(n, max(n - 1, 0)), jnp.int32)
+    others = (np.arange(n)[:, None] + 1 + np.arange(max(n - 1, 0))[None, :]) % max(n, 1)
+    return jnp.asarray(np.sort(others, axis=1), jnp.int32)
+
+
+def grow_capacity(capacity: int) -> int:
+    """The capacity an overflowed neighbour list is re-allocated with: half
+    as many slots again (the engine and :func:`jaxdig.relax.relax`)."""
+    return int(capacity * 1.5) + 1
 
 
 def rebuild_neighbors(model: Model, nbrs, pos: jax.Array):
