@@ -43,7 +43,7 @@ from jaxdig.packing import make_packings  # noqa: E402
 #: (2026-12-15 07:05; the numba loop measured 8.68 us in that run)
 STEP_US = 31.7
 SPEC_LABEL = "verlet dt=0.05 tol=1e-12 (SPEC)"
-DEFAULT_LABEL = "hybrid dt=0.2 switch=1e-10 creep=1e-07 creep_dt=1.5 stages=3"
+DEFAULT_LABEL = "hybrid dt=0.2 switch=1e-10 creep=1e-06 creep_dt=1.5 stages=3"
 
 #: (label, scene changes, fraction of the bumps to run). The SPEC default
 #: (verlet, dt 0.05, tol 1e-12) is the baseline of the step ratios.
@@ -90,10 +90,12 @@ SETTINGS = [
                         (1e-10, 1e-7, 1.5), (1e-10, 1e-7, 2.0), (1e-10, 1e-7, 3.0))
 ] + [
     # the creep by the s-stage Runge-Kutta-Chebyshev step (relax.creep_stages)
-    (f"hybrid dt=0.2 switch=1e-10 creep=1e-07 creep_dt={cdt} stages={st}",
-     {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": 1e-7,
+    (f"hybrid dt=0.2 switch=1e-10 creep={cs:.0e} creep_dt={cdt} stages={st}",
+     {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": cs,
       "relax.creep_dt": cdt, "relax.creep_stages": st}, 1.0)
-    for cdt, st in ((1.5, 2), (1.5, 3), (1.5, 4), (1.5, 6), (2.0, 4))
+    for cs, cdt, st in ((1e-7, 1.5, 2), (1e-7, 1.5, 3), (1e-7, 1.5, 4), (1e-7, 1.5, 6),
+                        (1e-7, 2.0, 4), (1e-6, 1.5, 3), (1e-6, 1.5, 4), (1e-5, 1.5, 3),
+                        (1e-4, 1.5, 3), (1e-4, 1.0, 3), (1e-4, 0.5, 4))
 ] + [
     # float32 cannot relax paper-0.762 below a mean energy of ~6e-7
     # (Scene.float32_pe_floor), so it is compared at a tolerance it reaches
@@ -250,13 +252,22 @@ def pareto(rows, path: Path, meta, step_us: float = STEP_US) -> None:
     the machine's load; the top axis converts it to wall time per
     realisation-push at ``step_us`` microseconds per realisation-step
     (``step_throughput.py``'s engine figure). The measured wall times,
-    taken beside other jobs, are in the table."""
+    taken beside other jobs, are in the table. Rows whose setting ends in
+    ``lagged-digger`` (kept from the Chebyshev creep before its digger took
+    the midpoint force) are drawn open and grey, off the front and
+    unlabelled."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.5, 5.5))
-    ok = [r for r in rows if np.isfinite(r["digger_err_mean"]) and r["ok"] == r["n"]]
+    done = [r for r in rows if np.isfinite(r["digger_err_mean"]) and r["ok"] == r["n"]]
+    old = [r for r in done if r["setting"].endswith("lagged-digger")]
+    ok = [r for r in done if not r["setting"].endswith("lagged-digger")]
+    for r in old:
+        lo = r["digger_err_mean"]
+        ax.errorbar(r["steps_mean"], lo, yerr=[[0], [r["digger_err_max"] - lo]], fmt="D", mfc="none",
+                    color="0.6", capsize=2, alpha=0.8)
     for r in ok:
         kind = r["setting"].split()[0]
         style = {"verlet": ("o", "C0"), "hybrid": ("s", "C1"), "fire": ("^", "C3")}[kind]
@@ -296,6 +307,8 @@ def pareto(rows, path: Path, meta, step_us: float = STEP_US) -> None:
                                 ("D", "C4", "hybrid with creep"), ("^", "C3", "FIRE"),
                                 ("o", "C2", "float32")):
         ax.plot([], [], marker, color=color, label=name)
+    if old:
+        ax.plot([], [], "D", mfc="none", color="0.6", label="Chebyshev creep, lagged digger force")
     ax.legend(fontsize=7, loc="lower left")
     ax.set_title(f"{meta['scene']}: {meta['pairs']} bumps, reference {meta['reference']}", fontsize=8)
     fig.tight_layout()

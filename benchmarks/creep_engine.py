@@ -1,6 +1,7 @@
 """The whole engine with the Euler creep against the Chebyshev creep
-(``relax.creep_stages``), runs alternating in one process so that the
-machine's drift hits both alike (issue 4).
+(``relax.creep_stages``), and with the creep starting at different levels
+(``relax.creep_switch``), runs alternating in one process so that the
+machine's drift hits all alike (issue 4).
 
 Each setting is compiled by a 2-bump run first; then ``--repeats`` rounds
 of one run per setting, ``--realisations`` realisations to ``--bumps``
@@ -8,9 +9,10 @@ bumps from the same packings (same pushes while the outcomes agree). Rows:
 wall time (compile excluded), realisation-steps, bumps, microseconds per
 realisation-step and per realisation-bump.
 
-Writes ``results/creep_engine.{json,md}``.
+Writes ``results/<--name>.{json,md}``.
 
     python benchmarks/creep_engine.py                 # about 3 minutes
+    python benchmarks/creep_engine.py --stages 3 --creep-switches 1e-7,1e-6 --name creep_switch_engine
 """
 
 from __future__ import annotations
@@ -31,6 +33,9 @@ def main():
     ap.add_argument("--realisations", type=int, default=4)
     ap.add_argument("--bumps", type=int, default=14)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--creep-switches", default=None,
+                    help="comma-separated relax.creep_switch values (default: the scene's)")
+    ap.add_argument("--name", default="creep_engine", help="results file name")
     args = ap.parse_args()
 
     import jaxdig
@@ -38,19 +43,23 @@ def main():
     n = args.realisations
     packings = jaxdig.make_packings(base, indices=list(range(n)), seed=0)
     stages = [int(x) for x in args.stages.split(",")]
-    scenes = {st: base.replace({"relax.creep_stages": st}) for st in stages}
+    switches = ([float(x) for x in args.creep_switches.split(",")] if args.creep_switches
+                else [base.relax.creep_switch])
+    scenes = {(st, cs): base.replace({"relax.creep_stages": st, "relax.creep_switch": cs})
+              for st in stages for cs in switches}
     for sc in scenes.values():
         timed_run(sc, packings, n, 2, workers=1)   # compile
     rows = []
     for rep in range(args.repeats):
-        for st, sc in scenes.items():
+        for (st, cs), sc in scenes.items():
             wall, steps, bumps = timed_run(sc, packings, n, args.bumps, workers=1)
-            rows.append({"round": rep + 1, "creep_stages": st, "wall_s": wall, "realisation_steps": steps,
+            rows.append({"round": rep + 1, "creep_stages": st, "creep_switch": cs, "wall_s": wall,
+                         "realisation_steps": steps,
                          "bumps": bumps, "steps_per_bump": steps / bumps,
                          "us_per_realisation_step": 1e6 * wall / steps,
                          "ms_per_realisation_bump": 1e3 * wall / bumps})
             print(rows[-1], flush=True)
-    write_tables("creep_engine", rows, {"scene": args.scene, "realisations": n, **machine_info(),
+    write_tables(args.name, rows, {"scene": args.scene, "realisations": n, **machine_info(),
                                         "command": "python benchmarks/creep_engine.py " + " ".join(sys.argv[1:])})
 
 

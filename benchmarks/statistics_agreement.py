@@ -42,6 +42,9 @@ SETTINGS = {
     "hybrid dt=0.2 switch=1e-10 creep=1e-7 creep_dt=1.5 stages=3": {
         "relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": 1e-7,
         "relax.creep_dt": 1.5, "relax.creep_stages": 3},
+    "hybrid dt=0.2 switch=1e-10 creep=1e-6 creep_dt=1.5 stages=3": {
+        "relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": 1e-6,
+        "relax.creep_dt": 1.5, "relax.creep_stages": 3},
     "verlet dt=0.2": {"relax.method": "verlet", "relax.dt": 0.2},
 }
 

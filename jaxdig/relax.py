@@ -90,9 +90,10 @@ class Dynamics(NamedTuple):
         steps with positive power (unused by Verlet).
       phase: the hybrid relaxer's phase, 0 damped dynamics, 2 overdamped
         creep, 1 FIRE (always 0 for the other relaxers).
-      stage, prev_pos, prev_dpos, prev_dvel: the hybrid's Chebyshev creep
-        (``relax.creep_stages`` > 1): the stage reached in the current step
-        and the grains' and digger's state one stage back (unused otherwise).
+      stage, prev_pos, prev_dacc: the hybrid's Chebyshev creep
+        (``relax.creep_stages`` > 1): the stage reached in the current step,
+        the grains' positions one stage back and the digger's acceleration
+        of the force evaluation before ``dacc`` (unused otherwise).
     """
     pos: jax.Array
     vel: jax.Array
@@ -108,8 +109,7 @@ class Dynamics(NamedTuple):
     phase: jax.Array
     stage: jax.Array
     prev_pos: jax.Array
-    prev_dpos: jax.Array
-    prev_dvel: jax.Array
+    prev_dacc: jax.Array
 
 
 class Relaxer(NamedTuple):
@@ -162,7 +162,7 @@ def _init(model: Model):
         izero = jnp.zeros_like(p.max_steps)
         return Dynamics(b.pos, b.vel, b.dpos, b.dvel, acc, dacc, pe,
                         kinetic_energy(b.vel, b.dvel, b.diam, p),
-                        p.dt, zero + FIRE_ALPHA_START, izero, izero, izero, b.pos, b.dpos, b.dvel)
+                        p.dt, zero + FIRE_ALPHA_START, izero, izero, izero, b.pos, dacc)
     return init
 
 
@@ -370,7 +370,7 @@ def chebyshev_advance(stages: int, damping: float = CHEBYSHEV_DAMPING):
 
 
 def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
-           creep_stages: int = 1) -> Relaxer:
+           creep_stages: int = 1, digger_midpoint: bool = True) -> Relaxer:
     """Damped dynamics until the outcome is decided, then FIRE to finish.
 
     Phase 0 is the damped velocity Verlet of :func:`damped_verlet` (the
@@ -421,8 +421,17 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
     force evaluation), so step counts stay counts of evaluations. The
     contact damping uses the grain velocities ``F / mu`` of the previous
     stage, as Euler's uses the previous step's. The digger keeps the Euler
-    creep's exact drag for the force of the stage before, over the time
-    each stage advances (:func:`chebyshev_advance`); the step is cut so
+    creep's exact drag over the time each stage advances
+    (:func:`chebyshev_advance`), for a force held at its value in the
+    middle of the stage, extrapolated linearly from the last two force
+    evaluations (``digger_midpoint``; False holds the force of the stage
+    before, which is first order in the stage's advance of ~4 time units:
+    starting the creep at 1e-6 instead of 1e-7 then put a paper-0.762
+    digger up to 2.3e-3 d_s from the tight reference, against 6.5e-4 with
+    the midpoint force, ``benchmarks/accuracy_cost.py``; a step cut for a
+    light digger, below, keeps the lagged force: on a digger of m_d / mu
+    = 3.2 the midpoint force ended 4-40x farther from the damped outcome,
+    1.6e-5 to 8.4e-5 d_s against 4e-7 to 3.4e-5); the step is cut so
     that no stage advances it by more than ``CHEBYSHEV_DIGGER_FRACTION``
     of its drag time ``m_d / mu`` (the paper's digger, 27: no cut at
     creep_dt 1.5 and 4 stages; a light digger gets little from the
@@ -479,16 +488,31 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
             if chebyshev:
                 # one stage of the RKC step: its step h has creep_dt's
                 # stability margin, but no stage may advance the digger by
-                # more than half its drag time m / mu (its update holds the
-                # force of the stage before fixed); the digger's advance
+                # more than half its drag time m / mu (its update holds one
+                # force fixed over the stage); the digger's advance
                 # is the stage's share (c_j - c_{j-1}) h
                 stage = dyn.stage
-                h = jnp.minimum(gain * p.creep_dt, CHEBYSHEV_DIGGER_FRACTION * md0 / p.mu / max(c_adv))
-                tau = jnp.asarray(c_adv, dt.dtype)[stage] * h
+                h_max = CHEBYSHEV_DIGGER_FRACTION * md0 / p.mu / max(c_adv)
+                h = jnp.minimum(gain * p.creep_dt, h_max)
+                adv = jnp.asarray(c_adv, dt.dtype)
+                tau = adv[stage] * h
+                if digger_midpoint:
+                    # the digger's force at the middle of the stage, extrapolated
+                    # from the last two evaluations (tau_prev apart; equal on
+                    # the first creep stage, which is then first order); only
+                    # where the step is not cut for a light digger, whose
+                    # force changes within a stage (there the lagged force was
+                    # measured closer to the damped outcome)
+                    tau_prev = adv[(stage - 1) % creep_stages] * h
+                    slope = jnp.where(gain * p.creep_dt <= h_max, 0.5 * tau / tau_prev, 0.0)
+                    f_d = dyn.dacc + slope * (dyn.dacc - dyn.prev_dacc)
+                else:
+                    f_d = dyn.dacc
             else:
                 tau = dt
-            # digger: exact drag for the cached force F_d over tau
-            u = dyn.dacc * md0 / p.mu
+                f_d = dyn.dacc
+            # digger: exact drag for the (cached or midpoint) force F_d over tau
+            u = f_d * md0 / p.mu
             decay = jnp.exp(-p.mu * tau / md0)
             creep_dvel = u + (dyn.dvel - u) * decay
             creep_move = u * tau + (dyn.dvel - u) * (md0 / p.mu) * (1.0 - decay)
@@ -540,8 +564,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
             dyn = dyn._replace(
                 stage=jnp.where(creep_on & ~switch, (dyn.stage + 1) % creep_stages, 0).astype(jnp.int32),
                 prev_pos=jnp.where(creep_on, dyn.pos, dyn.prev_pos),
-                prev_dpos=jnp.where(creep_on, dyn.dpos, dyn.prev_dpos),
-                prev_dvel=jnp.where(creep_on, dyn.dvel, dyn.prev_dvel))
+                prev_dacc=jnp.where(creep_on, dyn.dacc, jnp.where(to_creep, dacc, dyn.prev_dacc)))
         return dyn._replace(
             pos=pos, vel=zero(vel), dpos=dpos, dvel=zero(dvel), acc=zero(acc), dacc=zero(dacc),
             pe=pe, ke=zero(ke),

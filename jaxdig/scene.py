@@ -249,6 +249,12 @@ class Relax:
     from it); the 3-stage Chebyshev creep (default ``creep_stages``) takes
     1.7x fewer steps than the Euler creep, landing 3.2e-5 mean and 2.8e-4
     max from it (``benchmarks/accuracy_cost.py --reference euler-creep``).
+    With the digger's midpoint force in the Chebyshev creep
+    (``jaxdig.relax.hybrid``) the creep starts at 1e-6 (the default
+    ``creep_switch``): 748 force evaluations per push against 1,090 from
+    1e-7, with a one-bump digger error of 1.7e-4 d_s mean and 6.5e-4 max
+    against the tight reference (100 paper-0.762 pushes; from 1e-7: 8.0e-5
+    and 4.6e-4).
     ``method = "verlet"``, ``dt = 0.05`` is SPEC 5's relaxation exactly."""
     method: str = "hybrid"
     scheme: str = "one-eval"
@@ -257,7 +263,7 @@ class Relax:
     tol_ke: float = 1e-12
     max_steps: int = 1_000_000
     switch: float = 1e-10
-    creep_switch: float = 1e-7
+    creep_switch: float = 1e-6
     creep_dt: float = 1.5
     creep_stages: int = 3
 

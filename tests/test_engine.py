@@ -159,7 +159,7 @@ def test_dataset_schema_and_bookkeeping(ensemble):
     assert json.loads(ds.attrs["scene_json"])["name"] == "tiny"
 
 
-@pytest.mark.parametrize("index", [1, 3])
+@pytest.mark.parametrize("index", [pytest.param(1, marks=pytest.mark.slow), 3])
 def test_member_i_equals_a_run_of_index_i_alone(ensemble, index):
     alone = run(TINY, [index], seed=0, max_bumps=BUMPS)
     member = ensemble.sel(realisation=[index])
@@ -168,7 +168,7 @@ def test_member_i_equals_a_run_of_index_i_alone(ensemble, index):
         assert np.array_equal(member[name].values, alone[name].values, equal_nan=True), name
 
 
-@pytest.mark.parametrize("strategy", ["vmap", "cores-vmap"])
+@pytest.mark.parametrize("strategy", ["vmap", pytest.param("cores-vmap", marks=pytest.mark.slow)])
 def test_strategies_agree(ensemble, strategy):
     """Batched strategies agree with the default (``map``, per-lane maps)
     to rounding: XLA may fuse a batched step differently."""
@@ -179,7 +179,7 @@ def test_strategies_agree(ensemble, strategy):
                                rtol=0, atol=1e-8)
 
 
-#: the hybrid through all three of its phases (damped, creep below 1e-7,
+#: the hybrid through all three of its phases (damped, creep below 1e-6,
 #: FIRE below 1e-10) to tolerances of 1e-12
 TINY_HYBRID = TINY.replace({"relax.method": "hybrid", "relax.dt": 0.2,
                             "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12})
@@ -285,6 +285,7 @@ def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):
         run(scene, 1, seed=5, checkpoint=ckpt, resume=True)
 
 
+@pytest.mark.slow  # CI time: the default suite stays under 10 minutes (README, Quick start)
 def test_neighbour_overflow_recovers_to_the_same_result(ensemble):
     ds = run(TINY, 4, seed=0, max_bumps=BUMPS, capacity=2)
     assert np.all(ds.status.values == Status.MAX_BUMPS)

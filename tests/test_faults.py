@@ -146,6 +146,7 @@ def _kill_and_resume(delay, env, scene_file, d, ref, *, after_checkpoints=0):
     return killed
 
 
+@pytest.mark.slow  # CI time: the default suite stays under 10 minutes (README, Quick start)
 def test_sigkill_at_a_random_moment_then_resume(env, scene_file, reference, tmp_path):
     """Killed at a random moment of its computation: after a random number
     of its chunks (each ends in a checkpoint) and a random part of the next."""
@@ -234,6 +235,7 @@ def test_sigint_saves_and_says_how_to_resume(env, scene_file, reference, tmp_pat
     _assert_same(results.load(out), ref)
 
 
+@pytest.mark.slow  # CI time: the default suite stays under 10 minutes (README, Quick start)
 def test_sigint_with_workers_saves_every_realisation_and_resumes(env, scene_file, reference,
                                                                  tmp_path):
     """``--workers 2``: SIGINT to the parent process alone, once the first

@@ -3,12 +3,15 @@ results), so it never rots."""
 
 from pathlib import Path
 
+import pytest
+
 import nbformat
 from nbclient import NotebookClient
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "explore.ipynb"
 
 
+@pytest.mark.slow  # CI time: the default suite stays under 10 minutes (README, Quick start)
 def test_explore_notebook_executes(tmp_path):
     nb = nbformat.read(NOTEBOOK, as_version=4)
     client = NotebookClient(nb, timeout=300, kernel_name="python3",

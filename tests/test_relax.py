@@ -446,8 +446,10 @@ def _creep_pair_runner(scene, stages=1):
         p = p0._replace(creep_dt=dt)
         dyn = relaxer.init(b, idx, p)
         # the cached acceleration of the creep phase leaves out the drag
+        # (and, as the handover does, so does the Chebyshev creep's last force)
+        dacc = dyn.dacc + p.mu / p.digger_mass * b.dvel
         dyn = dyn._replace(phase=jnp.asarray(PHASE_CREEP, jnp.int32),
-                           acc=dyn.acc + p.mu * b.vel, dacc=dyn.dacc + p.mu / p.digger_mass * b.dvel)
+                           acc=dyn.acc + p.mu * b.vel, dacc=dacc, prev_dacc=dacc)
 
         def step(dyn, _):
             dyn = relaxer.step(dyn, b.diam, idx, p)
@@ -574,6 +576,71 @@ def test_chebyshev_creep_steps_the_overdamped_flow_by_its_polynomial(chebyshev_c
             assert np.all(overlap > 0) and abs(pair) < 1
 
 
+@pytest.fixture(scope="module")
+def digger_on_a_wall():
+    """A heavy digger (D 2, mass 400, mu 5) pressed 0.1 d_s into the wall
+    x = 0 of a walled box, its two grains far away: in the Chebyshev creep
+    it is the damped oscillator m X'' = -k (X - 1) - mu X' with the wall's
+    k = 2 eps / D^2 = 0.5 (omega = 0.035, drag rate mu / m = 0.0125). ``run(creep_dt,
+    midpoint) -> (digger x after each stage, stage clock)``, 4 stages, 48
+    stages from rest."""
+    from jaxdig.relax import PHASE_CREEP, chebyshev_advance, chebyshev_creep, hybrid
+
+    scene = CREEP_PAIR.replace({"container.boundary": "walls", "digger.mass": 400.0,
+                                "digger.start": (15.0, 20.0)})
+    model = make_model(scene)
+    p0 = params_from_scene(scene)
+    idx = compose.all_pairs(model, 2)
+    b = Bodies(_f64([[10.0, 10.0], [12.0, 10.0]]), jnp.zeros((2, 2)), jnp.ones(2), _f64([0.9, 20.0]),
+               jnp.zeros(2))
+    runs = {}
+    for midpoint in (False, True):
+        relaxer = hybrid(model, creep=True, creep_stages=4, digger_midpoint=midpoint)
+
+        def run(dt, relaxer=relaxer):
+            p = p0._replace(creep_dt=dt)
+            dyn = relaxer.init(b, idx, p)._replace(phase=jnp.asarray(PHASE_CREEP, jnp.int32))
+
+            def step(dyn, _):
+                dyn = relaxer.step(dyn, b.diam, idx, p)
+                return dyn, dyn.dpos[0]
+            return jax.lax.scan(step, dyn, None, length=48)[1]
+        runs[midpoint] = jax.jit(run)
+    gain = chebyshev_creep(4)[3]
+    clock = np.cumsum(np.tile(chebyshev_advance(4), 12))
+    return lambda dt, midpoint: (np.asarray(runs[midpoint](jnp.asarray(dt, jnp.float64))),
+                                 gain * dt * clock)
+
+
+def _damped_oscillator(t, x0=0.9, x_eq=1.0, k=0.5, m=400.0, mu=5.0):
+    """X(t) of m X'' = -k (X - x_eq) - mu X' from rest at x0 (underdamped)."""
+    g = mu / (2 * m)
+    w = math.sqrt(k / m - g * g)
+    return x_eq + (x0 - x_eq) * np.exp(-g * t) * (np.cos(w * t) + g / w * np.sin(w * t))
+
+
+def test_chebyshev_creep_digger_takes_the_midpoint_force(digger_on_a_wall):
+    """The creep's digger update integrates the drag exactly but holds the
+    force over each stage (~4 time units at creep_dt 1, against the
+    digger's period of ~180): held at its value at the stage's start it is
+    first order in the stage length, at its midpoint value (extrapolated
+    from the last two evaluations) second order. Against the analytic damped
+    oscillator at a fixed time (6 steps of h = 7.7 at creep_dt 0.5, a
+    quarter period), halving creep_dt divides the midpoint digger's error
+    by about 4 (the lagged one's by about 2), and at creep_dt 0.25 the
+    midpoint digger is 10x closer."""
+    err = {}
+    for midpoint in (False, True):
+        for dt, stages in ((0.5, 24), (0.25, 48)):
+            x, t = digger_on_a_wall(dt, midpoint)
+            err[midpoint, dt] = abs(x[stages - 1] - _damped_oscillator(t[stages - 1]))
+    lag_order = math.log2(err[False, 0.5] / err[False, 0.25])
+    mid_order = math.log2(err[True, 0.5] / err[True, 0.25])
+    assert 0.8 < lag_order < 1.3, err
+    assert 1.7 < mid_order < 2.4, err
+    assert err[True, 0.25] < 0.1 * err[False, 0.25], err
+
+
 def test_chebyshev_creep_cuts_its_step_for_a_light_digger(overlapping, verlet_relaxed):
     """This scene's light digger (m_d / mu = 3.2) would be advanced by up to
     ~2 m_d / mu per stage at creep_dt 1 with 4 stages, and its update holds
@@ -591,6 +658,7 @@ def test_chebyshev_creep_cuts_its_step_for_a_light_digger(overlapping, verlet_re
     assert float(np.linalg.norm(np.asarray(result.dyn.dpos) - np.asarray(verlet_relaxed.dyn.dpos))) < tol
 
 
+@pytest.mark.slow  # CI time: the default suite stays under 10 minutes (README, Quick start)
 def test_chebyshev_creep_halves_a_paper_push_and_lands_with_the_euler_creep():
     """On a paper-0.762 push (heavy digger, m_d / mu = 27; creep-dominated)
     the 4-stage Chebyshev creep relaxes in well under the Euler creep's
@@ -609,7 +677,7 @@ def test_chebyshev_creep_halves_a_paper_push_and_lands_with_the_euler_creep():
     assert float(np.max(np.abs(np.asarray(rkc.dyn.pos) - np.asarray(euler.dyn.pos)))) < 1e-3
 
 
-@pytest.mark.parametrize("scheme,stages", [("one-eval", 1), ("one-eval", 3),
+@pytest.mark.parametrize("scheme,stages", [pytest.param("one-eval", 1, marks=pytest.mark.slow), ("one-eval", 3),
                                            pytest.param("exact-drag", 1, marks=pytest.mark.slow)])
 def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme, stages):
     """``Relaxer.phases[k]`` (the step compiled with its phase fixed, which
@@ -647,7 +715,7 @@ def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme, stages
         state = dyn._replace(phase=jnp.asarray(k, jnp.int32))
         if stages > 1 and k == PHASE_CREEP:
             state = state._replace(stage=jnp.asarray(1, jnp.int32), prev_pos=dyn.pos - 1e-4,
-                                   prev_dpos=dyn.dpos + 1e-4, prev_dvel=0.5 * dyn.dvel)
+                                   prev_dacc=0.5 * dyn.dacc)
         for what, q in levels.items():
             a, g = fixed(state, q), general(state, q)
             for name, x, y in zip(a._fields, a, g):

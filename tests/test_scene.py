@@ -67,12 +67,12 @@ SPEC_DEFAULTS = [
 
 def test_default_relaxer_is_the_documented_deviation():
     """SPEC 5's relaxation is damped Verlet at dt 0.05; jaxdig's default is
-    the hybrid at dt 0.2, creep from 1e-7 at creep_dt 1.5 by the 3-stage
+    the hybrid at dt 0.2, creep from 1e-6 at creep_dt 1.5 by the 3-stage
     Chebyshev step, switch 1e-10 (chosen from the accuracy-cost benchmarks,
     README "Performance"), and SPEC's is two values away."""
     rx = Scene().relax
     assert (rx.method, rx.dt, rx.switch, rx.scheme) == ("hybrid", 0.2, 1e-10, "one-eval")
-    assert (rx.creep_switch, rx.creep_dt, rx.creep_stages) == (1e-7, 1.5, 3)
+    assert (rx.creep_switch, rx.creep_dt, rx.creep_stages) == (1e-6, 1.5, 3)
     # the half list (numerics.neighbor_format), measured faster
     # (benchmarks/neighbor_format.py); the same forces to rounding
     assert Scene().numerics.neighbor_format == "half"
