@@ -90,12 +90,13 @@ SETTINGS = [
                         (1e-10, 1e-7, 1.5), (1e-10, 1e-7, 2.0), (1e-10, 1e-7, 3.0))
 ] + [
     # the creep by the s-stage Runge-Kutta-Chebyshev step (relax.creep_stages)
-    (f"hybrid dt=0.2 switch=1e-10 creep={cs:.0e} creep_dt={cdt} stages={st}",
-     {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": cs,
+    (f"hybrid dt=0.2 switch={sw:.0e} creep={cs:.0e} creep_dt={cdt} stages={st}",
+     {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": sw, "relax.creep_switch": cs,
       "relax.creep_dt": cdt, "relax.creep_stages": st}, 1.0)
-    for cs, cdt, st in ((1e-7, 1.5, 2), (1e-7, 1.5, 3), (1e-7, 1.5, 4), (1e-7, 1.5, 6),
-                        (1e-7, 2.0, 4), (1e-6, 1.5, 3), (1e-6, 1.5, 4), (1e-5, 1.5, 3),
-                        (1e-4, 1.5, 3), (1e-4, 1.0, 3), (1e-4, 0.5, 4))
+    for sw, cs, cdt, st in ((1e-10, 1e-7, 1.5, 2), (1e-10, 1e-7, 1.5, 3), (1e-10, 1e-7, 1.5, 4),
+                            (1e-10, 1e-7, 1.5, 6), (1e-10, 1e-7, 2.0, 4), (1e-10, 1e-6, 1.5, 3),
+                            (1e-10, 1e-6, 1.5, 4), (1e-10, 1e-5, 1.5, 3), (1e-10, 1e-4, 1.5, 3),
+                            (1e-10, 1e-4, 1.0, 3), (1e-10, 1e-4, 0.5, 4), (1e-9, 1e-6, 1.5, 3))
 ] + [
     # float32 cannot relax paper-0.762 below a mean energy of ~6e-7
     # (Scene.float32_pe_floor), so it is compared at a tolerance it reaches
