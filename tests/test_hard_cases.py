@@ -36,6 +36,7 @@ import jax
 from jaxdig.engine import Engine, run
 from jaxdig.packing import PackingOptions, Packings, make_packings
 from jaxdig.physics import overflowed
+from jaxdig.physics.compose import grow_capacity
 from jaxdig.relax import relax
 from jaxdig.status import STOP_REASONS, Status
 
@@ -440,7 +441,7 @@ def test_neighbour_overflow_mid_run_recovers_identically(base, reference):
     state = state._replace(lanes=small, capacity=small_capacity)
     while engine.running(state):
         state = engine.advance(state)
-    assert state.capacity == int(small_capacity * 1.5) + 1
+    assert state.capacity == grow_capacity(small_capacity)
     ds = results.to_dataset(engine.record(state), BASE, seed=0)
     assert_clean(ds)
     _same(ds, reference)
