@@ -204,6 +204,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         for part, indices in parts:
             if part.exists():
                 _check_checkpoint(part, scene, args, indices)
+    from jaxdig import _compile_cache
+
+    _compile_cache.enable()  # before JAX starts (JAXDIG_COMPILE_CACHE=0 turns it off)
     from jaxdig.engine import run_cli
 
     return run_cli(args, scene, out, ckpt)

@@ -146,7 +146,7 @@ def static_part(scene: Scene) -> Scene:
         "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12, "relax.max_steps": 1, "relax.switch": 1e-8,
         "relax.creep_switch": 1e-8 if scene.relax.creep_switch > 0 else 0.0, "relax.creep_dt": 1.0,
         "stop.max_ejections": 1, "stop.max_travel": 1.0, "stop.max_bumps": 1,
-        "digger.heading": 0.0, "digger.mass": 1.0,
+        "digger.heading": 0.0, "digger.mass": 1.0, "numerics.chunk_steps": 1,
     })
 
 
@@ -165,7 +165,6 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
     capture_fn = capture(dgeom, MAX_CAPTURE_IDS)
     dtype = _backend.real_dtype(scene)
     capacity_c = scene.numerics.record_capacity
-    chunk_steps = scene.numerics.chunk_steps
 
     def empty_records():
         f = lambda *s: jnp.full((capacity_c,) + s, jnp.nan, dtype)
@@ -232,7 +231,9 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         def cond(c):
             it, L = c
             running = L.status == Status.RUNNING
-            return ((it < chunk_steps) & jnp.any(running) & ~jnp.any(jax.vmap(overflowed)(L.nbrs))
+            # (every lane carries the scene's one budget)
+            return ((it < jnp.min(params.chunk_steps)) & jnp.any(running)
+                    & ~jnp.any(jax.vmap(overflowed)(L.nbrs))
                     & jnp.all(L.rec_count < capacity_c))
 
         def body(c):
@@ -291,7 +292,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         def steps_in(phase, step, dyn, nbrs, steps, it):
             def go(c):
                 dyn, steps, it, stop = c
-                return ~stop & (it < chunk_steps)
+                return ~stop & (it < p.chunk_steps)
 
             def advance(c):
                 dyn, steps, it, _ = c
@@ -313,7 +314,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
 
         def cond(c):
             it, L = c
-            return ((it < chunk_steps) & (L.status == Status.RUNNING) & ~overflowed(L.nbrs)
+            return ((it < p.chunk_steps) & (L.status == Status.RUNNING) & ~overflowed(L.nbrs)
                     & (L.rec_count < capacity_c))
 
         def body(c):

@@ -295,3 +295,55 @@ def test_resume_command_repeats_every_argument_that_decides_the_run():
                   "checkpoint_every", "workers"):
         assert getattr(again, field) == getattr(args, field), field
     assert again.resume and not args.resume
+
+
+# --- the persistent compilation cache of `jaxdig run` ----------------------
+
+_PROBE = ("import os, sys; from jaxdig import _compile_cache as c; folder = c.enable(); "
+          "print(folder); print(os.environ.get('JAX_COMPILATION_CACHE_DIR')); "
+          "print(os.environ.get('JAX_COMPILATION_CACHE_MAX_SIZE')); print('jax' in sys.modules)")
+
+
+def _cache_probe(tmp_path, **env):
+    """``_compile_cache.enable()`` in a fresh process with only ``env`` (plus
+    PATH and HOME) for the cache's settings: (returned folder, JAX's cache
+    folder, JAX's size bound) as strings, and whether JAX got imported."""
+    import os
+
+    base = {k: v for k, v in os.environ.items()
+            if not k.startswith(("JAX_COMPILATION", "JAX_PERSISTENT", "JAXDIG_COMPILE",
+                                 "XDG_CACHE"))}
+    base["HOME"] = str(tmp_path / "home")
+    base.update(env)
+    out = subprocess.run([sys.executable, "-c", _PROBE], env=base, capture_output=True,
+                         text=True, timeout=60, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    returned, jax_dir, bound, imported = out.stdout.splitlines()
+    return returned, jax_dir, bound, imported
+
+
+def test_compile_cache_goes_to_the_user_cache_folder(tmp_path):
+    returned, jax_dir, bound, imported = _cache_probe(tmp_path)
+    expected = tmp_path / "home" / ".cache" / "jaxdig" / "xla"
+    assert returned == jax_dir == str(expected) and expected.is_dir()
+    assert int(bound) == 1 << 30  # bounded, with filelock's locking between processes
+    assert imported == "False"  # set through the environment, before JAX starts
+    returned, jax_dir, _, _ = _cache_probe(tmp_path, XDG_CACHE_HOME=str(tmp_path / "xdg"))
+    assert returned == jax_dir == str(tmp_path / "xdg" / "jaxdig" / "xla")
+
+
+def test_compile_cache_settings(tmp_path):
+    chosen = tmp_path / "chosen"
+    assert _cache_probe(tmp_path, JAXDIG_COMPILE_CACHE=str(chosen))[:2] == (str(chosen),) * 2
+    for off in ("0", "off", "OFF", "false"):
+        assert _cache_probe(tmp_path, JAXDIG_COMPILE_CACHE=off)[:2] == ("None", "None")
+    # JAX's own setting wins, untouched
+    theirs = str(tmp_path / "theirs")
+    returned, jax_dir, bound, _ = _cache_probe(tmp_path, JAX_COMPILATION_CACHE_DIR=theirs,
+                                               JAXDIG_COMPILE_CACHE=str(chosen))
+    assert returned == jax_dir == theirs and bound == "None"
+    # a folder that cannot be made: no cache, no error
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    assert _cache_probe(tmp_path, JAXDIG_COMPILE_CACHE=str(blocker / "xla"))[:2] == ("None",
+                                                                                     "None")

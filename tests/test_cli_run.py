@@ -12,17 +12,24 @@ from jaxdig import results
 
 # --- command line ---------------------------------------------------------
 
-def _cli(*args, cwd):
-    env = dict(os.environ)
+def _cli(*args, cwd, env=None):
+    env = dict(os.environ) if env is None else env
     return subprocess.run([sys.executable, "-m", "jaxdig.cli", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=600)
 
 
 def test_cli_run_on_tiny(tmp_path):
+    """A run, then refusals that leave its file as it was. The run keeps its
+    compiled programs in the persistent cache (here its own folder, not the
+    suite's): the folder fills with XLA's entries."""
     out = tmp_path / "tiny.nc"
+    cache = tmp_path / "xla-cache"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    env["JAXDIG_COMPILE_CACHE"] = str(cache)
     p = _cli("run", "--realisations", "2", "--max-bumps", "3", "--out", str(out), "--quiet",
-             cwd=tmp_path)
+             cwd=tmp_path, env=env)
     assert p.returncode == 0, p.stderr
+    assert len(list(cache.glob("*-cache"))) > 10
     ds = results.load(out)
     assert ds.sizes["realisation"] == 2 and np.all(ds.n_bumps.values == 3)
     assert not (tmp_path / "tiny.nc.ckpt").exists()

@@ -98,7 +98,8 @@ def test_traced_values_do_not_recompile():
     from jaxdig.engine import make_program
     a = make_program(TINY)
     b = make_program(TINY.replace({"stop.max_bumps": 7, "relax.dt": 0.07, "contact.b_n": 0.3,
-                                   "protocol.sigma": 0.03, "name": "other"}))
+                                   "protocol.sigma": 0.03, "numerics.chunk_steps": 1234,
+                                   "name": "other"}))
     assert a is b
     assert make_program(TINY.replace({"contact.b_t": 0.0})) is not a
 
@@ -275,6 +276,22 @@ def test_resume_equals_uninterrupted(ensemble, tmp_path):
         assert np.array_equal(resumed[name].values, straight[name].values, equal_nan=True), name
     # a smaller chunk does not change the physics
     np.testing.assert_array_equal(straight.digger_position.values, ensemble.digger_position.values)
+
+
+def test_a_chunk_takes_the_scenes_step_budget_without_recompiling():
+    """``numerics.chunk_steps`` is traced: two budgets, one program (the
+    traced-values test), and each chunk stops at its own budget."""
+    from jaxdig.engine import make_program
+
+    done = {}
+    for budget in (300, 700):
+        scene = TINY.replace({"numerics.chunk_steps": budget})
+        assert make_program(scene) is make_program(TINY)
+        engine = Engine(scene, [0, 1], seed=0)
+        lanes = engine.advance(engine.initial_state()).lanes
+        done[budget] = np.asarray(lanes.total_steps)
+        assert np.all(done[budget] <= budget) and np.all(done[budget] > budget // 2), done
+    assert np.all(done[700] > done[300])
 
 
 def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):

@@ -39,10 +39,13 @@ ARGS = ["--realisations", "2", "--seed", "0", "--quiet", "--checkpoint-every", "
 
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
-    cache = tmp_path_factory.mktemp("jax-cache")
+    """The subprocesses' environment: the suite's compilation cache
+    (tests/conftest.py), or a cache of this module's own."""
     out = dict(os.environ)
-    out.update(JAX_COMPILATION_CACHE_DIR=str(cache), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    if not out.get("JAX_COMPILATION_CACHE_DIR"):
+        out.update(JAX_COMPILATION_CACHE_DIR=str(tmp_path_factory.mktemp("jax-cache")),
+                   JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+                   JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
     return out
 
 

@@ -80,6 +80,7 @@ def params_from_scene(scene: Scene, dtype=None) -> Params:
         max_ejections=jnp.asarray(scene.stop.max_ejections, jnp.int32),
         max_bumps=jnp.asarray(scene.stop.max_bumps, jnp.int32),
         max_travel=a(scene.stop.max_travel * d.diameter),
+        chunk_steps=jnp.asarray(scene.numerics.chunk_steps, jnp.int32),
     )
 
 

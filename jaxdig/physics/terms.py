@@ -62,6 +62,8 @@ class Params(NamedTuple):
       max_steps: step limit of one relaxation (int).
       max_ejections, max_bumps: stop rule counts (int); max_travel: stop rule
         travel along the heading (d_s).
+      chunk_steps: the engine's step budget per host chunk (int): scenes
+        that differ in ``numerics.chunk_steps`` alone share one program.
     """
     eps: jax.Array
     b_n: jax.Array
@@ -84,6 +86,7 @@ class Params(NamedTuple):
     max_ejections: jax.Array
     max_bumps: jax.Array
     max_travel: jax.Array
+    chunk_steps: jax.Array
 
 
 class Contribution(NamedTuple):
