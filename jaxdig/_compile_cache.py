@@ -8,7 +8,9 @@ flags, so a second ``jaxdig run`` of the same scene (or its ``--workers``
 processes, or a ``--resume``) loads the programs instead of compiling them:
 on the tiny scene, a 3-bump run measured 57 s cold and 25 s warm on this
 2-core machine (the rest is importing JAX and tracing). A stale entry cannot
-be served: a changed program has another key.
+be served: a changed program has another key. The key also holds the
+folder's path (JAX passes it to XLA's own caches in the compile options),
+so a copied folder does not serve a run pointed at the copy.
 
 ``jaxdig run`` calls :func:`enable` before it imports the engine. Where the
 cache goes, first match wins:
@@ -30,6 +32,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import sys
+import time
 from pathlib import Path
 
 ENV = "JAXDIG_COMPILE_CACHE"
@@ -42,6 +45,22 @@ def default_dir() -> Path:
     """``$XDG_CACHE_HOME/jaxdig/xla``, or ``~/.cache/jaxdig/xla``."""
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "jaxdig" / "xla"
+
+
+def _stamp_entries(folder: Path) -> None:
+    """Give every entry its access stamp. JAX's bounded cache keeps a
+    ``KEY-atime`` file beside each ``KEY-cache``; entries written without a
+    bound (by a JAX run pointed at the folder without one) have none, and
+    JAX's eviction then fails on every later write (measured: a warning per
+    program, nothing stored). A stamp of now keeps them until they age."""
+    now = time.time_ns().to_bytes(8, "little")
+    try:
+        for entry in folder.glob("*-cache"):
+            stamp = entry.with_name(entry.name[: -len("-cache")] + "-atime")
+            if not stamp.exists():
+                stamp.write_bytes(now)
+    except OSError:
+        pass
 
 
 def enable() -> str | None:
@@ -73,6 +92,7 @@ def enable() -> str | None:
     }
     if importlib.util.find_spec("filelock") is not None:  # JAX's eviction needs it
         values["JAX_COMPILATION_CACHE_MAX_SIZE"] = str(MAX_BYTES)
+        _stamp_entries(folder)
     for name, value in values.items():
         os.environ.setdefault(name, value)
     if "jax" in sys.modules:

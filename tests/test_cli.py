@@ -342,6 +342,13 @@ def test_compile_cache_settings(tmp_path):
     returned, jax_dir, bound, _ = _cache_probe(tmp_path, JAX_COMPILATION_CACHE_DIR=theirs,
                                                JAXDIG_COMPILE_CACHE=str(chosen))
     assert returned == jax_dir == theirs and bound == "None"
+    # entries of an unbounded cache get the access stamps JAX's eviction needs
+    (chosen / "jit_f-0123-cache").write_bytes(b"x")
+    (chosen / "jit_g-4567-cache").write_bytes(b"y")
+    (chosen / "jit_g-4567-atime").write_bytes(b"kept")
+    _cache_probe(tmp_path, JAXDIG_COMPILE_CACHE=str(chosen))
+    assert len((chosen / "jit_f-0123-atime").read_bytes()) == 8
+    assert (chosen / "jit_g-4567-atime").read_bytes() == b"kept"
     # a folder that cannot be made: no cache, no error
     blocker = tmp_path / "a-file"
     blocker.write_text("")

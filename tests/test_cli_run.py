@@ -4,6 +4,7 @@ refusals, one-line errors, and SIGKILL followed by --resume."""
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,17 +20,27 @@ def _cli(*args, cwd, env=None):
 
 
 def test_cli_run_on_tiny(tmp_path):
-    """A run, then refusals that leave its file as it was. The run keeps its
-    compiled programs in the persistent cache (here its own folder, not the
-    suite's): the folder fills with XLA's entries."""
+    """A run, then refusals that leave its file as it was.
+
+    The run uses the persistent compilation cache it is pointed to by
+    ``JAXDIG_COMPILE_CACHE`` (JAX's own setting taken away): the suite's
+    folder (tests/conftest.py; the key holds the folder's path, so a copy
+    would serve nothing), or a fresh one. The bound the run sets makes JAX
+    stamp every entry it loads or stores: the run's stamps must appear."""
+    import time
+
     out = tmp_path / "tiny.nc"
-    cache = tmp_path / "xla-cache"
-    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    cache = Path(os.environ.get("JAX_COMPILATION_CACHE_DIR") or tmp_path / "xla-cache")
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE"))}
     env["JAXDIG_COMPILE_CACHE"] = str(cache)
+    start = time.time() - 1.0
     p = _cli("run", "--realisations", "2", "--max-bumps", "3", "--out", str(out), "--quiet",
              cwd=tmp_path, env=env)
     assert p.returncode == 0, p.stderr
-    assert len(list(cache.glob("*-cache"))) > 10
+    assert "compilation cache" not in p.stderr, p.stderr
+    fresh = [s for s in cache.glob("*-atime") if s.stat().st_mtime >= start]
+    assert len(fresh) > 10
     ds = results.load(out)
     assert ds.sizes["realisation"] == 2 and np.all(ds.n_bumps.values == 3)
     assert not (tmp_path / "tiny.nc.ckpt").exists()

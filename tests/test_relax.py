@@ -708,8 +708,10 @@ def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme, stages
     for _ in range(40):
         dyn = general(dyn, p)
     assert float(dyn.ke) > 1e-6
-    levels = {"within": p, "to creep": p._replace(creep_switch=jnp.asarray(1e9)),
-              "to FIRE": p._replace(switch=jnp.asarray(1e9))}
+    # (the scene's dtype, not a weakly typed scalar: that would compile each
+    # step function once more per level)
+    big = jnp.asarray(1e9, p.switch.dtype)
+    levels = {"within": p, "to creep": p._replace(creep_switch=big), "to FIRE": p._replace(switch=big)}
     for k in (PHASE_DAMPED, PHASE_CREEP, PHASE_FIRE):
         fixed = jax.jit(lambda d, p, k=k: relaxer.phases[k](d, diam, idx, p))
         state = dyn._replace(phase=jnp.asarray(k, jnp.int32))
