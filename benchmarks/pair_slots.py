@@ -17,7 +17,19 @@ The pair loop evaluates every slot of the half list (``OrderedSparse``,
 Counted on the relaxed packings the engine starts from (no digger push).
 No timing: counts only, so the machine's speed does not enter.
 
+``--time``: what a pruned list would save, before it is built. The bare
+damped-Verlet step (``fori_loop`` of ``relax.step``, as in
+``step_throughput.py``) on packing 0 of ``--time-scene``, digger pushed
+0.3 d_s, with the list as built against the same list pruned per pair and
+compacted, in order, into its kept pairs plus ``--margins`` of spare
+slots; ``--rounds`` alternating rounds in one process, the minimum and
+the median kept.
+A pruned pair has no overlap, so its force is an exact zero and the kept
+order gives the same scatter-add sums: the program checks that the final
+states are bit-identical. Writes ``results/pair_slots_time.{json,md}``.
+
     python benchmarks/pair_slots.py                  # about 3 minutes
+    python benchmarks/pair_slots.py --scenes --time  # about 4 minutes
 """
 
 from __future__ import annotations
@@ -49,14 +61,89 @@ def count(scene, positions, diameters) -> dict:
             "touching": int(np.sum(r < contact))}
 
 
+def time_pruned(scene_name: str, steps: int, rounds: int, margins) -> list[dict]:
+    import time
+
+    import jax
+    import jax.numpy as jnp
+    import jaxdig
+    from jaxdig.physics import Bodies, allocate_neighbors, make_model, params_from_scene
+    from jaxdig.relax import make_relaxer
+
+    scene = jaxdig.preset(scene_name).replace({"relax.method": "verlet"})
+    pk = jaxdig.make_packings(scene, indices=[0], seed=0)
+    model = make_model(scene)
+    relaxer = make_relaxer(scene, model)
+    p = params_from_scene(scene)
+    pos, diam = jnp.asarray(pk.positions[0]), jnp.asarray(pk.diameters[0])
+    n = pos.shape[0]
+    b = Bodies(pos, jnp.zeros_like(pos) + 1e-3, diam,
+               jnp.asarray(pk.digger_position[0]) + jnp.array([0.3, 0.0]), jnp.zeros(2))
+    idx = np.asarray(allocate_neighbors(model, pos, model.capacity).idx)
+    P, D = np.asarray(pos), np.asarray(diam)
+    filled = (idx[0] < n) & (idx[1] < n)
+    keep = filled.copy()
+    i, j = idx[0][filled], idx[1][filled]
+    keep[filled] = (np.linalg.norm(P[i] - P[j], axis=1)
+                    < 0.5 * (D[i] + D[j]) + scene.numerics.skin)
+    kept = idx[:, keep]
+    lists = {"as built": idx}
+    for margin in margins:
+        slots = int(np.ceil(kept.shape[1] * (1 + margin)))
+        pad = np.full((2, slots - kept.shape[1]), n, idx.dtype)
+        lists[f"pruned, margin {margin:g}"] = np.concatenate([kept, pad], axis=1)
+    loops = {}
+    for name, ix in lists.items():
+        ix = jnp.asarray(ix)
+        dyn = relaxer.init(b, ix, p)
+        body = lambda k, d, ix=ix: relaxer.step(d, diam, ix, p)
+        t0 = time.perf_counter()
+        f = jax.jit(lambda d, body=body: jax.lax.fori_loop(0, steps, body, d)).lower(dyn).compile()
+        loops[name] = (f, dyn, time.perf_counter() - t0)
+    ends = {name: f(d) for name, (f, d, _) in loops.items()}
+    times = {name: [] for name in loops}
+    for _ in range(rounds):
+        for name, (f, d, _) in loops.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(d))
+            times[name].append((time.perf_counter() - t0) / steps * 1e6)
+    base = min(times["as built"])
+    base_median = float(np.median(times["as built"]))
+    rows = []
+    for name, (f, d, compile_s) in loops.items():
+        same = all(np.array_equal(np.asarray(a), np.asarray(c))
+                   for a, c in zip(jax.tree_util.tree_leaves(ends[name]),
+                                   jax.tree_util.tree_leaves(ends["as built"])))
+        rows.append({"scene": scene_name, "list": name, "slots": int(lists[name].shape[1]),
+                     "us_per_step": min(times[name]), "speed_up": base / min(times[name]),
+                     "median_us": float(np.median(times[name])),
+                     "median_speed_up": base_median / float(np.median(times[name])),
+                     "rounds_us": " / ".join(f"{t:.1f}" for t in times[name]),
+                     "bit_identical_end": same, "compile_s": compile_s})
+        print(rows[-1], flush=True)
+    return rows
+
+
 def main(argv=None) -> None:
     import jaxdig
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", nargs="+", default=["paper-0.762", "paper-0.610", "tiny"])
+    ap.add_argument("--scenes", nargs="*", default=["paper-0.762", "paper-0.610", "tiny"])
     ap.add_argument("--packings", type=int, default=3)
     ap.add_argument("--name", default="pair_slots")
+    ap.add_argument("--time", action="store_true", help="also time the pruned list")
+    ap.add_argument("--time-scene", default="paper-0.762")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--rounds", type=int, default=12)
+    ap.add_argument("--margins", type=float, nargs="+", default=[0.1, 0.0])
     args = ap.parse_args(argv)
+    if args.time:
+        rows = time_pruned(args.time_scene, args.steps, args.rounds, args.margins)
+        write_tables(args.name + "_time", rows,
+                     {**machine_info(), "steps": args.steps, "rounds": args.rounds,
+                      "command": "python benchmarks/pair_slots.py --scenes --time"})
+    if not args.scenes:
+        return
     rows = []
     for name in args.scenes:
         scene = jaxdig.preset(name)
