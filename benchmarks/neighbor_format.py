@@ -23,6 +23,7 @@ Writes ``results/neighbor_format.{json,md}`` (``--name``).
 
     python benchmarks/neighbor_format.py --vmap-lanes 0      # about 6 minutes
     python benchmarks/neighbor_format.py --methods verlet --steps 1000 --no-engine --name neighbor_format_vmap
+    python benchmarks/neighbor_format.py --formats half,half-pruned --vmap-lanes 0 --name neighbor_format_pruned
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def bare_steps(scene, packings, steps, lanes=1):
     compiled, dyn, compile_s, nbrs = compile_bare_step(scene, packings, steps, lanes, lane_lists=True)
     idx = np.asarray(nbrs.idx)
     n = np.asarray(packings.positions[0]).shape[0]
-    real = int(np.sum((idx[1] if scene.numerics.neighbor_format == "half" else idx) < n))
+    real = int(np.sum((idx[1] if scene.numerics.neighbor_format != "dense" else idx) < n))
     return compiled, dyn, compile_s, tuple(idx.shape), real
 
 
@@ -74,8 +75,11 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--vmap-lanes", type=int, default=10, help="0: no vmap rows")
     ap.add_argument("--no-engine", action="store_true")
+    ap.add_argument("--formats", default=",".join(FORMATS),
+                    help="numerics.neighbor_format values, comma-separated")
     ap.add_argument("--name", default="neighbor_format", help="results/NAME.{json,md}")
     args = ap.parse_args()
+    formats = args.formats.split(",")
 
     import jax
     import jaxdig
@@ -90,7 +94,7 @@ def main():
     loops = {}
     for lanes in [1] + ([args.vmap_lanes] if args.vmap_lanes > 1 else []):
         for method in args.methods.split(","):
-            for fmt in FORMATS:
+            for fmt in formats:
                 sc = base.replace({"relax.method": method, "numerics.neighbor_format": fmt})
                 loops[method, fmt, lanes] = bare_steps(sc, packings, args.steps, lanes)
     times = {k: [] for k in loops}
@@ -114,7 +118,7 @@ def main():
         engines = {fmt: Engine(base.replace({"numerics.neighbor_format": fmt,
                                              "stop.max_bumps": args.bumps}),
                                list(range(n)), seed=0, strategy="map", packings=packings)
-                   for fmt in FORMATS}
+                   for fmt in formats}
         for e in engines.values():
             engine_round(e)   # compiles
         for rep in range(args.repeats):

@@ -77,7 +77,7 @@ def compile_bare_step(scene, packings, steps, lanes=1, *, lane_lists=False):
     diam = jnp.asarray(packings.diameters[0])
     b = Bodies(pos, jnp.zeros_like(pos) + 1e-3, diam,
                jnp.asarray(packings.digger_position[0]) + jnp.array([0.3, 0.0]), jnp.zeros(2))
-    nbrs = allocate_neighbors(m, pos, m.capacity)
+    nbrs = allocate_neighbors(m, pos, m.capacity, diam)
     idx = nbrs.idx
     dyn = relaxer.init(b, idx, p)
     step = relaxer.step

@@ -457,17 +457,17 @@ class Engine:
         self.capacity = int(capacity) if capacity else self.program.model.capacity
 
     # -- lanes ------------------------------------------------------------
-    def _neighbors(self, positions, capacity):
+    def _neighbors(self, positions, capacity, diameters):
         model = self.program.model
-        return _stack([allocate_neighbors(model, jnp.asarray(p, self.dtype), capacity)
-                       for p in positions])
+        return _stack([allocate_neighbors(model, jnp.asarray(p, self.dtype), capacity, d)
+                       for p, d in zip(positions, diameters)])
 
     def initial_state(self, capacity: int | None = None) -> RunState:
         """Lanes at the start of bump 0 (the packings, at rest)."""
         pk = self.packings
         capacity = capacity or self.capacity
         while True:
-            nbrs = self._neighbors(pk.positions, capacity)
+            nbrs = self._neighbors(pk.positions, capacity, pk.diameters)
             if not bool(jnp.any(jax.vmap(overflowed)(nbrs))):
                 break
             capacity = grow_capacity(capacity)
@@ -479,7 +479,8 @@ class Engine:
 
     def with_capacity(self, lanes: Lane, capacity: int) -> Lane:
         """The same lanes with neighbour lists rebuilt at a new capacity."""
-        return lanes._replace(nbrs=self._neighbors(np.asarray(lanes.dyn.pos), capacity))
+        return lanes._replace(nbrs=self._neighbors(np.asarray(lanes.dyn.pos), capacity,
+                                                   np.asarray(lanes.diam)))
 
     # -- chunks -----------------------------------------------------------
     def advance(self, state: RunState) -> RunState:

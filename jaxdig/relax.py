@@ -674,7 +674,7 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
     b = Bodies(pos, vel, jnp.asarray(diameters, dtype), jnp.asarray(digger_position, dtype), dvel)
     capacity = model.capacity
     while True:
-        nbrs = allocate_neighbors(model, pos, capacity)
+        nbrs = allocate_neighbors(model, pos, capacity, b.diam)
         result, nbrs = run(b, nbrs, params_from_scene(scene, dtype))
         if int(result.status) != Status.NEIGHBOR_OVERFLOW:
             return result

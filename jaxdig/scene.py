@@ -313,6 +313,12 @@ class Numerics:
     once and the force added to both grains by scatter-adds) or ``dense``
     (each pair twice, in per-grain slots summed without a scatter; the
     packing generator's list). The two give the same forces to rounding.
+    ``half-pruned``: the half list pruned at each rebuild to the pairs within
+    their own contact distance plus the skin (jax-md lists every pair out to
+    the large-large one), in fewer slots; the half list's forces bit for bit
+    and its energy to rounding, 1.13-1.26x less engine time on paper-0.762
+    (``benchmarks/neighbor_format.py --formats half,half-pruned``); not yet
+    the default (:class:`jaxdig.physics.compose.PrunedNeighbors`).
     Changing any of these recompiles."""
     dtype: str = "float64"
     skin: float = 0.3
@@ -327,7 +333,8 @@ class Numerics:
         _set(self, "capacity", _range("numerics.capacity", self.capacity, 1.0, 100.0))
         _set(self, "chunk_steps", _range("numerics.chunk_steps", self.chunk_steps, 1, 10**9, integer=True))
         _set(self, "record_capacity", _range("numerics.record_capacity", self.record_capacity, 1, 10**6, integer=True))
-        _set(self, "neighbor_format", _choice("numerics.neighbor_format", self.neighbor_format, ("half", "dense")))
+        _set(self, "neighbor_format", _choice("numerics.neighbor_format", self.neighbor_format,
+                                                       ("half", "half-pruned", "dense")))
 
 
 SECTIONS: dict[str, type] = {

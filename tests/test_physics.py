@@ -513,6 +513,69 @@ def test_half_and_dense_lists_give_the_same_forces(nl_case):
         np.testing.assert_allclose(np.asarray(a), np.asarray(c), **TIGHT)
 
 
+def _reach_pairs(scene, model, b, idx):
+    """The pairs of a half ``idx`` within their own contact distance plus
+    the skin, in the list's order (numpy, minimum images)."""
+    pos, diam, n = np.asarray(b.pos), np.asarray(b.diam), b.pos.shape[0]
+    out = []
+    for j, i in zip(*np.asarray(idx)):
+        if i < n and j < n:
+            d = pos[i] - pos[j]
+            if scene.periodic:
+                d -= np.asarray(scene.box) * np.round(d / np.asarray(scene.box))
+            if np.hypot(*d) < 0.5 * (diam[i] + diam[j]) + scene.numerics.skin:
+                out.append((j, i))
+    return out
+
+
+def test_pruned_half_list_keeps_the_pairs_in_reach_and_the_same_forces(nl_case):
+    """``half-pruned``: of the half list's pairs it keeps exactly those
+    within their own contact distance plus the skin, in the half list's
+    order, in fewer slots (``prune_ratio``); the grain and digger forces
+    are the half list's bit for bit (a dropped pair's force is an exact
+    zero, and the scatter keeps the order), the energy to rounding (a sum
+    over fewer slots), walls and periodic images included. Moved past skin/2 it
+    is pruned again from jax-md's rebuilt list; too few slots overflow."""
+    scene, model, evaluate, b = nl_case
+    pscene = scene.replace({"numerics.neighbor_format": "half-pruned"})
+    pmodel = compose.make_model(pscene)
+    assert pmodel.half and pmodel.pruned and 0.5 < pmodel.prune_ratio < 1
+    p = params_from_scene(scene)
+    half = allocate_neighbors(model, b.pos, model.capacity)
+    pruned = allocate_neighbors(pmodel, b.pos, pmodel.capacity, b.diam)
+    assert not bool(overflowed(pruned))
+    assert pruned.idx.shape == (2, compose.pruned_slots(pmodel, pmodel.capacity))
+    assert pruned.idx.shape[1] < half.idx.shape[1]
+    n = b.pos.shape[0]
+    kept = [(j, i) for j, i in zip(*np.asarray(pruned.idx)) if i < n]
+    assert kept == _reach_pairs(scene, model, b, half.idx)
+    assert 0 < len(kept) < int(np.sum(np.asarray(half.idx)[1] < n))
+    f_half, f_pruned = evaluate(b, half.idx, p), evaluate(b, pruned.idx, p)
+    assert np.max(np.abs(f_half.grain_force)) > 0.1
+    np.testing.assert_array_equal(np.asarray(f_pruned.grain_force), np.asarray(f_half.grain_force))
+    np.testing.assert_array_equal(np.asarray(f_pruned.digger_force),
+                                  np.asarray(f_half.digger_force))
+    np.testing.assert_allclose(float(f_pruned.energy), float(f_half.energy), rtol=1e-14)
+    # a small move keeps the list; one past skin/2 rebuilds and prunes again
+    small = compose.update_neighbors(pmodel, pruned, b.pos + 0.1 * pscene.numerics.skin)
+    np.testing.assert_array_equal(np.asarray(small.idx), np.asarray(pruned.idx))
+    shift = np.zeros_like(np.asarray(b.pos))
+    shift[0] = [0.6 * pscene.numerics.skin, 0.0]
+    moved = b._replace(pos=b.pos + shift)
+    again = compose.update_neighbors(pmodel, pruned, moved.pos)
+    fresh = allocate_neighbors(pmodel, moved.pos, pmodel.capacity, b.diam)
+    np.testing.assert_array_equal(np.asarray(again.idx), np.asarray(fresh.idx))
+    np.testing.assert_array_equal(np.asarray(again.reference_position),
+                                  np.asarray(pmodel.to_cells(moved.pos)))
+    # too few slots: the overflow flag the engine grows the lists on
+    _, full = compose._prune(pmodel, half.idx, b.pos, b.diam, len(kept))
+    _, short = compose._prune(pmodel, half.idx, b.pos, b.diam, len(kept) - 1)
+    assert not bool(full) and bool(short)
+    assert bool(overflowed(pruned._replace(error=short)))
+    with pytest.raises(ValueError, match="diameters"):
+        allocate_neighbors(pmodel, b.pos, pmodel.capacity)
+
+
 def test_periodic_forces_ignore_unwrapping():
     """Positions are stored unwrapped: whole-box shifts change nothing."""
     scene, model, evaluate, b = _nl_setup("periodic")

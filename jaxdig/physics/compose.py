@@ -51,6 +51,10 @@ class Model(NamedTuple):
       term_names: names of the active terms, in order.
       skin: neighbour-list skin (a list is rebuilt when a grain moved skin/2).
       half: True for the half list (each pair once, forces scattered).
+      pruned: True for ``half-pruned``: the half list pruned per pair
+        (:class:`PrunedNeighbors`).
+      prune_ratio: the pruned list's slots per slot of jax-md's list
+        (:func:`prune_ratio`).
     """
     forces: Callable
     digger_contacts: Callable
@@ -61,6 +65,8 @@ class Model(NamedTuple):
     term_names: tuple
     skin: float
     half: bool = False
+    pruned: bool = False
+    prune_ratio: float = 1.0
 
 
 def params_from_scene(scene: Scene, dtype=None) -> Params:
@@ -121,12 +127,84 @@ def default_capacity(scene: Scene) -> int:
     """
     r_list = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
     area = math.pi * r_list ** 2
-    if scene.numerics.neighbor_format == "half":
+    if scene.numerics.neighbor_format in ("half", "half-pruned"):
         mean = scene.grains.phi / scene.mean_grain_area * area
         n = scene.n_grains
         return min(int(math.ceil(scene.numerics.capacity * mean * n / 2)) + 1, n * (n - 1) // 2)
     mean = 0.9069 / scene.mean_grain_area * area
     return int(math.ceil(scene.numerics.capacity * mean)) + 1
+
+
+def prune_ratio(scene: Scene) -> float:
+    """Slots of the per-pair pruned list per slot of jax-md's half list,
+    from the scene alone: the mean count of pairs within their own contact
+    distance plus the skin, ``(d_a + d_b)/2 + skin``, over the mean count
+    within jax-md's one radius ``max(1, size_ratio) + skin``, for uniformly
+    placed centres (species mixed by number). 0.704 for the paper scenes;
+    their relaxed packings keep 570-582 of 983 slots, 0.58-0.59
+    (``benchmarks/pair_slots.py``), so the margin is that of
+    ``numerics.capacity`` and a little more."""
+    g, skin = scene.grains, scene.numerics.skin
+    sizes = ((g.small_fraction, 1.0), (1.0 - g.small_fraction, g.size_ratio))
+    r_list = max(1.0, g.size_ratio) + skin
+    mean = sum(fa * fb * (0.5 * (da + db) + skin) ** 2 for fa, da in sizes for fb, db in sizes)
+    return min(1.0, mean / r_list ** 2)
+
+
+class PrunedNeighbors(NamedTuple):
+    """The half list pruned per pair (``numerics.neighbor_format =
+    "half-pruned"``).
+
+    jax-md lists every pair out to one radius, the large-large contact
+    distance plus the skin; a small-small pair that far apart cannot touch
+    before the next rebuild. At each rebuild the pairs within their own
+    contact distance plus the skin are copied, in order, into ``idx`` (the
+    rest of its slots hold the empty index N), and the force loop runs over
+    ``idx`` only. jax-md's rule (rebuild once a grain has moved skin/2)
+    holds for the pruned pairs too: a pair left out was more than
+    ``contact + skin`` apart and has closed by less than ``skin`` since.
+    A left-out pair's force would be an exact zero and the kept order is
+    jax-md's, so the forces are those of the half list bit for bit; the
+    energy, a sum over fewer slots that XLA reduces in another order, to
+    rounding (2.6e-16 relative, ``tests/test_engine.py``).
+
+    Attributes:
+      inner: jax-md's half list (``OrderedSparse``), the candidates.
+      idx: the kept pairs [2, slots], padded with N.
+      diam: the grain diameters [N] the pruning reads.
+      error: True if more pairs were kept than ``idx`` has slots.
+    """
+    inner: partition.NeighborList
+    idx: jax.Array
+    diam: jax.Array
+    error: jax.Array
+
+    @property
+    def reference_position(self):
+        return self.inner.reference_position
+
+    @property
+    def did_buffer_overflow(self):
+        return jnp.asarray(self.inner.did_buffer_overflow, bool) | self.error
+
+
+def _prune(model: Model, idx: jax.Array, pos: jax.Array, diam: jax.Array, slots: int):
+    """Copy the pairs of ``idx`` [2, C] within their own contact distance
+    plus the skin, in order, into [2, slots]; and whether they overflowed."""
+    n = pos.shape[0]
+    valid = (idx[0] < n) & (idx[1] < n)
+    a, b = jnp.minimum(idx[0], n - 1), jnp.minimum(idx[1], n - 1)
+    dr = jax.vmap(model.displacement)(pos[a], pos[b])
+    reach = 0.5 * (diam[a] + diam[b]) + jnp.asarray(model.skin, pos.dtype)
+    keep = valid & (dr[:, 0] ** 2 + dr[:, 1] ** 2 < reach ** 2)
+    dest = jnp.where(keep, jnp.cumsum(keep) - 1, slots)
+    out = jnp.full((2, slots), n, idx.dtype).at[:, dest].set(idx, mode="drop")
+    return out, jnp.sum(keep) > slots
+
+
+def pruned_slots(model: Model, capacity: int) -> int:
+    """Slots of the pruned list beside a jax-md list of ``capacity``."""
+    return max(1, int(math.ceil(capacity * model.prune_ratio)))
 
 
 def make_model(scene: Scene, *, conservative: bool = False) -> Model:
@@ -163,7 +241,7 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
     if fx.drag:
         active.append(("base_drag", T.base_drag()))
 
-    half = scene.numerics.neighbor_format == "half"
+    half = scene.numerics.neighbor_format in ("half", "half-pruned")
     pairs = T.pair_geometry(scene.box, scene.periodic,
                             velocities=fx.normal_damping or fx.tangential_damping, half=half)
 
@@ -212,15 +290,18 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
         capacity_multiplier=scene.numerics.capacity,
         disable_cell_list=scene.n_base_grains < CELL_LIST_MIN_GRAINS,
         format=partition.OrderedSparse if half else partition.Dense)
+    pruned = scene.numerics.neighbor_format == "half-pruned"
     return Model(forces, dcontacts, displacement, neighbor_fn, to_cells,
-                 default_capacity(scene), tuple(n for n, _ in active), scene.numerics.skin, half)
+                 default_capacity(scene), tuple(n for n, _ in active), scene.numerics.skin, half,
+                 pruned, prune_ratio(scene) if pruned else 1.0)
 
 
-def allocate_neighbors(model: Model, pos: jax.Array, capacity: int):
+def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None):
     """A neighbour list for ``pos`` [N, 2] with exactly ``capacity`` slots
     (static, so every lane of a batch shares it): per grain, ``idx``
     [N, capacity], for the dense list; in all, ``idx`` [2, capacity], for
-    the half list."""
+    the half list. The pruned half list (:class:`PrunedNeighbors`) needs the
+    diameters ``diam`` [N]; its ``idx`` has :func:`pruned_slots` slots."""
     cells = model.to_cells(pos)
     with warnings.catch_warnings():
         # jax-md 0.2.29 scatters int64 into int32 while pruning under x64
@@ -235,6 +316,12 @@ def allocate_neighbors(model: Model, pos: jax.Array, capacity: int):
         shape = (n, capacity)
     template = dataclasses.replace(template, max_occupancy=capacity,
                                    idx=jnp.full(shape, n, template.idx.dtype))
+    if model.pruned:
+        if diam is None:
+            raise ValueError("allocate_neighbors: the pruned half list needs the diameters")
+        slots = pruned_slots(model, capacity)
+        template = PrunedNeighbors(template, jnp.full((2, slots), n, template.idx.dtype),
+                                   jnp.asarray(diam, pos.dtype), jnp.asarray(False))
     return rebuild_neighbors(model, template, pos)
 
 
@@ -262,11 +349,23 @@ def rebuild_neighbors(model: Model, nbrs, pos: jax.Array):
     rebuild threshold."""
     cells = model.to_cells(pos)
     moved = cells.at[:, 0].add(jnp.asarray(model.skin, pos.dtype))
+    if model.pruned:
+        inner = model.neighbor_fn.update(cells, nbrs.inner.set(reference_position=moved))
+        idx, error = _prune(model, inner.idx, pos, nbrs.diam, nbrs.idx.shape[1])
+        return nbrs._replace(inner=inner, idx=idx, error=error)
     return model.neighbor_fn.update(cells, nbrs.set(reference_position=moved))
 
 
 def update_neighbors(model: Model, nbrs, pos: jax.Array):
-    """jax-md's skin rule: rebuild only if a grain has moved skin/2."""
+    """jax-md's skin rule: rebuild only if a grain has moved skin/2 (the
+    pruned list is pruned again where jax-md rebuilt)."""
+    if model.pruned:
+        inner = model.neighbor_fn.update(model.to_cells(pos), nbrs.inner)
+        rebuilt = jnp.any(inner.reference_position != nbrs.inner.reference_position)
+        idx, error = jax.lax.cond(
+            rebuilt, lambda: _prune(model, inner.idx, pos, nbrs.diam, nbrs.idx.shape[1]),
+            lambda: (nbrs.idx, nbrs.error))
+        return nbrs._replace(inner=inner, idx=idx, error=error)
     return model.neighbor_fn.update(model.to_cells(pos), nbrs)
 
 
