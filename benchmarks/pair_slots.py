@@ -44,21 +44,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine_info, write_tables  # noqa: E402
 
 
+def _slot_masks(idx, positions, diameters, skin):
+    """Per slot of a half list ``idx`` [2, C]: (holds a pair, the pair is
+    within its contact distance plus ``skin``, the pair touches)."""
+    pos, d = np.asarray(positions), np.asarray(diameters)
+    n = len(d)
+    filled = (idx[0] < n) & (idx[1] < n)
+    i, j = np.minimum(idx[0], n - 1), np.minimum(idx[1], n - 1)
+    r = np.linalg.norm(pos[i] - pos[j], axis=1)
+    contact = 0.5 * (d[i] + d[j])
+    return filled, filled & (r < contact + skin), filled & (r < contact)
+
+
 def count(scene, positions, diameters) -> dict:
     from jaxdig.physics.compose import allocate_neighbors, make_model
 
     model = make_model(scene)
-    nbrs = allocate_neighbors(model, positions, model.capacity)
-    idx = np.asarray(nbrs.idx)
-    pos, d = np.asarray(positions), np.asarray(diameters)
-    n = len(d)
-    filled = (idx[0] < n) & (idx[1] < n)
-    i, j = idx[0][filled], idx[1][filled]
-    r = np.linalg.norm(pos[i] - pos[j], axis=1)
-    contact = 0.5 * (d[i] + d[j])
+    idx = np.asarray(allocate_neighbors(model, positions, model.capacity).idx)
+    filled, reach, touching = _slot_masks(idx, positions, diameters, scene.numerics.skin)
     return {"slots": int(idx.shape[1]), "listed": int(filled.sum()),
-            "own_radius": int(np.sum(r < contact + scene.numerics.skin)),
-            "touching": int(np.sum(r < contact))}
+            "own_radius": int(reach.sum()), "touching": int(touching.sum())}
 
 
 def time_pruned(scene_name: str, steps: int, rounds: int, margins) -> list[dict]:
@@ -80,13 +85,7 @@ def time_pruned(scene_name: str, steps: int, rounds: int, margins) -> list[dict]
     b = Bodies(pos, jnp.zeros_like(pos) + 1e-3, diam,
                jnp.asarray(pk.digger_position[0]) + jnp.array([0.3, 0.0]), jnp.zeros(2))
     idx = np.asarray(allocate_neighbors(model, pos, model.capacity).idx)
-    P, D = np.asarray(pos), np.asarray(diam)
-    filled = (idx[0] < n) & (idx[1] < n)
-    keep = filled.copy()
-    i, j = idx[0][filled], idx[1][filled]
-    keep[filled] = (np.linalg.norm(P[i] - P[j], axis=1)
-                    < 0.5 * (D[i] + D[j]) + scene.numerics.skin)
-    kept = idx[:, keep]
+    kept = idx[:, _slot_masks(idx, pos, diam, scene.numerics.skin)[1]]
     lists = {"as built": idx}
     for margin in margins:
         slots = int(np.ceil(kept.shape[1] * (1 + margin)))

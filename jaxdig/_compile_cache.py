@@ -87,19 +87,18 @@ def enable() -> str | None:
         "JAX_COMPILATION_CACHE_DIR": str(folder),
         # every program, however small: the few hundred sub-second set-up
         # compiles add up to ~10 s a process on this machine
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": 0.0,
+        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": 0,
     }
     if importlib.util.find_spec("filelock") is not None:  # JAX's eviction needs it
-        values["JAX_COMPILATION_CACHE_MAX_SIZE"] = str(MAX_BYTES)
+        values["JAX_COMPILATION_CACHE_MAX_SIZE"] = MAX_BYTES
         _stamp_entries(folder)
     for name, value in values.items():
-        os.environ.setdefault(name, value)
+        os.environ.setdefault(name, str(value))
     if "jax" in sys.modules:
         import jax
 
-        for name in values:
-            value = os.environ[name]
-            jax.config.update(name.lower(), int(value) if name.endswith(("_SIZE", "_BYTES"))
-                              else float(value) if name.endswith("_SECS") else value)
+        for name, value in values.items():
+            # (a value already in the environment wins, as for JAX at import)
+            jax.config.update(name.lower(), type(value)(os.environ[name]))
     return str(folder)

@@ -319,7 +319,7 @@ class Numerics:
     and its energy to rounding, 1.13-1.26x less engine time on paper-0.762
     (``benchmarks/neighbor_format.py --formats half,half-pruned``); not yet
     the default (:class:`jaxdig.physics.compose.PrunedNeighbors`).
-    Changing any of these recompiles."""
+    Changing any of these recompiles, except ``chunk_steps`` (traced)."""
     dtype: str = "float64"
     skin: float = 0.3
     capacity: float = 1.2

@@ -17,18 +17,18 @@ import os
 import shutil
 import tempfile
 
+from jaxdig import _compile_cache  # (no JAX)
+
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     # set in the first process that loads this file (xdist's controller, or
-    # the only one); the workers and subprocesses inherit it
+    # the only one); the workers and subprocesses inherit it. The command
+    # line's settings (jaxdig/_compile_cache.py): every compile, however
+    # quick or small, and a bound, whose eviction locks the folder so that no
+    # worker reads an entry another process is still writing
     _cache = tempfile.mkdtemp(prefix="jaxdig-tests-xla-")
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
-    # a bound turns on JAX's eviction, whose file lock keeps a worker from
-    # reading an entry another process is still writing
-    os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] = str(4 << 30)
-# cache every compile, however quick or small (the defaults skip those under 1 s)
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+    os.environ[_compile_cache.ENV] = _cache
+    _compile_cache.enable()
 
 import jaxdig  # noqa: E402,F401  (sets XLA_FLAGS before JAX starts)
 from jaxdig import _backend  # noqa: E402,F401  (x64)

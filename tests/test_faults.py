@@ -38,15 +38,10 @@ ARGS = ["--realisations", "2", "--seed", "0", "--quiet", "--checkpoint-every", "
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory):
-    """The subprocesses' environment: the suite's compilation cache
-    (tests/conftest.py), or a cache of this module's own."""
-    out = dict(os.environ)
-    if not out.get("JAX_COMPILATION_CACHE_DIR"):
-        out.update(JAX_COMPILATION_CACHE_DIR=str(tmp_path_factory.mktemp("jax-cache")),
-                   JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-                   JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
-    return out
+def env():
+    """The subprocesses' environment, with the suite's compilation cache
+    (tests/conftest.py)."""
+    return dict(os.environ)
 
 
 @pytest.fixture(scope="module")

@@ -113,6 +113,12 @@ def make_space(scene: Scene):
     return displacement, to_cells, cell_box
 
 
+def _half_list(scene: Scene) -> bool:
+    """The scene's neighbour list holds each pair once (``half`` and
+    ``half-pruned``; ``dense`` holds it twice)."""
+    return scene.numerics.neighbor_format != "dense"
+
+
 def default_capacity(scene: Scene) -> int:
     """Neighbour-list capacity from the scene alone (never from the data,
     so a realisation's arithmetic does not depend on its batch-mates).
@@ -127,7 +133,7 @@ def default_capacity(scene: Scene) -> int:
     """
     r_list = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
     area = math.pi * r_list ** 2
-    if scene.numerics.neighbor_format in ("half", "half-pruned"):
+    if _half_list(scene):
         mean = scene.grains.phi / scene.mean_grain_area * area
         n = scene.n_grains
         return min(int(math.ceil(scene.numerics.capacity * mean * n / 2)) + 1, n * (n - 1) // 2)
@@ -241,7 +247,7 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
     if fx.drag:
         active.append(("base_drag", T.base_drag()))
 
-    half = scene.numerics.neighbor_format in ("half", "half-pruned")
+    half = _half_list(scene)
     pairs = T.pair_geometry(scene.box, scene.periodic,
                             velocities=fx.normal_damping or fx.tangential_damping, half=half)
 
