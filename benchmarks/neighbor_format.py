@@ -1,10 +1,14 @@
-"""The half neighbour list against the dense one (``numerics.neighbor_format``),
-alternating in one process so that the machine's drift hits both alike
+"""The neighbour-list formats against each other (``numerics.neighbor_format``),
+alternating in one process so that the machine's drift hits them alike
 (issue 4).
 
 The dense list holds every pair twice (per-grain slots, summed without a
 scatter); the half list (jax-md ``OrderedSparse``) holds it once, does the
-pair arithmetic once and adds the force to both grains by scatter-adds.
+pair arithmetic once and adds the force to both grains by scatter-adds;
+the pruned half list (``half-pruned``, the default) keeps, at each
+rebuild, only the half list's pairs within their own contact distance
+plus the skin. ``--formats`` picks them (by default dense and half, the
+run the README's first table is from).
 
 Rows:
 - ``numba``: the single-core yardstick of ``step_throughput.py``, same run.

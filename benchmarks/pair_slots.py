@@ -75,7 +75,8 @@ def time_pruned(scene_name: str, steps: int, rounds: int, margins) -> list[dict]
     from jaxdig.physics import Bodies, allocate_neighbors, make_model, params_from_scene
     from jaxdig.relax import make_relaxer
 
-    scene = jaxdig.preset(scene_name).replace({"relax.method": "verlet"})
+    scene = jaxdig.preset(scene_name).replace({"relax.method": "verlet",
+                                                "numerics.neighbor_format": "half"})
     pk = jaxdig.make_packings(scene, indices=[0], seed=0)
     model = make_model(scene)
     relaxer = make_relaxer(scene, model)
@@ -145,9 +146,7 @@ def main(argv=None) -> None:
         return
     rows = []
     for name in args.scenes:
-        scene = jaxdig.preset(name)
-        if scene.numerics.neighbor_format != "half":
-            raise SystemExit(f"{name}: numerics.neighbor_format is not 'half'")
+        scene = jaxdig.preset(name).replace({"numerics.neighbor_format": "half"})
         pk = jaxdig.make_packings(scene, indices=list(range(args.packings)), seed=0)
         for k in range(args.packings):
             row = {"scene": name, "packing": k, "grains": int(pk.positions.shape[1]),

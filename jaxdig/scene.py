@@ -308,24 +308,26 @@ class Numerics:
     N/2, 983 for paper-0.762, whose packings hold ~700 pairs; an overflow
     grows the lists and repeats the chunk). ``chunk_steps``: integration steps per
     compiled chunk between host check-ins; ``record_capacity``: bumps a lane can
-    record within one chunk. ``neighbor_format``: ``half`` (each grain pair
-    once, in jax-md's ``OrderedSparse`` list; the pair arithmetic is done
-    once and the force added to both grains by scatter-adds) or ``dense``
-    (each pair twice, in per-grain slots summed without a scatter; the
-    packing generator's list). The two give the same forces to rounding.
-    ``half-pruned``: the half list pruned at each rebuild to the pairs within
-    their own contact distance plus the skin (jax-md lists every pair out to
-    the large-large one), in fewer slots; the half list's forces bit for bit
-    and its energy to rounding, 1.13-1.26x less engine time on paper-0.762
-    (``benchmarks/neighbor_format.py --formats half,half-pruned``); not yet
-    the default (:class:`jaxdig.physics.compose.PrunedNeighbors`).
+    record within one chunk. ``neighbor_format``: ``half-pruned`` (the
+    default) runs the force loop over jax-md's half list pruned at each
+    rebuild to the pairs within their own contact distance plus the skin
+    (jax-md lists every pair out to the large-large one), in fewer slots
+    (:class:`jaxdig.physics.compose.PrunedNeighbors`); ``half`` over that
+    list as built (each grain pair once, in jax-md's ``OrderedSparse``
+    list; the pair arithmetic is done once and the force added to both
+    grains by scatter-adds); ``dense`` over each pair twice, in per-grain
+    slots summed without a scatter (the packing generator's list). Pruned
+    and half give the same forces bit for bit and the energy to rounding,
+    the pruned list in 1.13-1.26x less engine time on paper-0.762
+    (``benchmarks/neighbor_format.py --formats half,half-pruned``); half
+    and dense the same forces to rounding.
     Changing any of these recompiles, except ``chunk_steps`` (traced)."""
     dtype: str = "float64"
     skin: float = 0.3
     capacity: float = 1.2
     chunk_steps: int = 20_000
     record_capacity: int = 64
-    neighbor_format: str = "half"
+    neighbor_format: str = "half-pruned"
 
     def __post_init__(self):
         _set(self, "dtype", _choice("numerics.dtype", self.dtype, ("float64", "float32")))

@@ -212,14 +212,16 @@ def test_cores_equals_map_bit_for_bit(ensemble):
 
 
 def test_pruned_neighbour_list_gives_the_ensemble(ensemble):
-    """``numerics.neighbor_format = "half-pruned"``: the force loop runs over
-    the pairs within their own reach only, re-pruned at every rebuild of
-    jax-md's list (captures and pushes included); every member and record
-    is the half list's bit for bit (the forces are), but the potential
-    energy, a sum over fewer slots that XLA reduces in another order: to
-    rounding (measured 2.6e-16 relative)."""
-    pruned = run(TINY.replace({"numerics.neighbor_format": "half-pruned"}), 4, seed=0,
-                 max_bumps=BUMPS)
+    """``numerics.neighbor_format = "half-pruned"`` (the default): the force
+    loop runs over the pairs within their own reach only, re-pruned at
+    every rebuild of jax-md's list (captures and pushes included); every
+    member and record is that of the half list as built bit for bit (the
+    forces are), but the potential energy, a sum over fewer slots that XLA
+    reduces in another order: to rounding (measured 2.6e-16 relative)."""
+    assert TINY.numerics.neighbor_format == "half-pruned"
+    pruned = ensemble
+    ensemble = run(TINY.replace({"numerics.neighbor_format": "half"}), 4, seed=0,
+                   max_bumps=BUMPS)
     np.testing.assert_allclose(pruned.pe.values, ensemble.pe.values, rtol=1e-13, atol=0)
     for name in ensemble.data_vars:
         if name not in ("wall_time", "pe"):

@@ -430,7 +430,10 @@ def test_neighbour_overflow_mid_run_recovers_identically(base, reference):
     default capacity, fewer slots than the packing needs: the next chunk
     overflows, the engine grows the lists (by half, back to about the
     default), repeats the chunk, and the run ends bit for bit as the one
-    that always had room."""
+    that always had room, but for the potential energy: the pruned list's
+    slots are grown too, to another count than the default's, and its
+    energy, a sum over those slots, is reduced in another order (to
+    rounding; the forces, a scatter in the list's order, bit for bit)."""
     engine = Engine(BASE, list(range(LANES)), packings=_packings(*base))
     default = engine.capacity
     state = engine.advance(engine.initial_state())
@@ -444,7 +447,8 @@ def test_neighbour_overflow_mid_run_recovers_identically(base, reference):
     assert state.capacity == grow_capacity(small_capacity)
     ds = results.to_dataset(engine.record(state), BASE, seed=0)
     assert_clean(ds)
-    _same(ds, reference)
+    _same(ds, reference, [n for n in ds.data_vars if n not in ("wall_time", "pe")])
+    np.testing.assert_allclose(ds.pe.values, reference.pe.values, rtol=1e-13, atol=0)
     _matrix("neighbour overflow mid-run", "lists cut to 6 slots, grown back to 10", ds.status)
 
 

@@ -164,9 +164,10 @@ def test_reproducible_and_seeds_differ(tiny, packs):
 
 
 def test_packings_do_not_depend_on_the_neighbour_format(tiny, packs):
-    """The growth always uses the dense list: a scene run with the half
-    list (the default) or the dense one gets the same packings, bit for bit."""
-    assert tiny.numerics.neighbor_format == "half"
+    """The growth always uses the dense list: a scene run with the pruned
+    half list (the default) or the dense one gets the same packings, bit
+    for bit."""
+    assert tiny.numerics.neighbor_format == "half-pruned"
     assert P._growth_scene(tiny).numerics.neighbor_format == "dense"
     dense = make_packings(tiny.replace({"numerics.neighbor_format": "dense"}), 3, seed=0)
     np.testing.assert_array_equal(dense.positions, packs.positions)

@@ -461,7 +461,8 @@ NL_SCENES = {"walls": DAMPED_DIGGER.replace({"container.length": 14.0, "containe
 
 @functools.lru_cache(maxsize=None)
 def _nl_setup(name):
-    scene = NL_SCENES[name]
+    # the half list as built: the tests below compare the formats with it
+    scene = NL_SCENES[name].replace({"numerics.neighbor_format": "half"})
     pos, diam, vel = _random_config(scene, 50, seed=7, margin=0.3)
     if not scene.periodic:
         # a grain pressed past the wall still finds its neighbour

@@ -701,7 +701,7 @@ def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme, stages
     diam = jnp.asarray(diam)
     b = Bodies(jnp.asarray(pos), jnp.zeros((len(diam), 2)), diam, jnp.asarray(scene.digger_start),
                jnp.zeros(2))
-    idx = allocate_neighbors(model, b.pos, model.capacity).idx
+    idx = allocate_neighbors(model, b.pos, model.capacity, b.diam).idx
     general = jax.jit(lambda d, p: relaxer.step(d, diam, idx, p))
     # a moving state: 40 damped steps from the thrown grains
     dyn = relaxer.init(b, idx, p)

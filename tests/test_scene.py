@@ -73,9 +73,10 @@ def test_default_relaxer_is_the_documented_deviation():
     rx = Scene().relax
     assert (rx.method, rx.dt, rx.switch, rx.scheme) == ("hybrid", 0.2, 1e-10, "one-eval")
     assert (rx.creep_switch, rx.creep_dt, rx.creep_stages) == (1e-6, 1.5, 3)
-    # the half list (numerics.neighbor_format), measured faster
-    # (benchmarks/neighbor_format.py); the same forces to rounding
-    assert Scene().numerics.neighbor_format == "half"
+    # the half list pruned per pair (numerics.neighbor_format), measured
+    # faster (benchmarks/neighbor_format.py --formats); the half list's
+    # forces bit for bit, the dense list's to rounding
+    assert Scene().numerics.neighbor_format == "half-pruned"
     spec = Scene().replace({"relax.method": "verlet", "relax.dt": 0.05}).relax
     assert (spec.method, spec.dt, spec.tol_pe, spec.tol_ke) == ("verlet", 0.05, 1e-12, 1e-12)
 

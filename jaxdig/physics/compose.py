@@ -44,7 +44,7 @@ class Model(NamedTuple):
         the elastic forces the digger exerts per contact (resistance force).
       displacement: the jax-md displacement function (free or periodic).
       neighbor_fn: jax-md neighbour-list functions (``Dense`` or, for
-        ``numerics.neighbor_format = "half"``, ``OrderedSparse``).
+        the half formats, ``OrderedSparse``).
       to_cells: maps positions to the frame the neighbour list is built in.
       capacity: default neighbour-list capacity: slots per grain (dense) or
         pair slots in all (half).
