@@ -7,6 +7,8 @@
   the compiled program itself, so each one compiles once per session. It is
   a fresh temporary folder (removed at the end), unless
   ``JAX_COMPILATION_CACHE_DIR`` is already set, which is then used as it is.
+* The test files run heaviest first (``FILE_SECONDS`` below), so that the
+  two xdist workers finish together.
 * Then import jaxdig before any test module imports JAX, so its XLA CPU flags
   (one host device per core, single-threaded Eigen) are in force as they are
   for users, and the core's x64 mode is on.
@@ -32,3 +34,22 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 
 import jaxdig  # noqa: E402,F401  (sets XLA_FLAGS before JAX starts)
 from jaxdig import _backend  # noqa: E402,F401  (x64)
+
+
+# The test files' measured cost (seconds of worker time, compiles included,
+# `pytest -n 2 --dist loadfile --durations=0` on 2026-12-16, a slow day).
+# The files run heaviest first (with `--no-loadscope-reorder`, pyproject's
+# addopts: xdist would otherwise order them by their number of tests), so
+# that the two workers finish together instead of one of them running the
+# last heavy file alone (754 s of wall time for 1,340 s of work, before).
+# A file not listed runs after these; the order changes no result.
+FILE_SECONDS = {
+    "test_engine.py": 337, "test_hard_cases.py": 280, "test_relax.py": 167,
+    "test_packing.py": 160, "test_cli_analysis.py": 96, "test_faults.py": 95,
+    "test_physics.py": 80, "test_reference_case.py": 39, "test_cli_run.py": 35,
+    "test_plots.py": 18,
+}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    items.sort(key=lambda item: -FILE_SECONDS.get(item.path.name, 0))

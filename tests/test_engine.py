@@ -31,6 +31,17 @@ def ensemble():
     return run(TINY, 4, seed=0, max_bumps=BUMPS)
 
 
+def _assert_same_members(a, b, skip=("wall_time",)):
+    """Every variable of the datasets ``a`` and ``b`` but ``skip``, bit for
+    bit (NaN padding included)."""
+    for name in b.data_vars:
+        if name not in skip:
+            x, y = a[name].values, b[name].values
+            same = (np.array_equal(x, y, equal_nan=True) if np.issubdtype(x.dtype, np.number)
+                    else np.array_equal(x, y))
+            assert same, name
+
+
 # --- protocol -------------------------------------------------------------
 
 def _digger_bodies(scene, grain_xy, heading_deg=0.0):
@@ -223,12 +234,22 @@ def test_pruned_neighbour_list_gives_the_ensemble(ensemble):
     ensemble = run(TINY.replace({"numerics.neighbor_format": "half"}), 4, seed=0,
                    max_bumps=BUMPS)
     np.testing.assert_allclose(pruned.pe.values, ensemble.pe.values, rtol=1e-13, atol=0)
-    for name in ensemble.data_vars:
-        if name not in ("wall_time", "pe"):
-            a, b = pruned[name].values, ensemble[name].values
-            same = (np.array_equal(a, b, equal_nan=True) if np.issubdtype(a.dtype, np.number)
-                    else np.array_equal(a, b))
-            assert same, name
+    _assert_same_members(pruned, ensemble, skip=("wall_time", "pe"))
+
+
+@pytest.mark.slow  # ~3 min on the paper scene; the tiny check above runs by default
+def test_pruned_neighbour_list_over_a_long_paper_run():
+    """The pruned list on paper-0.762 over 4 x 150 bumps (588,206 steps on
+    2026-12-16, many list rebuilds, captures and ejections among them):
+    every member and record that of the half list as built, bit for bit;
+    the potential energy to rounding (measured 6.2e-16 relative)."""
+    scene = jaxdig.preset("paper-0.762")
+    assert scene.numerics.neighbor_format == "half-pruned"
+    pruned = run(scene, 4, seed=3, max_bumps=150)
+    half = run(scene.replace({"numerics.neighbor_format": "half"}), 4, seed=3, max_bumps=150)
+    assert np.all(pruned.n_bumps.values == 150)
+    np.testing.assert_allclose(pruned.pe.values, half.pe.values, rtol=1e-13, atol=0)
+    _assert_same_members(pruned, half, skip=("wall_time", "pe"))
 
 
 def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path):
@@ -239,12 +260,7 @@ def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path):
     ckpt = tmp_path / "run.ckpt"
     two = run(TINY, 4, seed=0, max_bumps=BUMPS, workers=2, checkpoint=ckpt)
     assert two.realisation.values.tolist() == [0, 1, 2, 3]
-    for name in ensemble.data_vars:
-        if name != "wall_time":
-            a, b = two[name].values, ensemble[name].values
-            same = (np.array_equal(a, b, equal_nan=True) if np.issubdtype(a.dtype, np.number)
-                    else np.array_equal(a, b))
-            assert same, name
+    _assert_same_members(two, ensemble)
     assert float(two.wall_time) > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"run.r{i}.ckpt" for i in range(4)]
 

@@ -198,15 +198,16 @@ def _relax_case(scene, pos, diam, dpos):
 PHI_CASES = [
     # phi, max_steps, how the state is made, expected status of the
     # relaxation of the packing and of the one after a push
-    (0.30, 20_000, "placed", Status.RUNNING),
-    (0.762, 20_000, "grown", Status.RUNNING),
-    (0.84, 2_000, "placed", Status.STEP_LIMIT),
-    (0.88, 2_000, "placed", Status.STEP_LIMIT),
+    pytest.param(0.30, 20_000, "placed", Status.RUNNING, id="phi0.3"),
+    pytest.param(0.762, 20_000, "grown", Status.RUNNING, id="phi0.762"),
+    # (each phi is its own grain count, so its own compiles; 0.88 is the
+    # jammed case by default: CI time)
+    pytest.param(0.84, 2_000, "placed", Status.STEP_LIMIT, marks=pytest.mark.slow, id="phi0.84"),
+    pytest.param(0.88, 2_000, "placed", Status.STEP_LIMIT, id="phi0.88"),
 ]
 
 
-@pytest.mark.parametrize("phi, max_steps, made, expected", PHI_CASES,
-                         ids=[f"phi{c[0]}" for c in PHI_CASES])
+@pytest.mark.parametrize("phi, max_steps, made, expected", PHI_CASES)
 def test_packing_fraction(phi, max_steps, made, expected):
     """Relax a packing at phi, push the digger by 0.5 d_s, relax again.
     Below jamming both relaxations converge; at 0.84 and 0.88 the tiny box

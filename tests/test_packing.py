@@ -262,7 +262,10 @@ def _check_paper(name, p):
 
 # about 25 s on two cores, most of it compiling (the three walled scenes share
 # one compiled growth)
-@pytest.mark.parametrize("name", ["paper-0.762", "paper-0.686", "paper-0.610", "paper-0.762-pbc"])
+# (the periodic paper scene compiles a growth of its own; the periodic growth
+# is checked by default on tiny, test_periodic: CI time)
+@pytest.mark.parametrize("name", ["paper-0.762", "paper-0.686", "paper-0.610",
+                                  pytest.param("paper-0.762-pbc", marks=pytest.mark.slow)])
 def test_paper_scenes(name):
     _check_paper(name, make_packings(preset(name), 2, seed=0))
 
