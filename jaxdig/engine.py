@@ -19,8 +19,9 @@ The host runs the compiled loop in chunks of ``numerics.chunk_steps`` steps.
 Between chunks it re-allocates overflowed neighbour lists and repeats the
 chunk, collects the bump records, updates the progress bar and writes a
 checkpoint. Strategies (``strategy=``): ``vmap`` (all lanes in one batched
-loop), ``map`` (lanes one after another with ``lax.map``; the batch of one
-lane each), ``cores`` (lanes split over the host's CPU devices with
+loop), ``map`` (lanes one after another, the host calling one compiled
+one-lane chunk for each lane, so one program serves every ensemble size),
+``cores`` (lanes split over the host's CPU devices with
 ``shard_map``, each device running its share one after another), ``cores-vmap``
 (the same split, each device's share one vmapped batch).
 """
@@ -354,9 +355,25 @@ def _lane_params(scene: Scene, n: int) -> Params:
 
 
 @functools.lru_cache(maxsize=32)
+def _one_lane(program: Program):
+    """The jitted one-lane chunk: one program for every ensemble size."""
+    return jax.jit(program.lane_chunk)
+
+
+@jax.jit
+def _take_lane(tree, r):
+    return jax.tree_util.tree_map(lambda x: x[r], tree)
+
+
+@jax.jit
+def _stack_lanes(trees):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+
+
+@functools.lru_cache(maxsize=32)
 def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
     """The jitted chunk for a strategy (cached: a scene compiles once per
-    strategy and batch shape)."""
+    strategy and batch shape; ``map``, once per scene)."""
     chunk = program.chunk
     if strategy == "vmap":
         return jax.jit(chunk)
@@ -364,7 +381,22 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
         return jax.lax.map(lambda args: program.lane_chunk(*args), (lanes, params, table))
 
     if strategy == "map":
-        return jax.jit(mapped)
+        # The host hands the compiled one-lane chunk each lane in turn, as
+        # lax.map would on one device: the same per-lane program (measured:
+        # every lane bit for bit as under lax.map), but compiled once for any
+        # number of lanes (a program of the whole batch compiles again for
+        # each ensemble size, ~13 s for tiny), at a few small dispatches per
+        # lane and chunk.
+        one = _one_lane(program)
+
+        def host_mapped(lanes, params, table):
+            outs = []
+            for r in range(n_lanes):
+                lane_table = None if table is None else _take_lane(table, r)
+                outs.append(one(_take_lane(lanes, r), _take_lane(params, r), lane_table))
+            return _stack_lanes(outs)
+
+        return host_mapped
     if strategy in ("cores", "cores-vmap"):
         # every host device runs its share of the lanes one after another;
         # the batch is padded with finished copies of lane 0 to a multiple of

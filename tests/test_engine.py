@@ -180,6 +180,21 @@ def test_member_i_equals_a_run_of_index_i_alone(ensemble, index):
         assert np.array_equal(member[name].values, alone[name].values, equal_nan=True), name
 
 
+def test_map_compiles_one_program_for_every_ensemble_size(ensemble):
+    """``map`` hands each lane in turn to one compiled one-lane chunk: an
+    ensemble of another size runs on the program the four-lane ensemble
+    compiled (no new compile), and its members are those realisations'."""
+    from jaxdig.engine import _one_lane, make_program
+
+    one = _one_lane(make_program(TINY))
+    compiled = one._cache_size()
+    assert compiled >= 1
+    three = run(TINY, [0, 1, 2], seed=0, max_bumps=BUMPS, strategy="map")
+    assert one._cache_size() == compiled
+    for name in ("final_positions", "total_steps", "n_bumps", "status"):
+        assert np.array_equal(three[name].values, ensemble[name].values[:3]), name
+
+
 @pytest.mark.parametrize("strategy", ["vmap", pytest.param("cores-vmap", marks=pytest.mark.slow)])
 def test_strategies_agree(ensemble, strategy):
     """Batched strategies agree with the default (``map``, per-lane maps)
