@@ -3,11 +3,15 @@
 (``relax.creep_switch``), runs alternating in one process so that the
 machine's drift hits all alike (issue 4).
 
-Each setting is compiled by a 2-bump run first; then ``--repeats`` rounds
-of one run per setting, ``--realisations`` realisations to ``--bumps``
-bumps from the same packings (same pushes while the outcomes agree). Rows:
-wall time (compile excluded), realisation-steps, bumps, microseconds per
-realisation-step and per realisation-bump.
+Each setting is an :class:`jaxdig.engine.Engine` compiled by a first run
+that is not kept; then ``--repeats`` rounds of one run per setting,
+``--realisations`` realisations to ``--bumps`` bumps from the same
+packings (same pushes while the outcomes agree). Rows: the compiled
+chunks' time alone (``chunk_s``, ``RunState.wall_time``, through
+``neighbor_format.engine_round``) and the run's wall time with its set-up
+(``wall_s``: lists, lanes), realisation-steps, bumps, microseconds per
+realisation-step and milliseconds per realisation-bump (both of
+``chunk_s``; until 2026-12-16 they were of the whole ``run()`` call).
 
 Writes ``results/<--name>.{json,md}``.
 
@@ -23,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine_info, write_tables  # noqa: E402
-from workers import timed_run  # noqa: E402
+from neighbor_format import engine_round  # noqa: E402
 
 
 def main():
@@ -39,7 +43,8 @@ def main():
     args = ap.parse_args()
 
     import jaxdig
-    base = jaxdig.preset(args.scene)
+    from jaxdig.engine import Engine
+    base = jaxdig.preset(args.scene).replace({"stop.max_bumps": args.bumps})
     n = args.realisations
     packings = jaxdig.make_packings(base, indices=list(range(n)), seed=0)
     stages = [int(x) for x in args.stages.split(",")]
@@ -47,17 +52,19 @@ def main():
                 else [base.relax.creep_switch])
     scenes = {(st, cs): base.replace({"relax.creep_stages": st, "relax.creep_switch": cs})
               for st in stages for cs in switches}
-    for sc in scenes.values():
-        timed_run(sc, packings, n, 2, workers=1)   # compile
+    engines = {key: Engine(sc, list(range(n)), 0, strategy="map", packings=packings)
+               for key, sc in scenes.items()}
+    for engine in engines.values():
+        engine_round(engine)   # compile
     rows = []
     for rep in range(args.repeats):
-        for (st, cs), sc in scenes.items():
-            wall, steps, bumps = timed_run(sc, packings, n, args.bumps, workers=1)
-            rows.append({"round": rep + 1, "creep_stages": st, "creep_switch": cs, "wall_s": wall,
-                         "realisation_steps": steps,
+        for (st, cs), engine in engines.items():
+            wall, chunk, steps, bumps = engine_round(engine)
+            rows.append({"round": rep + 1, "creep_stages": st, "creep_switch": cs,
+                         "chunk_s": chunk, "wall_s": wall, "realisation_steps": steps,
                          "bumps": bumps, "steps_per_bump": steps / bumps,
-                         "us_per_realisation_step": 1e6 * wall / steps,
-                         "ms_per_realisation_bump": 1e3 * wall / bumps})
+                         "us_per_realisation_step": 1e6 * chunk / steps,
+                         "ms_per_realisation_bump": 1e3 * chunk / bumps})
             print(rows[-1], flush=True)
     write_tables(args.name, rows, {"scene": args.scene, "realisations": n, **machine_info(),
                                         "command": "python benchmarks/creep_engine.py " + " ".join(sys.argv[1:])})
