@@ -59,12 +59,8 @@ def main():
     rows = []
     for rep in range(args.repeats):
         for (st, cs), engine in engines.items():
-            wall, chunk, steps, bumps = engine_round(engine)
             rows.append({"round": rep + 1, "creep_stages": st, "creep_switch": cs,
-                         "chunk_s": chunk, "wall_s": wall, "realisation_steps": steps,
-                         "bumps": bumps, "steps_per_bump": steps / bumps,
-                         "us_per_realisation_step": 1e6 * chunk / steps,
-                         "ms_per_realisation_bump": 1e3 * chunk / bumps})
+                         **engine_round(engine)[0]})
             print(rows[-1], flush=True)
     write_tables(args.name, rows, {"scene": args.scene, "realisations": n, **machine_info(),
                                         "command": "python benchmarks/creep_engine.py " + " ".join(sys.argv[1:])})

@@ -49,22 +49,15 @@ def main():
     program = engines["lax.map"].program
     engines["lax.map"]._chunk = jax.jit(lambda lanes, params, table: jax.lax.map(
         lambda a: program.lane_chunk(*a), (lanes, params, table)))
-    records = {}
-    for name, engine in engines.items():   # compile, and the records compared
-        state = engine.initial_state()
-        while engine.running(state):
-            state = engine.advance(state)
-        records[name] = engine.record(state)
+    records = {name: engine_round(engine)[1]   # compile, and the records compared
+               for name, engine in engines.items()}
     for field, value in records["host loop"].items():
         if field != "wall_time" and not np.array_equal(np.asarray(value), np.asarray(records["lax.map"][field]), equal_nan=True):
             raise SystemExit(f"the two forms differ in {field}")
     rows = []
     for rep in range(args.repeats):
         for name, engine in engines.items():
-            wall, chunk, steps, bumps = engine_round(engine)
-            rows.append({"round": rep + 1, "form": name, "chunk_s": chunk, "wall_s": wall,
-                         "realisation_steps": steps, "bumps": bumps,
-                         "us_per_realisation_step": 1e6 * chunk / steps})
+            rows.append({"round": rep + 1, "form": name, **engine_round(engine)[0]})
             print(rows[-1], flush=True)
     for name in engines:
         total = sum(r["chunk_s"] for r in rows if r["form"] == name)

@@ -45,14 +45,21 @@ from step_throughput import compile_bare_step, numba_rows  # noqa: E402
 
 
 def engine_round(engine):
-    """One run of ``engine`` from its packings: (wall s, chunk s, steps, bumps)."""
+    """One run of ``engine`` from its packings: its row (``wall_s`` with the
+    set-up, ``chunk_s`` the compiled chunks alone, realisation-steps, bumps,
+    and the chunks' cost per realisation-step and per realisation-bump) and
+    its record (:meth:`jaxdig.engine.Engine.record`)."""
     t0 = time.perf_counter()
     state = engine.initial_state()
     while engine.running(state):
         state = engine.advance(state)
     wall = time.perf_counter() - t0
     rec = engine.record(state)
-    return wall, state.wall_time, int(np.sum(rec["total_steps"])), int(np.sum(rec["n_bumps"]))
+    chunk, steps, bumps = state.wall_time, int(np.sum(rec["total_steps"])), int(np.sum(rec["n_bumps"]))
+    row = {"wall_s": wall, "chunk_s": chunk, "realisation_steps": steps, "bumps": bumps,
+           "steps_per_bump": steps / bumps, "us_per_realisation_step": 1e6 * chunk / steps,
+           "ms_per_realisation_bump": 1e3 * chunk / bumps}
+    return row, rec
 
 
 FORMATS = ("dense", "half")
@@ -127,12 +134,8 @@ def main():
             engine_round(e)   # compiles
         for rep in range(args.repeats):
             for fmt, e in engines.items():
-                wall, chunk_s, steps, bumps = engine_round(e)
-                rows.append({"what": f"engine map, round {rep + 1}", "format": fmt, "wall_s": wall,
-                             "chunk_s": chunk_s, "realisation_steps": steps, "bumps": bumps,
-                             "steps_per_bump": steps / bumps,
-                             "us_per_realisation_step": 1e6 * chunk_s / steps,
-                             "ms_per_realisation_bump": 1e3 * chunk_s / bumps})
+                rows.append({"what": f"engine map, round {rep + 1}", "format": fmt,
+                             **engine_round(e)[0]})
                 print(rows[-1], flush=True)
     numba_us = rows[0]["us_per_realisation_step"]
     for r in rows:

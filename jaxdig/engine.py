@@ -365,9 +365,7 @@ def _take_lane(tree, r):
     return jax.tree_util.tree_map(lambda x: x[r], tree)
 
 
-@jax.jit
-def _stack_lanes(trees):
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+_stack_lanes = jax.jit(_stack)
 
 
 @functools.lru_cache(maxsize=32)
@@ -390,11 +388,9 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
         one = _one_lane(program)
 
         def host_mapped(lanes, params, table):
-            outs = []
-            for r in range(n_lanes):
-                lane_table = None if table is None else _take_lane(table, r)
-                outs.append(one(_take_lane(lanes, r), _take_lane(params, r), lane_table))
-            return _stack_lanes(outs)
+            # (a missing push table, None, is an empty tree: it stays None)
+            return _stack_lanes([one(*_take_lane((lanes, params, table), r))
+                                 for r in range(n_lanes)])
 
         return host_mapped
     if strategy in ("cores", "cores-vmap"):

@@ -245,11 +245,9 @@ def test_pruned_neighbour_list_gives_the_ensemble(ensemble):
     forces are), but the potential energy, a sum over fewer slots that XLA
     reduces in another order: to rounding (measured 2.6e-16 relative)."""
     assert TINY.numerics.neighbor_format == "half-pruned"
-    pruned = ensemble
-    ensemble = run(TINY.replace({"numerics.neighbor_format": "half"}), 4, seed=0,
-                   max_bumps=BUMPS)
-    np.testing.assert_allclose(pruned.pe.values, ensemble.pe.values, rtol=1e-13, atol=0)
-    _assert_same_members(pruned, ensemble, skip=("wall_time", "pe"))
+    half = run(TINY.replace({"numerics.neighbor_format": "half"}), 4, seed=0, max_bumps=BUMPS)
+    np.testing.assert_allclose(ensemble.pe.values, half.pe.values, rtol=1e-13, atol=0)
+    _assert_same_members(ensemble, half, skip=("wall_time", "pe"))
 
 
 @pytest.mark.slow  # ~3 min on the paper scene; the tiny check above runs by default

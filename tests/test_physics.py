@@ -514,7 +514,7 @@ def test_half_and_dense_lists_give_the_same_forces(nl_case):
         np.testing.assert_allclose(np.asarray(a), np.asarray(c), **TIGHT)
 
 
-def _reach_pairs(scene, model, b, idx):
+def _reach_pairs(scene, b, idx):
     """The pairs of a half ``idx`` within their own contact distance plus
     the skin, in the list's order (numpy, minimum images)."""
     pos, diam, n = np.asarray(b.pos), np.asarray(b.diam), b.pos.shape[0]
@@ -549,7 +549,7 @@ def test_pruned_half_list_keeps_the_pairs_in_reach_and_the_same_forces(nl_case):
     assert pruned.idx.shape[1] < half.idx.shape[1]
     n = b.pos.shape[0]
     kept = [(j, i) for j, i in zip(*np.asarray(pruned.idx)) if i < n]
-    assert kept == _reach_pairs(scene, model, b, half.idx)
+    assert kept == _reach_pairs(scene, b, half.idx)
     assert 0 < len(kept) < int(np.sum(np.asarray(half.idx)[1] < n))
     f_half, f_pruned = evaluate(b, half.idx, p), evaluate(b, pruned.idx, p)
     assert np.max(np.abs(f_half.grain_force)) > 0.1
