@@ -63,10 +63,23 @@ def _stamp_entries(folder: Path) -> None:
         pass
 
 
-def enable() -> str | None:
+def enable(bounded: bool = True) -> str | None:
     """Turn the persistent cache on for this process and the processes it
     starts (through the environment, so it must run before JAX is
     imported; after that it sets JAX's configuration directly).
+
+    Args:
+      bounded: bound the folder to :data:`MAX_BYTES` with JAX's eviction
+        (``jaxdig run``). That eviction locks the folder on every read and
+        write, so that no process reads an entry another one is still
+        writing, and lists and stats every entry on every write: measured on
+        the project's 2-core machine, 450 small programs compiled in 37 s
+        bounded against 22-25 s unbounded, and the test suite (a fresh
+        folder, ~2,000 entries by its end) 470 s against 604-658 s. Without
+        the bound nothing is locked: a process that reads an entry while
+        another writes it gets JAX's warning ("Error reading persistent
+        compilation cache entry") and compiles the program itself. The test
+        suite's temporary folder is unbounded.
 
     Returns:
       The cache folder in use, or None where it is off or cannot be made.
@@ -90,7 +103,7 @@ def enable() -> str | None:
         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": 0.0,
         "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": 0,
     }
-    if importlib.util.find_spec("filelock") is not None:  # JAX's eviction needs it
+    if bounded and importlib.util.find_spec("filelock") is not None:  # JAX's eviction needs it
         values["JAX_COMPILATION_CACHE_MAX_SIZE"] = MAX_BYTES
         _stamp_entries(folder)
     for name, value in values.items():

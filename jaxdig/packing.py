@@ -39,10 +39,11 @@ itself (``paper-0.610``: 0.6112 for a target of 0.610).
 Randomness: realisation ``i`` uses the key
 ``fold_in(fold_in(PRNGKey(seed), 1), i)`` (stream 1 of the seed; the engine uses
 others), so its packing depends on ``(seed, i)`` only, never on which other
-realisations are made in the same call. All realisations are made in one
-compiled call (``lax.map`` over them by default, ``vmap`` on request:
-:class:`PackingOptions`); the neighbour list's capacity comes from the scene
-alone, and an overflow redoes the call with a larger one.
+realisations are made in the same call. The realisations run one after
+another through one compiled one-realisation program, whatever their number
+(by default; in one batched ``vmap`` call on request: :class:`PackingOptions`);
+the neighbour list's capacity comes from the scene alone, and an overflow
+redoes the call with a larger one.
 """
 
 from __future__ import annotations
@@ -85,8 +86,9 @@ class PackingOptions:
         default, about 3 times faster here) or ``"fire"`` (jax-md's FIRE, unit
         masses).
       strategy: how realisations share the compiled call: ``"map"`` (one after
-        the other, ``lax.map``; each stops when it is done, and a realisation
-        is bit for bit the same whatever else is in the call) or ``"vmap"``
+        the other, one compiled program for any count; each stops when it is
+        done, and a realisation is bit for bit the same whatever else is in
+        the call) or ``"vmap"``
         (in lock-step, every lane runs as many steps as the slowest; the
         batched arithmetic can differ from a lone run in the last bits, and
         the minimisation amplifies that into a different packing).
@@ -353,7 +355,8 @@ def _overlap_fn(scene: Scene):
 @functools.lru_cache(maxsize=16)
 def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
     """``keys [n] -> dict of [n, ...] arrays``: placement and growth of the
-    base packing of each key, jitted."""
+    base packing of each key, jitted (for ``map``, the one-key program,
+    called for each key in turn)."""
     dtype = _backend.real_dtype(gscene)
     model = make_model(gscene)
     params = params_from_scene(gscene, dtype)
@@ -457,7 +460,19 @@ def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
                 "overflow": overflowed, "max_overlap": max_overlap(pos, d_final)}
 
     if opts.strategy == "map":
-        return jax.jit(lambda keys: jax.lax.map(one, keys))
+        # The host hands each key in turn to one jitted one-key program, as
+        # lax.map would: the same per-realisation arithmetic, but compiled
+        # once for any number of realisations (a lax.map over the keys
+        # compiles again for every count, ~8 s for tiny on the project's
+        # machine), at one dispatch per realisation.
+        grow_one = jax.jit(one)
+
+        def one_at_a_time(keys):
+            out = [grow_one(k) for k in keys]
+            return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *out)
+
+        one_at_a_time._cache_size = grow_one._cache_size  # (tests: compiles)
+        return one_at_a_time
     return jax.jit(jax.vmap(one))
 
 

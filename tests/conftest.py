@@ -24,13 +24,15 @@ from jaxdig import _compile_cache  # (no JAX)
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     # set in the first process that loads this file (xdist's controller, or
     # the only one); the workers and subprocesses inherit it. The command
-    # line's settings (jaxdig/_compile_cache.py): every compile, however
-    # quick or small, and a bound, whose eviction locks the folder so that no
-    # worker reads an entry another process is still writing
+    # line's settings (jaxdig/_compile_cache.py), every compile however
+    # quick or small, but no bound: JAX's eviction lists the whole folder on
+    # every write, which cost the suite ~25% of its time (the folder is
+    # removed at the end anyway). Unbounded, nothing is locked: an entry read
+    # while another process writes it is compiled again, with JAX's warning
     _cache = tempfile.mkdtemp(prefix="jaxdig-tests-xla-")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
     os.environ[_compile_cache.ENV] = _cache
-    _compile_cache.enable()
+    _compile_cache.enable(bounded=False)
 
 import jaxdig  # noqa: E402,F401  (sets XLA_FLAGS before JAX starts)
 from jaxdig import _backend  # noqa: E402,F401  (x64)

@@ -299,13 +299,14 @@ def test_resume_command_repeats_every_argument_that_decides_the_run():
 
 # --- the persistent compilation cache of `jaxdig run` ----------------------
 
-_PROBE = ("import os, sys; from jaxdig import _compile_cache as c; folder = c.enable(); "
+_PROBE = ("import os, sys; from jaxdig import _compile_cache as c; "
+          "folder = c.enable(bounded=sys.argv[1] == 'bounded'); "
           "print(folder); print(os.environ.get('JAX_COMPILATION_CACHE_DIR')); "
           "print(os.environ.get('JAX_COMPILATION_CACHE_MAX_SIZE')); print('jax' in sys.modules)")
 
 
-def _cache_probe(tmp_path, **env):
-    """``_compile_cache.enable()`` in a fresh process with only ``env`` (plus
+def _cache_probe(tmp_path, bounded=True, **env):
+    """``_compile_cache.enable(bounded)`` in a fresh process with only ``env`` (plus
     PATH and HOME) for the cache's settings: (returned folder, JAX's cache
     folder, JAX's size bound) as strings, and whether JAX got imported."""
     import os
@@ -315,7 +316,8 @@ def _cache_probe(tmp_path, **env):
                                  "XDG_CACHE"))}
     base["HOME"] = str(tmp_path / "home")
     base.update(env)
-    out = subprocess.run([sys.executable, "-c", _PROBE], env=base, capture_output=True,
+    out = subprocess.run([sys.executable, "-c", _PROBE, "bounded" if bounded else "unbounded"],
+                         env=base, capture_output=True,
                          text=True, timeout=60, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     returned, jax_dir, bound, imported = out.stdout.splitlines()
@@ -330,6 +332,9 @@ def test_compile_cache_goes_to_the_user_cache_folder(tmp_path):
     assert imported == "False"  # set through the environment, before JAX starts
     returned, jax_dir, _, _ = _cache_probe(tmp_path, XDG_CACHE_HOME=str(tmp_path / "xdg"))
     assert returned == jax_dir == str(tmp_path / "xdg" / "jaxdig" / "xla")
+    # unbounded (the test suite's temporary folder): the same folder, no eviction
+    returned, jax_dir, bound, _ = _cache_probe(tmp_path, bounded=False)
+    assert returned == jax_dir == str(expected) and bound == "None"
 
 
 def test_compile_cache_settings(tmp_path):

@@ -175,11 +175,16 @@ def test_packings_do_not_depend_on_the_neighbour_format(tiny, packs):
 
 
 def test_second_call_does_not_recompile(tiny, packs):
+    """Another seed and another number of realisations reuse the compiled
+    one-realisation program (``map``: one program for every count)."""
     gscene = P._growth_scene(tiny)
     grower = P._grower(gscene, PackingOptions(), P.packing_capacity(gscene))
     before = grower._cache_size()
-    make_packings(tiny, 3, seed=7)
+    assert before == 1
+    two = make_packings(tiny, indices=[2, 0], seed=0)
+    make_packings(tiny, 1, seed=7)
     assert grower._cache_size() == before
+    np.testing.assert_array_equal(two.positions, packs.positions[[2, 0]])
 
 
 def test_thinning(tiny, tiny_thinned, packs):
