@@ -398,7 +398,7 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
         # the batch is padded with finished copies of lane 0 to a multiple of
         # the device count, so every lane runs the same program whatever the
         # ensemble size
-        from jax.sharding import Mesh, PartitionSpec as P
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
         try:
             from jax import shard_map
         except ImportError:  # older jax
@@ -407,7 +407,8 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
         pad = (-n_lanes) % len(devices)
         spec = P("lanes")
         per_device = mapped if strategy == "cores" else chunk
-        sharded = shard_map(per_device, mesh=Mesh(np.array(devices), ("lanes",)),
+        mesh = Mesh(np.array(devices), ("lanes",))
+        sharded = shard_map(per_device, mesh=mesh,
                             in_specs=(spec, spec, spec if with_table else None), out_specs=spec)
 
         def padded(lanes, params, table):
@@ -420,7 +421,19 @@ def _compile(program: Program, strategy: str, n_lanes: int, with_table: bool):
             out = sharded(lanes, params, table)
             return jax.tree_util.tree_map(lambda x: x[:n_lanes], out)
 
-        return jax.jit(padded)
+        # every chunk takes and gives the lanes replicated on the mesh (each
+        # device slices out its share): the set-up's lanes are on no mesh,
+        # and the first chunk's output, on the mesh, would be a new input
+        # type and compile the program a second time (measured: two compiles
+        # of ~12 s per run on tiny)
+        everywhere = NamedSharding(mesh, P())
+        jitted = jax.jit(padded, out_shardings=everywhere)
+
+        def on_the_mesh(lanes, params, table):
+            return jitted(jax.device_put(lanes, everywhere), params, table)
+
+        on_the_mesh._cache_size = jitted._cache_size  # (tests: compiles)
+        return on_the_mesh
     raise ValueError(f"strategy = {strategy!r}: must be one of {', '.join(STRATEGIES)}")
 
 

@@ -195,7 +195,10 @@ def test_map_compiles_one_program_for_every_ensemble_size(ensemble):
         assert np.array_equal(three[name].values, ensemble[name].values[:3]), name
 
 
-@pytest.mark.parametrize("strategy", ["vmap", pytest.param("cores-vmap", marks=pytest.mark.slow)])
+# slow, both: each compiles a batched program of its own (~17 s); the
+# hybrid check below compares vmap with map through every phase by default
+@pytest.mark.parametrize("strategy", [pytest.param("vmap", marks=pytest.mark.slow),
+                                      pytest.param("cores-vmap", marks=pytest.mark.slow)])
 def test_strategies_agree(ensemble, strategy):
     """Batched strategies agree with the default (``map``, per-lane maps)
     to rounding: XLA may fuse a batched step differently."""
@@ -224,6 +227,7 @@ def test_one_lane_loop_follows_the_batched_loop_through_every_phase():
     steps = one.relax_steps.values
     assert np.all(steps[:, 1:] > 500)  # real relaxations, not the first bump's one step
     assert np.array_equal(steps, batched.relax_steps.values)
+    assert np.array_equal(one.n_push.values, batched.n_push.values)
     np.testing.assert_allclose(one.digger_position.values, batched.digger_position.values,
                                rtol=0, atol=1e-12)
 
@@ -233,6 +237,10 @@ def test_cores_equals_map_bit_for_bit(ensemble):
     over the host devices: every member is bit-identical."""
     cores = run(TINY, 4, seed=0, max_bumps=BUMPS, strategy="cores")
     assert cores.attrs["strategy"] == "cores"
+    # one compile for the whole run: every chunk's lanes have one input type
+    from jaxdig.engine import _compile, make_program
+
+    assert _compile(make_program(TINY), "cores", 4, False)._cache_size() == 1
     for name in ("digger_position", "relax_steps", "pe", "final_positions", "n_push"):
         assert np.array_equal(cores[name].values, ensemble[name].values, equal_nan=True), name
 
