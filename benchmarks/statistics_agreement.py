@@ -16,6 +16,16 @@ protocol amplifies small differences), so only distributions can agree.
 
     python benchmarks/statistics_agreement.py                          # tiny at tol 1e-12
     python benchmarks/statistics_agreement.py --scene paper-0.762 --bumps 100
+
+The SPEC baseline at the issue's budget (10 x 2,000 paper bumps, ~10^5 steps
+a push) takes hours; it can run as a resumable ``jaxdig run`` instead, over
+as many sittings as it needs, and be read back:
+
+    python benchmarks/statistics_agreement.py --scene paper-0.762 --bumps 2000 \
+        --baseline-scene-out base.toml        # writes the scene, prints the command
+    jaxdig run --scene base.toml ... --out base.nc   # (--resume after a stop)
+    python benchmarks/statistics_agreement.py --scene paper-0.762 --bumps 2000 \
+        --baseline-run base.nc --strategy map --workers 2
 """
 
 from __future__ import annotations
@@ -71,6 +81,23 @@ def observables(ds):
             int(np.sum(ds.n_eject_total.values)), int(np.sum(ds.n_push_total.values)))
 
 
+def _saved_baseline(path: Path, base, realisations: int, bumps: int):
+    """The saved SPEC baseline run at ``path``; refused (SystemExit, one
+    line) unless it is this comparison's: the scene (to its name) with
+    ``stop.max_bumps`` = ``bumps``, seed 0, realisations ``0 .. R-1``."""
+    import jaxdig
+    from jaxdig.results import scene_of
+
+    ds = jaxdig.load(path)
+    key = lambda sc: sc.replace({"name": "baseline"}).to_dict()
+    if key(scene_of(ds)) != key(base.replace({"stop.max_bumps": bumps})):
+        raise SystemExit(f"--baseline-run {path}: computed for another scene or --bumps than "
+                         f"--baseline-scene-out writes for these arguments")
+    if int(ds.attrs.get("seed", -1)) != 0 or ds.realisation.values.tolist() != list(range(realisations)):
+        raise SystemExit(f"--baseline-run {path}: must be realisations 0..{realisations - 1} of seed 0")
+    return ds
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="tiny")
@@ -90,6 +117,13 @@ def main():
                     help="spec (SPEC's damped Verlet, the default) or a --settings label to compare "
                          "the others with instead (e.g. the Euler creep against the Chebyshev creep; "
                          "the table's name then carries _vs_ and the label)")
+    ap.add_argument("--baseline-run", type=Path, default=None,
+                    help="a saved run (netCDF) of the SPEC baseline, as --baseline-scene-out "
+                         "prints, to read instead of running it; its scene, seed (0) and "
+                         "realisations must be this comparison's, with at least --bumps bumps")
+    ap.add_argument("--baseline-scene-out", type=Path, default=None,
+                    help="write the SPEC baseline's scene to this TOML file, print the jaxdig run "
+                         "command that computes the baseline, and stop")
     ap.add_argument("--baseline-cache", type=Path, default=None,
                     help="npz file to keep (or reuse) the SPEC baseline's observables; it is "
                          "reused only if scene, realisations, bumps, tol and max-steps match")
@@ -102,6 +136,12 @@ def main():
     base = jaxdig.preset(args.scene).replace({
         "relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": args.tol, "relax.tol_ke": args.tol,
         "stop.max_ejections": 10 ** 6, "stop.max_travel": 100.0, "relax.max_steps": args.max_steps})
+    if args.baseline_scene_out is not None:
+        args.baseline_scene_out.write_text(base.to_toml())
+        print(f"jaxdig run --scene {args.baseline_scene_out} --realisations {args.realisations} "
+              f"--seed 0 --max-bumps {args.bumps} --strategy map --workers 2 "
+              f"--out {args.baseline_scene_out.with_suffix('.nc')}")
+        return
     packings = jaxdig.make_packings(base, args.realisations, seed=0)
     runs = {}
     key = np.asarray([args.scene, args.realisations, args.bumps, args.tol, args.max_steps], str)
@@ -111,6 +151,13 @@ def main():
     for label in [first] + [x for x in args.settings.split(",") if x != first]:
         scene = base if label.startswith("SPEC") else base.replace(SETTINGS[label])
         cache = args.baseline_cache if label.startswith("SPEC") else None
+        if label.startswith("SPEC") and args.baseline_run is not None:
+            ds = _saved_baseline(args.baseline_run, base, args.realisations, args.bumps)
+            runs[label] = (observables(ds), float(ds.wall_time),
+                           float(ds.relax_steps.where(ds.bump_kind == 0).mean()),
+                           " ".join(sorted(set(str(v) for v in ds.stop_reason.values))))
+            print(label, "from", args.baseline_run, flush=True)
+            continue
         if cache is not None and cache.exists():
             z = np.load(cache)
             if np.array_equal(z["key"], key):

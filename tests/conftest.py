@@ -39,18 +39,18 @@ from jaxdig import _backend  # noqa: E402,F401  (x64)
 
 
 # The test files' measured cost (seconds of worker time, compiles included,
-# `pytest -n 2 --dist loadfile --durations=0` on 2026-12-16, a slow day; the
-# mean of two runs of the same tree, which differed by up to 1.6x per file).
+# `pytest -n 2 --dist loadfile` on 2026-12-16 with the unbounded cache; runs
+# of one tree differ by up to 1.6x per file on this machine).
 # The files run heaviest first (with `--no-loadscope-reorder`, pyproject's
 # addopts: xdist would otherwise order them by their number of tests), so
 # that the two workers finish together instead of one of them running the
 # last heavy file alone (754 s of wall time for 1,340 s of work, before).
 # A file not listed runs after these; the order changes no result.
 FILE_SECONDS = {
-    "test_engine.py": 294, "test_hard_cases.py": 269, "test_relax.py": 165,
-    "test_physics.py": 98, "test_packing.py": 84, "test_faults.py": 71,
-    "test_reference_case.py": 46, "test_cli_analysis.py": 41, "test_cli_run.py": 28,
-    "test_plots.py": 14,
+    "test_hard_cases.py": 230, "test_engine.py": 202, "test_relax.py": 117,
+    "test_packing.py": 72, "test_faults.py": 65, "test_physics.py": 61,
+    "test_cli_analysis.py": 36, "test_reference_case.py": 36, "test_cli_run.py": 22,
+    "test_plots.py": 15,
 }
 
 
