@@ -20,6 +20,8 @@ from jaxdig.physics.terms import Bodies, digger_geometry
 from jaxdig.protocol import capture, draw_push, push_digger, stop_status
 from jaxdig.status import Status
 
+from _compare import assert_same_datasets  # (tests/_compare.py)
+
 TINY = jaxdig.preset("tiny")
 BUMPS = 5
 
@@ -29,17 +31,6 @@ def ensemble():
     """Four realisations of the tiny scene, a few bumps each (the default
     strategy, ``map`` on CPU)."""
     return run(TINY, 4, seed=0, max_bumps=BUMPS)
-
-
-def _assert_same_members(a, b, skip=("wall_time",)):
-    """Every variable of the datasets ``a`` and ``b`` but ``skip``, bit for
-    bit (NaN padding included)."""
-    for name in b.data_vars:
-        if name not in skip:
-            x, y = a[name].values, b[name].values
-            same = (np.array_equal(x, y, equal_nan=True) if np.issubdtype(x.dtype, np.number)
-                    else np.array_equal(x, y))
-            assert same, name
 
 
 # --- protocol -------------------------------------------------------------
@@ -255,7 +246,7 @@ def test_pruned_neighbour_list_gives_the_ensemble(ensemble):
     assert TINY.numerics.neighbor_format == "half-pruned"
     half = run(TINY.replace({"numerics.neighbor_format": "half"}), 4, seed=0, max_bumps=BUMPS)
     np.testing.assert_allclose(ensemble.pe.values, half.pe.values, rtol=1e-13, atol=0)
-    _assert_same_members(ensemble, half, skip=("wall_time", "pe"))
+    assert_same_datasets(ensemble, half, skip=("wall_time", "pe"))
 
 
 @pytest.mark.slow  # ~3 min on the paper scene; the tiny check above runs by default
@@ -270,7 +261,7 @@ def test_pruned_neighbour_list_over_a_long_paper_run():
     half = run(scene.replace({"numerics.neighbor_format": "half"}), 4, seed=3, max_bumps=150)
     assert np.all(pruned.n_bumps.values == 150)
     np.testing.assert_allclose(pruned.pe.values, half.pe.values, rtol=1e-13, atol=0)
-    _assert_same_members(pruned, half, skip=("wall_time", "pe"))
+    assert_same_datasets(pruned, half, skip=("wall_time", "pe"))
 
 
 def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path):
@@ -281,7 +272,7 @@ def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path):
     ckpt = tmp_path / "run.ckpt"
     two = run(TINY, 4, seed=0, max_bumps=BUMPS, workers=2, checkpoint=ckpt)
     assert two.realisation.values.tolist() == [0, 1, 2, 3]
-    _assert_same_members(two, ensemble)
+    assert_same_datasets(two, ensemble)
     assert float(two.wall_time) > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"run.r{i}.ckpt" for i in range(4)]
 

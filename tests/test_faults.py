@@ -29,6 +29,9 @@ import pytest
 from jaxdig import results
 from jaxdig.scene import preset
 
+from _compare import assert_same_datasets  # (tests/_compare.py)
+
+
 # the stop rule lives in the scene file, so the printed resume command
 # (which repeats --scene, --realisations, --seed, --out) names the same run;
 # short chunks, each ending in a checkpoint, give half a dozen moments to stop at
@@ -82,11 +85,7 @@ def reference(env, scene_file, tmp_path_factory):
 
 
 def _assert_same(ds, ref):
-    for name in ref.data_vars:
-        if name == "wall_time":
-            continue
-        assert np.array_equal(ds[name].values, ref[name].values,
-                              equal_nan=ref[name].dtype.kind == "f"), name
+    assert_same_datasets(ds, ref)
     assert results.scene_of(ds) == results.scene_of(ref)
 
 

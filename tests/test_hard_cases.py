@@ -40,6 +40,8 @@ from jaxdig.physics.compose import grow_capacity
 from jaxdig.relax import relax
 from jaxdig.status import STOP_REASONS, Status
 
+from _compare import assert_same_datasets  # (tests/_compare.py)
+
 TINY = jaxdig.preset("tiny")
 LANES = 2
 BUMPS = 6
@@ -145,13 +147,6 @@ def _overlap_bound(scene):
     the digger's contact diameter."""
     n = scene.n_grains + 1
     return (R + scene.grains.size_ratio / 2) * math.sqrt(2 * n * scene.relax.tol_pe)
-
-
-def _same(a, b, names=None):
-    names = names or [n for n in a.data_vars if n != "wall_time"]
-    for name in names:
-        assert np.array_equal(a[name].values, b[name].values,
-                              equal_nan=a[name].dtype.kind == "f"), name
 
 
 # --------------------------------------------------------------------------
@@ -404,7 +399,7 @@ def test_dt_beyond_the_edge_stops_only_that_lane(base, reference, bad_dt):
     assert_clean(ds)
     assert int(ds.status[1]) == Status.DIVERGED
     assert int(ds.relax_status[1, int(ds.n_bumps[1]) - 1]) == Status.DIVERGED
-    _same(ds.isel(realisation=[0]), reference.isel(realisation=[0]))
+    assert_same_datasets(ds.isel(realisation=[0]), reference.isel(realisation=[0]))
     before = {n: ds[n].values[1, :kept] for n in ("digger_position", "relax_steps", "pe", "n_push")}
     for name, values in before.items():
         assert np.array_equal(values, reference[name].values[1, :kept], equal_nan=True), name
@@ -448,7 +443,7 @@ def test_neighbour_overflow_mid_run_recovers_identically(base, reference):
     assert state.capacity == grow_capacity(small_capacity)
     ds = results.to_dataset(engine.record(state), BASE, seed=0)
     assert_clean(ds)
-    _same(ds, reference, [n for n in ds.data_vars if n not in ("wall_time", "pe")])
+    assert_same_datasets(ds, reference, skip=("wall_time", "pe"))
     np.testing.assert_allclose(ds.pe.values, reference.pe.values, rtol=1e-13, atol=0)
     _matrix("neighbour overflow mid-run", "lists cut to 6 slots, grown back to 10", ds.status)
 
@@ -578,7 +573,7 @@ def paper_reference():
 @pytest.mark.slow
 def test_paper_neighbour_overflow(paper_reference):
     ds = _paper_run(PAPER.replace({**QUICK, "stop.max_bumps": 3}), capacity=2)
-    _same(ds, paper_reference)
+    assert_same_datasets(ds, paper_reference)
     _matrix("paper neighbour overflow", "capacity 2 (default 10)", ds.status)
 
 
