@@ -464,12 +464,14 @@ def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
         # lax.map would: the same per-realisation arithmetic, but compiled
         # once for any number of realisations (a lax.map over the keys
         # compiles again for every count, ~8 s for tiny on the project's
-        # machine), at one dispatch per realisation.
+        # machine), at one dispatch per realisation. The results are stacked
+        # on the host (make_packings fetches them anyway): an eager jnp.stack
+        # would compile again for every count.
         grow_one = jax.jit(one)
 
         def one_at_a_time(keys):
-            out = [grow_one(k) for k in keys]
-            return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *out)
+            out = jax.device_get([grow_one(k) for k in keys])
+            return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *out)
 
         one_at_a_time._cache_size = grow_one._cache_size  # (tests: compiles)
         return one_at_a_time
