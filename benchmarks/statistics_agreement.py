@@ -81,6 +81,13 @@ def observables(ds):
             int(np.sum(ds.n_eject_total.values)), int(np.sum(ds.n_push_total.values)))
 
 
+def _summary(ds, seconds: float):
+    """A run's entry in the comparison: its observables, wall time, mean
+    steps per push and stop reasons."""
+    return (observables(ds), seconds, float(ds.relax_steps.where(ds.bump_kind == 0).mean()),
+            " ".join(sorted(set(str(v) for v in ds.stop_reason.values))))
+
+
 def _saved_baseline(path: Path, base, realisations: int, bumps: int):
     """The saved SPEC baseline run at ``path``; refused (SystemExit, one
     line) unless it is this comparison's: the scene (to its name) with
@@ -120,7 +127,7 @@ def main():
     ap.add_argument("--baseline-run", type=Path, default=None,
                     help="a saved run (netCDF) of the SPEC baseline, as --baseline-scene-out "
                          "prints, to read instead of running it; its scene, seed (0) and "
-                         "realisations must be this comparison's, with at least --bumps bumps")
+                         "realisations must be this comparison's, run to --bumps bumps")
     ap.add_argument("--baseline-scene-out", type=Path, default=None,
                     help="write the SPEC baseline's scene to this TOML file, print the jaxdig run "
                          "command that computes the baseline, and stop")
@@ -153,9 +160,7 @@ def main():
         cache = args.baseline_cache if label.startswith("SPEC") else None
         if label.startswith("SPEC") and args.baseline_run is not None:
             ds = _saved_baseline(args.baseline_run, base, args.realisations, args.bumps)
-            runs[label] = (observables(ds), float(ds.wall_time),
-                           float(ds.relax_steps.where(ds.bump_kind == 0).mean()),
-                           " ".join(sorted(set(str(v) for v in ds.stop_reason.values))))
+            runs[label] = _summary(ds, float(ds.wall_time))
             print(label, "from", args.baseline_run, flush=True)
             continue
         if cache is not None and cache.exists():
@@ -170,9 +175,7 @@ def main():
         t0 = time.perf_counter()
         ds = jaxdig.run(scene, args.realisations, seed=0, max_bumps=args.bumps, packings=packings,
                         strategy=args.strategy, workers=args.workers)
-        runs[label] = (observables(ds), time.perf_counter() - t0,
-                       float(ds.relax_steps.where(ds.bump_kind == 0).mean()),
-                       " ".join(sorted(set(str(v) for v in ds.stop_reason.values))))
+        runs[label] = _summary(ds, time.perf_counter() - t0)
         print(label, "done", f"{runs[label][1]:.0f} s", flush=True)
         if cache is not None:
             (adv, dn, ej, pu), sec, steps, status = runs[label]
