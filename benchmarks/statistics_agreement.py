@@ -55,6 +55,12 @@ SETTINGS = {
     "hybrid dt=0.2 switch=1e-10 creep=1e-6 creep_dt=1.5 stages=3": {
         "relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-10, "relax.creep_switch": 1e-6,
         "relax.creep_dt": 1.5, "relax.creep_stages": 3},
+    # a tight comparator: as close to the tight reference on the mean as
+    # SPEC's own settings (accuracy_cost: 3.5e-5 d_s mean, 4.6e-4 max, 3,740
+    # steps a push), ~25x cheaper than SPEC's relaxation
+    "hybrid dt=0.2 switch=1e-11 creep=1e-7 creep_dt=1.0": {
+        "relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-11, "relax.creep_switch": 1e-7,
+        "relax.creep_dt": 1.0, "relax.creep_stages": 1},
     "verlet dt=0.2": {"relax.method": "verlet", "relax.dt": 0.2},
 }
 
@@ -88,21 +94,26 @@ def _summary(ds, seconds: float):
             " ".join(sorted(set(str(v) for v in ds.stop_reason.values))))
 
 
-def _saved_baseline(path: Path, base, realisations: int, bumps: int):
-    """The saved SPEC baseline run at ``path``; refused (SystemExit, one
-    line) unless it is this comparison's: the scene (to its name) with
+def _saved_run(path: Path, scene, realisations: int, bumps: int, option: str = "--baseline-run"):
+    """The saved run at ``path``; refused (SystemExit, one line naming
+    ``option``) unless it is this comparison's: ``scene`` (to its name) with
     ``stop.max_bumps`` = ``bumps``, seed 0, realisations ``0 .. R-1``."""
     import jaxdig
     from jaxdig.results import scene_of
 
     ds = jaxdig.load(path)
     key = lambda sc: sc.replace({"name": "baseline"}).to_dict()
-    if key(scene_of(ds)) != key(base.replace({"stop.max_bumps": bumps})):
-        raise SystemExit(f"--baseline-run {path}: computed for another scene or --bumps than "
-                         f"--baseline-scene-out writes for these arguments")
+    if key(scene_of(ds)) != key(scene.replace({"stop.max_bumps": bumps})):
+        raise SystemExit(f"{option} {path}: computed for another scene or --bumps than "
+                         f"this comparison's")
     if int(ds.attrs.get("seed", -1)) != 0 or ds.realisation.values.tolist() != list(range(realisations)):
-        raise SystemExit(f"--baseline-run {path}: must be realisations 0..{realisations - 1} of seed 0")
+        raise SystemExit(f"{option} {path}: must be realisations 0..{realisations - 1} of seed 0")
     return ds
+
+
+def slug(label: str) -> str:
+    """A file name for a run's label."""
+    return re.sub(r"[^A-Za-z0-9.=-]+", "_", label).strip("_")
 
 
 def main():
@@ -134,11 +145,17 @@ def main():
     ap.add_argument("--baseline-cache", type=Path, default=None,
                     help="npz file to keep (or reuse) the SPEC baseline's observables; it is "
                          "reused only if scene, realisations, bumps, tol and max-steps match")
+    ap.add_argument("--run-dir", type=Path, default=None,
+                    help="keep every run here: DIR/<label>.nc once done (read back, not rerun, "
+                         "if it is this comparison's run), DIR/<label>.nc.ckpt while running "
+                         "(resumed after a stop), so a comparison at the issue's budget can span "
+                         "sittings; wall_s then counts the last sitting only")
     args = ap.parse_args()
 
     from scipy.stats import ks_2samp
 
     import jaxdig
+    from jaxdig.results import save
 
     base = jaxdig.preset(args.scene).replace({
         "relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": args.tol, "relax.tol_ke": args.tol,
@@ -159,7 +176,7 @@ def main():
         scene = base if label.startswith("SPEC") else base.replace(SETTINGS[label])
         cache = args.baseline_cache if label.startswith("SPEC") else None
         if label.startswith("SPEC") and args.baseline_run is not None:
-            ds = _saved_baseline(args.baseline_run, base, args.realisations, args.bumps)
+            ds = _saved_run(args.baseline_run, base, args.realisations, args.bumps)
             runs[label] = _summary(ds, float(ds.wall_time))
             print(label, "from", args.baseline_run, flush=True)
             continue
@@ -172,10 +189,20 @@ def main():
                 continue
             print(f"{cache}: made for other arguments ({' '.join(z['key'])}), running the baseline",
                   flush=True)
+        saved = None if args.run_dir is None else args.run_dir / f"{slug(label)}.nc"
+        if saved is not None and saved.exists():
+            ds = _saved_run(saved, scene, args.realisations, args.bumps, "--run-dir")
+            runs[label] = _summary(ds, float(ds.wall_time))
+            print(label, "from", saved, flush=True)
+            continue
         t0 = time.perf_counter()
+        keep = {} if saved is None else {"checkpoint": saved.with_name(saved.name + ".ckpt"),
+                                         "resume": True, "checkpoint_every": 120.0}
         ds = jaxdig.run(scene, args.realisations, seed=0, max_bumps=args.bumps, packings=packings,
-                        strategy=args.strategy, workers=args.workers)
+                        strategy=args.strategy, workers=args.workers, **keep)
         runs[label] = _summary(ds, time.perf_counter() - t0)
+        if saved is not None:
+            save(ds, saved)
         print(label, "done", f"{runs[label][1]:.0f} s", flush=True)
         if cache is not None:
             (adv, dn, ej, pu), sec, steps, status = runs[label]
