@@ -11,6 +11,11 @@ and compares with two-sample Kolmogorov-Smirnov tests:
 - Delta N_push, the pushes between consecutive ejection events (SPEC 6);
 - ejections per 1,000 pushes (reported, with its Poisson error).
 
+Each KS test is reported twice: on the pooled samples (which treats every
+push as independent), and with whole realisations permuted between the two
+runs (:func:`permutation_ks`), which allows for the pushes of one
+realisation being correlated.
+
 Trajectories of different relaxers drift apart after a few bumps (the
 protocol amplifies small differences), so only distributions can agree.
 
@@ -26,6 +31,10 @@ as many sittings as it needs, and be read back:
     jaxdig run --scene base.toml ... --out base.nc   # (--resume after a stop)
     python benchmarks/statistics_agreement.py --scene paper-0.762 --bumps 2000 \
         --baseline-run base.nc --strategy map --workers 2
+
+or with ``--run-dir RUNS``, which keeps every run of the comparison (SPEC's
+or a ``--baseline`` setting's) as ``RUNS/<label>.nc`` and checkpoints it
+while it runs, so the same command resumes after a stop.
 """
 
 from __future__ import annotations
@@ -66,7 +75,8 @@ SETTINGS = {
 
 
 def observables(ds):
-    """Per-push advance along the heading, Delta N samples, ejections, pushes."""
+    """Per-push advance along the heading and Delta N samples, one array per
+    realisation each; ejections and pushes in all."""
     from jaxdig.results import scene_of
 
     kind = ds.bump_kind.values
@@ -81,10 +91,42 @@ def observables(ds):
         adv.append(x[pushes] - x[pushes - 1])
         events = np.nonzero(k == 1)[0]
         n_push = np.cumsum(k == 0)
-        if len(events) > 1:
-            dn.append(np.diff(n_push[events]))
-    return (np.concatenate(adv), np.concatenate(dn) if dn else np.array([]),
-            int(np.sum(ds.n_eject_total.values)), int(np.sum(ds.n_push_total.values)))
+        dn.append(np.diff(n_push[events]) if len(events) > 1 else np.zeros(0, np.int64))
+    return adv, dn, int(np.sum(ds.n_eject_total.values)), int(np.sum(ds.n_push_total.values))
+
+
+def permutation_ks(a: list, b: list, max_masks: int = 4096, seed: int = 0) -> float:
+    """p-value of the pooled two-sample KS statistic under a paired
+    permutation of whole realisations.
+
+    The pushes of one realisation are not independent samples: the digger's
+    surroundings change slowly, and once two relaxers' trajectories have
+    drifted apart (after some tens to hundreds of pushes) each realisation
+    follows a path of its own, with its own spread of advances. The plain KS
+    test on the pooled pushes treats ~20,000 correlated pushes as
+    independent and reads such between-realisation scatter as a difference
+    of relaxers. Under the null hypothesis (the relaxer does not matter)
+    realisation r's run with one relaxer and with the other are
+    exchangeable, so the statistic is recomputed with every subset of
+    realisations swapped between the two runs (all 2^R subsets for R <= 12,
+    else ``max_masks`` random ones); p is the share of swaps whose statistic
+    is at least the observed one."""
+    from scipy.stats import ks_2samp
+
+    r = len(a)
+    if r != len(b) or r == 0 or not sum(x.size for x in a) or not sum(x.size for x in b):
+        return float("nan")
+    if r <= 12:
+        masks = np.array([[(m >> k) & 1 for k in range(r)] for m in range(1 << r)], bool)
+    else:
+        masks = np.random.default_rng(seed).random((max_masks, r)) < 0.5
+    stats = []
+    for m in masks:
+        x = np.concatenate([b[k] if m[k] else a[k] for k in range(r)])
+        y = np.concatenate([a[k] if m[k] else b[k] for k in range(r)])
+        stats.append(ks_2samp(x, y).statistic if x.size and y.size else 0.0)
+    stats = np.asarray(stats)
+    return float(np.mean(stats >= stats[0] - 1e-12))  # mask 0: the observed split
 
 
 def _summary(ds, seconds: float):
@@ -183,7 +225,10 @@ def main():
         if cache is not None and cache.exists():
             z = np.load(cache)
             if np.array_equal(z["key"], key):
-                runs[label] = ((z["adv"], z["dn"], int(z["ej"]), int(z["pu"])), float(z["sec"]),
+                split = lambda v, n: np.split(v, np.cumsum(n)[:-1]) if len(n) else []
+                runs[label] = ((split(z["adv"], z["adv_n"]) if "adv_n" in z else [z["adv"]],
+                                split(z["dn"], z["dn_n"]) if "dn_n" in z else [z["dn"]],
+                                int(z["ej"]), int(z["pu"])), float(z["sec"]),
                                float(z["steps"]), str(z["status"]))
                 print(label, "from", cache, flush=True)
                 continue
@@ -206,20 +251,28 @@ def main():
         print(label, "done", f"{runs[label][1]:.0f} s", flush=True)
         if cache is not None:
             (adv, dn, ej, pu), sec, steps, status = runs[label]
-            np.savez(cache, key=key, adv=adv, dn=dn, ej=ej, pu=pu, sec=sec, steps=steps, status=status)
+            np.savez(cache, key=key, adv=np.concatenate(adv), dn=np.concatenate(dn), ej=ej, pu=pu,
+                     sec=sec, steps=steps, status=status, adv_n=[x.size for x in adv],
+                     dn_n=[x.size for x in dn])
     (adv0, dn0, ej0, pu0), _, _, _ = runs[first]
     rows = []
-    for label, ((adv, dn, ej, pu), sec, steps, _) in runs.items():
+    cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)
+    for label, ((adv_r, dn_r, ej, pu), sec, steps, _) in runs.items():
         status = runs[label][3]
+        adv, dn, a0, d0 = cat(adv_r), cat(dn_r), cat(adv0), cat(dn0)
         rows.append({
             "relaxer": label, "wall_s": sec, "final_status": status, "steps_per_push_mean": steps,
             "pushes": pu, "ejections": ej,
             "ejections_per_1000_pushes": 1e3 * ej / max(pu, 1),
             "poisson_err": 1e3 * np.sqrt(ej) / max(pu, 1),
             "advance_mean": float(np.mean(adv)),
-            "KS_p_advance": float(ks_2samp(adv, adv0).pvalue),
+            "KS_p_advance": float(ks_2samp(adv, a0).pvalue),
+            # realisations kept whole (permutation_ks): NaN where the two
+            # runs' realisations do not pair up (a cache without them)
+            "KS_perm_p_advance": permutation_ks(adv_r, adv0),
             "delta_N_samples": int(dn.size),
-            "KS_p_delta_N": float(ks_2samp(dn, dn0).pvalue) if dn.size and dn0.size else float("nan"),
+            "KS_p_delta_N": float(ks_2samp(dn, d0).pvalue) if dn.size and d0.size else float("nan"),
+            "KS_perm_p_delta_N": permutation_ks(dn_r, dn0),
         })
         print(rows[-1], flush=True)
     name = "statistics_agreement" + ("" if args.scene == "tiny" else f"_{args.scene}")
