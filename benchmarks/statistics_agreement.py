@@ -214,13 +214,17 @@ def main():
     first = "SPEC damped Verlet dt=0.05" if args.baseline == "spec" else args.baseline
     if first != "SPEC damped Verlet dt=0.05" and first not in SETTINGS:
         raise SystemExit(f"--baseline {first!r}: must be spec or one of {sorted(SETTINGS)}")
+
+    def read_back(label, path, scene, option):
+        ds = _saved_run(path, scene, args.realisations, args.bumps, option)
+        print(label, "from", path, flush=True)
+        return _summary(ds, float(ds.wall_time))
+
     for label in [first] + [x for x in args.settings.split(",") if x != first]:
         scene = base if label.startswith("SPEC") else base.replace(SETTINGS[label])
         cache = args.baseline_cache if label.startswith("SPEC") else None
         if label.startswith("SPEC") and args.baseline_run is not None:
-            ds = _saved_run(args.baseline_run, base, args.realisations, args.bumps)
-            runs[label] = _summary(ds, float(ds.wall_time))
-            print(label, "from", args.baseline_run, flush=True)
+            runs[label] = read_back(label, args.baseline_run, scene, "--baseline-run")
             continue
         if cache is not None and cache.exists():
             z = np.load(cache)
@@ -236,9 +240,7 @@ def main():
                   flush=True)
         saved = None if args.run_dir is None else args.run_dir / f"{slug(label)}.nc"
         if saved is not None and saved.exists():
-            ds = _saved_run(saved, scene, args.realisations, args.bumps, "--run-dir")
-            runs[label] = _summary(ds, float(ds.wall_time))
-            print(label, "from", saved, flush=True)
+            runs[label] = read_back(label, saved, scene, "--run-dir")
             continue
         t0 = time.perf_counter()
         keep = {} if saved is None else {"checkpoint": saved.with_name(saved.name + ".ckpt"),
@@ -257,9 +259,9 @@ def main():
     (adv0, dn0, ej0, pu0), _, _, _ = runs[first]
     rows = []
     cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)
-    for label, ((adv_r, dn_r, ej, pu), sec, steps, _) in runs.items():
-        status = runs[label][3]
-        adv, dn, a0, d0 = cat(adv_r), cat(dn_r), cat(adv0), cat(dn0)
+    a0, d0 = cat(adv0), cat(dn0)
+    for label, ((adv_r, dn_r, ej, pu), sec, steps, status) in runs.items():
+        adv, dn = cat(adv_r), cat(dn_r)
         rows.append({
             "relaxer": label, "wall_s": sec, "final_status": status, "steps_per_push_mean": steps,
             "pushes": pu, "ejections": ej,
