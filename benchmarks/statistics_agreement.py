@@ -110,14 +110,17 @@ def permutation_ks(a: list, b: list, max_masks: int = 4096, seed: int = 0) -> fl
     exchangeable, so the statistic is recomputed with every subset of
     realisations swapped between the two runs (all 2^R subsets for R <= 12,
     else ``max_masks`` random ones); p is the share of swaps whose statistic
-    is at least the observed one."""
+    is at least the observed one. A subset and its complement give the same
+    two pools with their roles exchanged, and the KS statistic is symmetric,
+    so the exhaustive count runs over the 2^(R-1) subsets that keep the last
+    realisation in place (the same p)."""
     from scipy.stats import ks_2samp
 
     r = len(a)
     if r != len(b) or r == 0 or not sum(x.size for x in a) or not sum(x.size for x in b):
         return float("nan")
     if r <= 12:
-        masks = np.array([[(m >> k) & 1 for k in range(r)] for m in range(1 << r)], bool)
+        masks = np.array([[(m >> k) & 1 for k in range(r)] for m in range(1 << (r - 1))], bool)
     else:
         masks = np.random.default_rng(seed).random((max_masks, r)) < 0.5
     stats = []
