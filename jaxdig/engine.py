@@ -247,7 +247,8 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
                 dyn = _where(active, new, dyn)
                 steps = steps + active.astype(jnp.int32)
                 finished = jax.vmap(converged)(dyn, params) | (steps >= params.max_steps)
-                stale = jax.vmap(lambda n, x: needs_rebuild(model, n, x))(nbrs, dyn.pos)
+                stale = jax.vmap(lambda n, x, e: needs_rebuild(model, n, x, after=e))(
+                    nbrs, dyn.pos, dyn.pe)
                 nbrs = jax.lax.cond(
                     jnp.any(stale & active),
                     lambda n: jax.vmap(lambda n, x: update_neighbors(model, n, x))(n, dyn.pos),
@@ -303,7 +304,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
                 # the full ones
                 ok = jnp.isfinite(dyn.pe) & (dyn.ke < DIVERGENCE_KE)
                 stop = (converged(dyn, p) | (steps >= p.max_steps) | ~ok
-                        | needs_rebuild(model, nbrs, dyn.pos))
+                        | needs_rebuild(model, nbrs, dyn.pos, after=dyn.pe))
                 if phase is not None:
                     stop = stop | (dyn.phase != phase)
                 return dyn, steps, it + 1, stop

@@ -577,6 +577,26 @@ def test_pruned_half_list_keeps_the_pairs_in_reach_and_the_same_forces(nl_case):
         allocate_neighbors(pmodel, b.pos, pmodel.capacity)
 
 
+def test_skin_check_sequenced_after_the_step_keeps_its_answer(nl_case):
+    """``needs_rebuild(..., after=pe)`` (the engine's form, which orders the
+    check after the force evaluation) answers as the plain check: False for
+    moves below skin/2, True once one grain has moved past it, whatever the
+    finite energy it waits for; a NaN energy (a blown-up state, which the
+    health check stops) reads as no rebuild."""
+    scene, model, evaluate, b = nl_case
+    nbrs = allocate_neighbors(model, b.pos, model.capacity)
+    skin = scene.numerics.skin
+    shift = np.zeros_like(np.asarray(b.pos))
+    shift[3] = [0.0, 0.45 * skin]
+    near, far = b.pos + shift, b.pos + 0.6 / 0.45 * shift
+    check = jax.jit(lambda x, e: (compose.needs_rebuild(model, nbrs, x),
+                                  compose.needs_rebuild(model, nbrs, x, after=e)))
+    for e in (0.0, 3.7e-13, 2.5e4):
+        assert [bool(v) for v in check(near, e)] == [False, False]
+        assert [bool(v) for v in check(far, e)] == [True, True]
+    assert not bool(check(far, float("nan"))[1])
+
+
 def test_periodic_forces_ignore_unwrapping():
     """Positions are stored unwrapped: whole-box shifts change nothing."""
     scene, model, evaluate, b = _nl_setup("periodic")

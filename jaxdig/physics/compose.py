@@ -375,11 +375,28 @@ def update_neighbors(model: Model, nbrs, pos: jax.Array):
     return model.neighbor_fn.update(model.to_cells(pos), nbrs)
 
 
-def needs_rebuild(model: Model, nbrs, pos: jax.Array) -> jax.Array:
-    """True where a grain has moved more than skin/2 since the last build."""
+def needs_rebuild(model: Model, nbrs, pos: jax.Array, after: jax.Array | None = None) -> jax.Array:
+    """True where a grain has moved more than skin/2 since the last build.
+
+    ``after``: a scalar from the end of the step (the engine passes the
+    potential energy), added times 0 to the squared displacements so that the
+    check runs after the step's force evaluation instead of beside it. The
+    values are unchanged (a finite x + 0 is x; a NaN ``after`` makes the
+    check False, and the health check stops the loop). XLA's CPU runtime
+    runs the thunks of a loop body as a dataflow graph and hands ready
+    thunks to its thread pool when several are ready at once; the check,
+    which needs only the new positions, was ready beside the force chain
+    and cost a thread hand-off per step (0.6-0.74 context switches per
+    step, ~30-45 µs of a ~45 µs step on the 2-core machine; with ``after``:
+    0.01 in the damped phases, and the engine's damped Verlet 1.6x faster on
+    one core; ``benchmarks/thunk_handoffs.py``). The hybrid's creep and FIRE
+    loops still hand off for other reasons (README, "Thread hand-offs").
+    """
     dr = jax.vmap(model.displacement)(model.to_cells(pos), nbrs.reference_position)
     # components added explicitly: a sum over the axis of 2 is a kernel of its own on CPU
     d2 = dr[:, 0] ** 2 + dr[:, 1] ** 2
+    if after is not None:
+        d2 = d2 + 0.0 * after
     return jnp.any(d2 > (0.5 * model.skin) ** 2)
 
 
