@@ -59,13 +59,10 @@ def numba_rows(scene, packings, steps):
             "compile_s": compile_s, "force_check_max_abs_diff": err}
 
 
-def compile_bare_step(scene, packings, steps, lanes=1, *, lane_lists=False):
-    """The compiled ``fori_loop`` of ``steps`` bare ``relax.step`` calls with
-    a fixed neighbour list, from packing 0 with the digger pushed 0.3 d_s.
-    ``lanes`` > 1: the same lane repeated, vmapped on one device, sharing
-    one list (or, ``lane_lists``, each lane its own, as in the ``vmap``
-    strategy). Returns ``(compiled, start state, compile s, list)``."""
-    import jax
+def pushed_start(scene, packings):
+    """The start of the bare-step benchmarks: packing 0 with small grain
+    velocities and the digger pushed 0.3 d_s. Returns ``(model, relaxer,
+    params, start state, neighbour list, diameters)``."""
     import jax.numpy as jnp
     from jaxdig.physics import Bodies, allocate_neighbors, make_model, params_from_scene
     from jaxdig.relax import make_relaxer
@@ -78,8 +75,20 @@ def compile_bare_step(scene, packings, steps, lanes=1, *, lane_lists=False):
     b = Bodies(pos, jnp.zeros_like(pos) + 1e-3, diam,
                jnp.asarray(packings.digger_position[0]) + jnp.array([0.3, 0.0]), jnp.zeros(2))
     nbrs = allocate_neighbors(m, pos, m.capacity, diam)
+    return m, relaxer, p, relaxer.init(b, nbrs.idx, p), nbrs, diam
+
+
+def compile_bare_step(scene, packings, steps, lanes=1, *, lane_lists=False):
+    """The compiled ``fori_loop`` of ``steps`` bare ``relax.step`` calls with
+    a fixed neighbour list, from :func:`pushed_start`.
+    ``lanes`` > 1: the same lane repeated, vmapped on one device, sharing
+    one list (or, ``lane_lists``, each lane its own, as in the ``vmap``
+    strategy). Returns ``(compiled, start state, compile s, list)``."""
+    import jax
+    import jax.numpy as jnp
+
+    _, relaxer, p, dyn, nbrs, diam = pushed_start(scene, packings)
     idx = nbrs.idx
-    dyn = relaxer.init(b, idx, p)
     step = relaxer.step
     if lanes > 1:
         stack = lambda tree: jax.tree_util.tree_map(lambda x: jnp.stack([x] * lanes), tree)

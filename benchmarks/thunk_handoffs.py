@@ -47,20 +47,13 @@ def context_switches() -> int:
 def loop_rows(scene, packings, steps: int, repeats: int) -> list[dict]:
     import jax
     import jax.numpy as jnp
-    from jaxdig.physics import Bodies, allocate_neighbors, make_model, params_from_scene
     from jaxdig.physics.compose import needs_rebuild
-    from jaxdig.relax import DIVERGENCE_KE, converged, make_relaxer
+    from jaxdig.relax import DIVERGENCE_KE, converged
+    from step_throughput import pushed_start
 
-    m = make_model(scene)
-    relaxer = make_relaxer(scene, m)
+    m, relaxer, p, dyn, nbrs, diam = pushed_start(scene, packings)
     # never converged, so every loop runs its ``steps`` steps
-    p = params_from_scene(scene)._replace(tol_pe=jnp.asarray(-1.0), tol_ke=jnp.asarray(-1.0))
-    pos = jnp.asarray(packings.positions[0])
-    diam = jnp.asarray(packings.diameters[0])
-    b = Bodies(pos, jnp.zeros_like(pos) + 1e-3, diam,
-               jnp.asarray(packings.digger_position[0]) + jnp.array([0.3, 0.0]), jnp.zeros(2))
-    nbrs = allocate_neighbors(m, pos, m.capacity, diam)
-    dyn = relaxer.init(b, nbrs.idx, p)
+    p = p._replace(tol_pe=jnp.asarray(-1.0), tol_ke=jnp.asarray(-1.0))
     phases = list(enumerate(relaxer.phases)) or [(0, relaxer.step)]
     names = {0: "damped", 1: "FIRE", 2: "creep"}
     rows = []
