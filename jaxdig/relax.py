@@ -369,6 +369,31 @@ def chebyshev_advance(stages: int, damping: float = CHEBYSHEV_DAMPING):
     return np.diff(np.array([w1 * dj / tj for tj, dj in zip(t, d)]))
 
 
+def _kept_by_phase(phase: int, dyn: Dynamics) -> dict:
+    """The fields a phase step passes through unchanged, as the state it got.
+
+    The hybrid's ``step`` writes constants there: outside FIRE, FIRE's
+    ``fire_alpha = FIRE_ALPHA_START`` and ``fire_npos = 0``; in FIRE the
+    phase code itself and ``stage = 0``; in the damped phase ``stage = 0``.
+    Every state in that phase already holds them (``init`` sets them, the
+    damped phase only leaves for creep or FIRE, the creep only for FIRE,
+    which the relaxation never leaves, and each switch writes them), so
+    passing the input through gives the same numbers. It matters for speed
+    on the CPU: a constant written into a loop-carried buffer is one more
+    copy at the top of the step loop's body, ready at once beside the other
+    loop-carried copies, and more than 8 ready at once make XLA's runtime
+    hand half of them to its thread pool (README, "Thread hand-offs").
+    """
+    keep = {}
+    if phase != PHASE_FIRE:
+        keep.update(fire_alpha=dyn.fire_alpha, fire_npos=dyn.fire_npos)
+    if phase in (PHASE_FIRE, PHASE_DAMPED):
+        keep.update(stage=dyn.stage)
+    if phase == PHASE_FIRE:
+        keep.update(phase=dyn.phase)
+    return keep
+
+
 def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
            creep_stages: int = 1, digger_midpoint: bool = True) -> Relaxer:
     """Damped dynamics until the outcome is decided, then FIRE to finish.
@@ -458,6 +483,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
         # the flags become constants and XLA folds the other phases' selects
         # (and the arithmetic only they used) away
         n_bodies = diam.shape[0] + 1
+        phase_code = phase
         if phase is None:
             fire_on = dyn.phase == PHASE_FIRE
             creep_on = (dyn.phase == PHASE_CREEP) if creep else jnp.zeros((), bool)
@@ -565,13 +591,16 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
                 stage=jnp.where(creep_on & ~switch, (dyn.stage + 1) % creep_stages, 0).astype(jnp.int32),
                 prev_pos=jnp.where(creep_on, dyn.pos, dyn.prev_pos),
                 prev_dacc=jnp.where(creep_on, dyn.dacc, jnp.where(to_creep, dacc, dyn.prev_dacc)))
-        return dyn._replace(
+        out = dyn._replace(
             pos=pos, vel=zero(vel), dpos=dpos, dvel=zero(dvel), acc=zero(acc), dacc=zero(dacc),
             pe=pe, ke=zero(ke),
             fire_dt=jnp.where(switch, p.dt, jnp.where(fire_on, new_dt, dyn.fire_dt)).astype(dt.dtype),
             fire_alpha=jnp.where(fire_on, alpha, FIRE_ALPHA_START).astype(dt.dtype),
             fire_npos=jnp.where(fire_on, npos, 0).astype(jnp.int32),
             phase=phase.astype(jnp.int32))
+        if phase_code is not None:
+            out = out._replace(**_kept_by_phase(phase_code, dyn))
+        return out
 
     codes = (PHASE_DAMPED, PHASE_FIRE) + ((PHASE_CREEP,) if creep else ())
     phases = tuple(functools.partial(step, phase=k) for k in sorted(codes))

@@ -251,6 +251,8 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
     pairs = T.pair_geometry(scene.box, scene.periodic,
                             velocities=fx.normal_damping or fx.tangential_damping, half=half)
 
+    pair_terms = [(n, t) for n, t in active if n in PAIR_TERMS]
+
     def forces(b: Bodies, nbr_idx: jax.Array, p: Params) -> Forces:
         gf = jnp.zeros_like(b.pos)
         df = jnp.zeros_like(b.dpos)
@@ -259,14 +261,24 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
         reaction = None
         with jax.named_scope("pair_geometry"):
             geometry = pairs.geometry(b, nbr_idx)
+        # the pair terms first, then the others, ordered after the pair
+        # energy (the same numbers: see sequenced_after)
+        parts = {}
         slots = None
-        for name, term in active:
+        for name, term in pair_terms:
             with jax.named_scope(name):
-                c = term(b, geometry, p)
-            if isinstance(c.grain_force, T.SlotForce):
-                # pair terms are summed per slot, then over slots once
-                slots = c.grain_force if slots is None else slots + c.grain_force
-            else:
+                parts[name] = c = term(b, geometry, p)
+            slots = c.grain_force if slots is None else slots + c.grain_force
+        if slots is not None:
+            sf, se, pair_energy = pairs.total(slots, nbr_idx, b.pos.shape[0])
+        late = b if slots is None else b._replace(pos=sequenced_after(b.pos, pair_energy))
+        for name, term in active:
+            if name not in parts:
+                with jax.named_scope(name):
+                    parts[name] = term(late, geometry, p)
+        for name, _ in active:
+            c = parts[name]
+            if not isinstance(c.grain_force, T.SlotForce):
                 gf = gf + c.grain_force
             df, energy = df + c.digger_force, energy + c.energy
             if c.reaction is not None:
@@ -274,7 +286,6 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
             if c.grain_energy is not None:
                 per_grain.append(c.grain_energy)
         if slots is not None:
-            sf, se, pair_energy = pairs.total(slots, nbr_idx, b.pos.shape[0])
             gf, energy = gf + sf, energy + pair_energy
             if se is not None:
                 per_grain.append(se)
@@ -373,6 +384,26 @@ def update_neighbors(model: Model, nbrs, pos: jax.Array):
             lambda: (nbrs.idx, nbrs.error))
         return nbrs._replace(inner=inner, idx=idx, error=error)
     return model.neighbor_fn.update(model.to_cells(pos), nbrs)
+
+
+#: the terms summed per pair slot of the neighbour list (``SlotForce``)
+PAIR_TERMS = ("grain_elastic", "grain_damping")
+
+
+def sequenced_after(x: jax.Array, after: jax.Array) -> jax.Array:
+    """``x`` unchanged, but computed after the scalar ``after``: ``x * (1 +
+    0 * after)``, which is ``x`` bit for bit (sign and NaN included) for any
+    finite ``after``; a NaN or infinite ``after`` gives NaN, which the
+    relaxation's health check stops on.
+
+    Why: XLA's CPU runtime runs the thunks (kernels) of a loop body as a
+    dataflow graph, and when more than 8 are ready at once it hands half of
+    them to its thread pool, a context switch (~100 µs on the 2-core
+    machine) on a ~50 µs step. Work that only needs the step's inputs is
+    ready beside the force chain; ordering it after a scalar of that chain
+    keeps the ready set small (README, "Thread hand-offs").
+    """
+    return x * (1.0 + 0.0 * after).astype(x.dtype)
 
 
 def needs_rebuild(model: Model, nbrs, pos: jax.Array, after: jax.Array | None = None) -> jax.Array:
