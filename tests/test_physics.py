@@ -597,6 +597,23 @@ def test_skin_check_sequenced_after_the_step_keeps_its_answer(nl_case):
     assert not bool(check(far, float("nan"))[1])
 
 
+def test_sequenced_after_keeps_every_bit():
+    """``sequenced_after(x, e)`` is ``x`` bit for bit for any finite ``e``:
+    signed zeros, tiny and huge values and NaN entries of ``x`` included,
+    in float64 and float32; a NaN or infinite ``e`` makes it NaN (the
+    health check then stops the loop). (Subnormals are flushed to zero, as
+    by every arithmetic kernel of XLA's CPU backend.)"""
+    x64 = np.array([0.0, -0.0, 2.3e-308, -1.2e-38, 1e308, -3.25, np.nan, np.inf])
+    f = jax.jit(compose.sequenced_after)
+    for x in (x64, x64.astype(np.float32)):
+        for e in (0.0, -0.0, 3.7e-13, -2.5e4, float(np.finfo(x.dtype).max)):
+            y = np.asarray(f(jnp.asarray(x), jnp.asarray(e, x.dtype)))
+            assert y.dtype == x.dtype
+            assert np.array_equal(y.view(np.uint8), x.view(np.uint8)), (x.dtype, e)
+        for e in (np.nan, np.inf):
+            assert np.isnan(np.asarray(f(jnp.asarray(x), jnp.asarray(e, x.dtype)))).all()
+
+
 def test_periodic_forces_ignore_unwrapping():
     """Positions are stored unwrapped: whole-box shifts change nothing."""
     scene, model, evaluate, b = _nl_setup("periodic")

@@ -731,6 +731,53 @@ def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme, stages
     assert int(general(dyn, levels["to FIRE"]).phase) == PHASE_FIRE
 
 
+def test_phase_steps_pass_through_only_what_their_phase_never_changes(overlapping):
+    """The phase steps pass some fields through instead of writing the
+    constants the general step writes (``relax._kept_by_phase``): outside
+    FIRE, FIRE's alpha and positive-step count; in FIRE and in the damped
+    phase, the Chebyshev stage; in FIRE, the phase code. That is the same
+    only because every state of a relaxation already holds those values: a
+    whole hybrid relaxation with the general step, through the damped
+    phase, the creep and FIRE, never holds anything else there."""
+    from jaxdig.physics import allocate_neighbors
+    from jaxdig.relax import (FIRE_ALPHA_START, PHASE_CREEP, PHASE_DAMPED, PHASE_FIRE, _kept_by_phase,
+                              converged, hybrid)
+
+    pos, diam = overlapping
+    scene = SMALL_WALLED.replace({"relax.method": "hybrid", "relax.switch": 1e-9,
+                                  "relax.creep_switch": 1e-5, "relax.creep_stages": 3,
+                                  "relax.tol_pe": 1e-13, "relax.tol_ke": 1e-13})
+    model = make_model(scene)
+    relaxer = hybrid(model, "one-eval", creep=True, creep_stages=3)
+    p = params_from_scene(scene)
+    diam = jnp.asarray(diam)
+    b = Bodies(jnp.asarray(pos), jnp.zeros((len(diam), 2)), diam, jnp.asarray(scene.digger_start),
+               jnp.zeros(2))
+    idx = allocate_neighbors(model, b.pos, model.capacity, b.diam).idx
+
+    def run(dyn):
+        def step(c):
+            dyn, k, seen, bad = c
+            dyn = relaxer.step(dyn, diam, idx, p)
+            # what the phase step of this state's phase passes through
+            ok = jnp.where(dyn.phase == PHASE_FIRE, dyn.stage == 0,
+                           (dyn.fire_alpha == FIRE_ALPHA_START) & (dyn.fire_npos == 0)
+                           & ((dyn.phase != PHASE_DAMPED) | (dyn.stage == 0)))
+            return dyn, k + 1, seen.at[dyn.phase].set(True), bad + (~ok).astype(jnp.int32)
+        return jax.lax.while_loop(lambda c: (c[1] < 20_000) & ~converged(c[0], p), step,
+                                  (dyn, 0, jnp.zeros(3, bool), 0))
+
+    dyn, steps, seen, bad = jax.jit(run)(relaxer.init(b, idx, p))
+    assert bool(converged(dyn, p)), int(steps)
+    assert [bool(v) for v in seen] == [True, True, True]  # damped, FIRE, creep all visited
+    assert int(bad) == 0
+    # the fields named are those
+    dummy = relaxer.init(b, idx, p)
+    assert set(_kept_by_phase(PHASE_DAMPED, dummy)) == {"fire_alpha", "fire_npos", "stage"}
+    assert set(_kept_by_phase(PHASE_CREEP, dummy)) == {"fire_alpha", "fire_npos"}
+    assert set(_kept_by_phase(PHASE_FIRE, dummy)) == {"stage", "phase"}
+
+
 def test_creep_is_left_out_without_base_drag(overlapping):
     """Without base drag there is no overdamped limit: a creep switch is
     ignored and the hybrid is exactly the one without a creep phase."""

@@ -394,7 +394,8 @@ def sequenced_after(x: jax.Array, after: jax.Array) -> jax.Array:
     """``x`` unchanged, but computed after the scalar ``after``: ``x * (1 +
     0 * after)``, which is ``x`` bit for bit (sign and NaN included) for any
     finite ``after``; a NaN or infinite ``after`` gives NaN, which the
-    relaxation's health check stops on.
+    relaxation's health check stops on. (XLA's CPU kernels flush subnormals
+    to zero, in this product as in every other arithmetic they do.)
 
     Why: XLA's CPU runtime runs the thunks (kernels) of a loop body as a
     dataflow graph, and when more than 8 are ready at once it hands half of
