@@ -422,7 +422,8 @@ def needs_rebuild(model: Model, nbrs, pos: jax.Array, after: jax.Array | None = 
     step, ~30-45 µs of a ~45 µs step on the 2-core machine; with ``after``:
     0.01 in the damped phases, and the engine's damped Verlet 1.6x faster on
     one core; ``benchmarks/thunk_handoffs.py``). The hybrid's creep and FIRE
-    loops still hand off for other reasons (README, "Thread hand-offs").
+    loops also needed ``forces`` to order its per-grain terms after the pair
+    terms (:func:`sequenced_after`; README, "Thread hand-offs").
     """
     dr = jax.vmap(model.displacement)(model.to_cells(pos), nbrs.reference_position)
     # components added explicitly: a sum over the axis of 2 is a kernel of its own on CPU
