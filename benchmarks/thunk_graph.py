@@ -15,8 +15,8 @@ thread pool, a context switch on a loaded core.
 This program compiles the engine's one-lane chunk (``map`` strategy) with
 XLA's dumps switched on, in a child process (the dump flags must be set
 before JAX starts), reads the optimised HLO and its buffer assignment,
-rebuilds each while body's conflict graph, replays the FIFO executor on it
-and reports, per body, the thunks, the source thunks, the most thunks ready
+rebuilds each while body's (and each conditional branch's) conflict graph,
+replays the FIFO executor on it and reports, per body, the thunks, the source thunks, the most thunks ready
 after a pop and the pops at which the executor would split. A body with no
 such pop runs on the calling thread alone. The phase loops of the relaxer
 are the ones that run every step; the outer body runs once per inner loop.
@@ -190,6 +190,8 @@ def role(lines: list[str], method: str) -> str:
     if any(re.search(r" (while|conditional)\(", line) for line in lines):
         # it holds the step loop (or the branch on the phase that does)
         return "outer loop (once an inner loop)"
+    # (until 2026-12-17 the engine branched on the phase, a loop per branch;
+    # now its phase loops follow each other and read as "step loop")
     branch = sorted(set(re.findall(r"cond/branch_(\d+)_fun/while/body", text)))
     if branch:
         names = [HYBRID_BRANCHES.get(b, b) if method == "hybrid" else b for b in branch]
@@ -207,6 +209,17 @@ def analyse(path: Path, method: str) -> list[dict]:
     for body in sorted(set(re.findall(r"body=%([^,}\s]+)", hlo))):
         thunks, preds = body_graph(comps[body], slices)
         rows.append({"body": body, "role": role(comps[body], method), **replay(thunks, preds)})
+    # the branches of conditionals run their own executors too (the end of
+    # a bump, the list's rebuild, the switch on the phase)
+    branches = set()
+    for group in re.findall(r"branch_computations=\{([^}]*)\}", hlo):
+        branches |= set(re.findall(r"%([^,\s]+)", group))
+    for kind in ("true_computation", "false_computation"):
+        branches |= set(re.findall(kind + r"=%([^,}\s]+)", hlo))
+    for br in sorted(branches):
+        thunks, preds = body_graph(comps[br], slices)
+        if len(thunks) > SPLIT_THRESHOLD:  # smaller ones can never split
+            rows.append({"body": br, "role": "branch of a conditional", **replay(thunks, preds)})
     return rows
 
 

@@ -49,7 +49,7 @@ from jaxdig.physics.compose import (Model, allocate_neighbors, grow_capacity, ma
 from jaxdig.physics.terms import Bodies, Params, digger_geometry
 from jaxdig.protocol import (STREAM_PUSH, capture, draw_push, push_digger,
                              realisation_key, stop_status, travel)
-from jaxdig.relax import DIVERGENCE_KE, Dynamics, converged, make_relaxer, outcome
+from jaxdig.relax import DIVERGENCE_KE, PHASE_ORDER, Dynamics, converged, make_relaxer, outcome
 from jaxdig.scene import Scene
 from jaxdig.status import Status
 
@@ -271,8 +271,11 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         return lanes
 
     # the step functions the one-lane loop runs: one per phase of the relaxer
-    # (each carries only its phase's arithmetic), or the relaxer's one step
-    lane_steps = tuple(enumerate(relaxer.phases)) or ((None, relaxer.step),)
+    # (each carries only its phase's arithmetic), in the order a relaxation
+    # passes through them (the hybrid: damped, creep, FIRE), or the
+    # relaxer's one step
+    lane_steps = (tuple(sorted(enumerate(relaxer.phases), key=lambda ks: PHASE_ORDER.index(ks[0])))
+                  or ((None, relaxer.step),))
 
     def lane_chunk(lane: Lane, p: Params, table) -> Lane:
         """Advance one lane by up to ``chunk_steps`` steps (unbatched: the
@@ -288,13 +291,24 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         (relaxers with phases) the phase changed; there the outer loop
         rebuilds the list, checks the lane's health and starts the next
         bump. Each phase of a relaxer runs its own step function
-        (:attr:`jaxdig.relax.Relaxer.phases`), chosen by one branch per
-        inner loop.
+        (:attr:`jaxdig.relax.Relaxer.phases`) in its own inner loop; the
+        loops follow each other in the order a relaxation passes through the
+        phases, and a loop runs only while the lane is in its phase and
+        nothing else is due, so a lane whose phase changed goes straight on
+        into the next phase's loop, as it would through a pass of the outer
+        loop that has nothing to do. (A ``lax.switch`` on the phase did the
+        same, but on the CPU each of its branches copied the whole lane
+        state in and out, 24-35 copies ready at once, which XLA's runtime
+        handed to its thread pool on every pass: ``benchmarks/thunk_graph.py``.)
         """
-        def steps_in(phase, step, dyn, nbrs, steps, it):
+        def steps_in(phase, step, dyn, nbrs, steps, it, due):
+            """Step while in ``phase`` (None: always) and nothing is ``due``
+            (a stale list, convergence, the step limit, a blow-up), at most
+            up to the chunk's budget; returns what is due at the exit."""
             def go(c):
-                dyn, steps, it, stop = c
-                return ~stop & (it < p.chunk_steps)
+                dyn, steps, it, due = c
+                here = True if phase is None else dyn.phase == phase
+                return here & ~due & (it < p.chunk_steps)
 
             def advance(c):
                 dyn, steps, it, _ = c
@@ -303,16 +317,11 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
                 # scalar health checks (NaN compares false); outcome() has
                 # the full ones
                 ok = jnp.isfinite(dyn.pe) & (dyn.ke < DIVERGENCE_KE)
-                stop = (converged(dyn, p) | (steps >= p.max_steps) | ~ok
-                        | needs_rebuild(model, nbrs, dyn.pos, after=dyn.pe))
-                if phase is not None:
-                    stop = stop | (dyn.phase != phase)
-                return dyn, steps, it + 1, stop
+                due = (converged(dyn, p) | (steps >= p.max_steps) | ~ok
+                       | needs_rebuild(model, nbrs, dyn.pos, after=dyn.pe))
+                return dyn, steps, it + 1, due
 
-            # (False, derived from the lane's data so that inside shard_map it
-            # varies over the lanes like the loop's output)
-            dyn, steps, it, _ = jax.lax.while_loop(go, advance, (dyn, steps, it, steps < 0))
-            return dyn, steps, it
+            return jax.lax.while_loop(go, advance, (dyn, steps, it, due))
 
         def cond(c):
             it, L = c
@@ -321,11 +330,11 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
 
         def body(c):
             it, L = c
-            branches = [functools.partial(steps_in, k, s) for k, s in lane_steps]
-            if len(branches) == 1:
-                dyn, steps, it = branches[0](L.dyn, L.nbrs, L.steps, it)
-            else:
-                dyn, steps, it = jax.lax.switch(L.dyn.phase, branches, L.dyn, L.nbrs, L.steps, it)
+            # (False, derived from the lane's data so that inside shard_map it
+            # varies over the lanes like the loops' outputs)
+            dyn, steps, due = L.dyn, L.steps, L.steps < 0
+            for k, step in lane_steps:
+                dyn, steps, it, due = steps_in(k, step, dyn, L.nbrs, steps, it, due)
             nbrs = update_neighbors(model, L.nbrs, dyn.pos)  # jax-md's skin/2 rule
             relax_status = outcome(dyn, steps, p)
             # at the step limit unconverged, outcome() says STEP_LIMIT

@@ -122,7 +122,8 @@ class Relaxer(NamedTuple):
     phases, to rounding in FIRE, where XLA orders a sum over grains
     differently, and in the Chebyshev creep, whose stage combination the
     two programs contract differently; tests/test_relax.py); a driver that knows a lane's
-    phase (one lane at a time: ``lax.switch`` on it) runs these instead of
+    phase (one lane at a time: one loop per phase, each run while the lane
+    is in its phase) runs these instead of
     ``step``, which evaluates every phase's arithmetic and selects (under
     ``vmap`` the lanes are in different phases, so a branch on the phase
     would become a select anyway). Empty for single-phase relaxers.
@@ -302,6 +303,8 @@ HYBRID_FIRE_DT_MAX = 0.5
 
 #: the hybrid's phases (``Dynamics.phase``)
 PHASE_DAMPED, PHASE_FIRE, PHASE_CREEP = 0, 1, 2
+#: the order a relaxation passes through them (it never goes back)
+PHASE_ORDER = (PHASE_DAMPED, PHASE_CREEP, PHASE_FIRE)
 
 
 #: damping of the Chebyshev creep's stability polynomial (Verwer et al.'s
