@@ -25,7 +25,7 @@ It is a model: it assumes every thunk finishes in the calling thread before
 the next pop (true pinned to one core) and counts splits, not the context
 switches they cause. Checked against ``thunk_handoffs.py`` on 2026-12-17:
 bodies predicted to split measured 0.6-0.7 context switches per step, bodies
-predicted not to 0.008-0.01.
+predicted not to 0.008-0.012.
 
 Writes ``results/thunk_graph.{json,md}``.
 

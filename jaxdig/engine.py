@@ -287,27 +287,46 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         finds the same steps per bump), in a cheaper loop: an inner loop
         steps while nothing else is due, with no selects and no branch per
         step, and leaves at the first step after which the neighbour list is
-        stale, the relaxation converged, hit its step limit or blew up, or
-        (relaxers with phases) the phase changed; there the outer loop
-        rebuilds the list, checks the lane's health and starts the next
-        bump. Each phase of a relaxer runs its own step function
-        (:attr:`jaxdig.relax.Relaxer.phases`) in its own inner loop; the
-        loops follow each other in the order a relaxation passes through the
-        phases, and a loop runs only while the lane is in its phase and
-        nothing else is due, so a lane whose phase changed goes straight on
-        into the next phase's loop, as it would through a pass of the outer
-        loop that has nothing to do. (A ``lax.switch`` on the phase did the
-        same, but on the CPU each of its branches copied the whole lane
-        state in and out, 24-35 copies ready at once, which XLA's runtime
-        handed to its thread pool on every pass: ``benchmarks/thunk_graph.py``.)
+        stale, or the relaxation converged, hit its step limit or blew up;
+        there the outer loop rebuilds the list, checks the lane's health and
+        ends the bump (and starts the next). Each phase of a relaxer runs its
+        own step function (:attr:`jaxdig.relax.Relaxer.phases`) in its own
+        inner loop; the loops follow each other in the order a relaxation
+        passes through the phases, each stepping while the lane is in its
+        phase and nothing else is due, so a lane whose phase changed goes
+        straight on into the next phase's loop.
+
+        Until 2026-12-17 a ``lax.switch`` on the phase chose one loop per
+        pass of the outer loop, and a phase change ended the pass. On the
+        CPU each branch copied the whole lane state in and out, 24-35
+        copies ready at once, which XLA's runtime handed to its thread pool
+        on every pass (``benchmarks/thunk_graph.py``). The steps are the
+        same: that pass did nothing but the full health check (positions
+        and velocities finite, where the inner loop checks the energies)
+        and jax-md's own skin test, which rounds skin/2 squared to float32;
+        for the default skin 0.3 that threshold is above ``needs_rebuild``'s,
+        so it never rebuilt where the inner loop had not stopped (for some
+        other skins, e.g. 0.35 or 0.45, it is below, and the old pass could
+        rebuild a little earlier). The ``vmap`` chunk rebuilds on
+        ``needs_rebuild`` alone, as the one-lane loop now does between
+        phases.
         """
-        def steps_in(phase, step, dyn, nbrs, steps, it, due):
+        def steps_in(phase, step, dyn, nbrs, steps, it, due, before=()):
             """Step while in ``phase`` (None: always) and nothing is ``due``
             (a stale list, convergence, the step limit, a blow-up), at most
-            up to the chunk's budget; returns what is due at the exit."""
+            up to the chunk's budget; returns what is due at the exit.
+            ``before``: the phases of the loops before this one, if this is
+            the last; it then takes any phase but those (only its own in a
+            valid state), so a pass always steps unless something is due
+            and an unknown phase code cannot stall the loop."""
             def go(c):
                 dyn, steps, it, due = c
-                here = True if phase is None else dyn.phase == phase
+                if phase is None:
+                    here = True
+                elif before:
+                    here = functools.reduce(jnp.logical_and, [dyn.phase != k for k in before])
+                else:
+                    here = dyn.phase == phase
                 return here & ~due & (it < p.chunk_steps)
 
             def advance(c):
@@ -333,8 +352,10 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
             # (False, derived from the lane's data so that inside shard_map it
             # varies over the lanes like the loops' outputs)
             dyn, steps, due = L.dyn, L.steps, L.steps < 0
-            for k, step in lane_steps:
-                dyn, steps, it, due = steps_in(k, step, dyn, L.nbrs, steps, it, due)
+            for n, (k, step) in enumerate(lane_steps):
+                last = n == len(lane_steps) - 1 and n > 0
+                before = tuple(c for c, _ in lane_steps[:n]) if last else ()
+                dyn, steps, it, due = steps_in(k, step, dyn, L.nbrs, steps, it, due, before)
             nbrs = update_neighbors(model, L.nbrs, dyn.pos)  # jax-md's skin/2 rule
             relax_status = outcome(dyn, steps, p)
             # at the step limit unconverged, outcome() says STEP_LIMIT

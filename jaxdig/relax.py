@@ -486,7 +486,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
         # the flags become constants and XLA folds the other phases' selects
         # (and the arithmetic only they used) away
         n_bodies = diam.shape[0] + 1
-        phase_code = phase
+        phase_code, given = phase, dyn
         if phase is None:
             fire_on = dyn.phase == PHASE_FIRE
             creep_on = (dyn.phase == PHASE_CREEP) if creep else jnp.zeros((), bool)
@@ -602,7 +602,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
             fire_npos=jnp.where(fire_on, npos, 0).astype(jnp.int32),
             phase=phase.astype(jnp.int32))
         if phase_code is not None:
-            out = out._replace(**_kept_by_phase(phase_code, dyn))
+            out = out._replace(**_kept_by_phase(phase_code, given))
         return out
 
     codes = (PHASE_DAMPED, PHASE_FIRE) + ((PHASE_CREEP,) if creep else ())

@@ -208,7 +208,7 @@ TINY_HYBRID = TINY.replace({"relax.method": "hybrid", "relax.dt": 0.2,
 
 def test_one_lane_loop_follows_the_batched_loop_through_every_phase():
     """``map`` runs each lane in the one-lane loop, with one step function
-    per hybrid phase and a branch on the phase; ``vmap`` runs the batched
+    per hybrid phase, each in a loop of its own; ``vmap`` runs the batched
     loop, whose step evaluates every phase and selects. Same steps per
     bump and the same digger to rounding: the one-lane loop leaves a phase's
     step function the step the phase changes (without that, a lane goes on
@@ -221,6 +221,21 @@ def test_one_lane_loop_follows_the_batched_loop_through_every_phase():
     assert np.array_equal(one.n_push.values, batched.n_push.values)
     np.testing.assert_allclose(one.digger_position.values, batched.digger_position.values,
                                rtol=0, atol=1e-12)
+
+
+def test_one_lane_loop_is_the_same_whatever_the_chunk_budget():
+    """The one-lane loop's phase loops carry what is due from one to the
+    next and stop at the chunk's step budget wherever it falls: mid-phase,
+    on the step a phase changes, mid-creep or mid-FIRE at the next chunk's
+    start. Cut into chunks of 37 steps instead of 4,000 (``chunk_steps`` is
+    traced: no recompile), the hybrid's records are bit for bit the same."""
+    whole = run(TINY_HYBRID, 2, seed=0, max_bumps=3, strategy="map")
+    cut = run(TINY_HYBRID.replace({"numerics.chunk_steps": 37}), 2, seed=0, max_bumps=3, strategy="map")
+    assert int(whole.relax_steps.values[:, 1:].min()) > 500
+    for name in whole.data_vars:
+        if name != "wall_time":
+            a, b = whole[name].values, cut[name].values
+            assert np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"), name
 
 
 def test_cores_equals_map_bit_for_bit(ensemble):

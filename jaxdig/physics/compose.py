@@ -213,6 +213,12 @@ def pruned_slots(model: Model, capacity: int) -> int:
     return max(1, int(math.ceil(capacity * model.prune_ratio)))
 
 
+#: the terms whose force is per pair slot of the neighbour list (a
+#: ``SlotForce``, summed over slots by the pair layout); ``forces`` evaluates
+#: them first and the others after the pair energy
+PAIR_TERMS = ("grain_elastic", "grain_damping")
+
+
 def make_model(scene: Scene, *, conservative: bool = False) -> Model:
     """Compose the force function of ``scene`` (SPEC 3-4).
 
@@ -261,8 +267,11 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
         reaction = None
         with jax.named_scope("pair_geometry"):
             geometry = pairs.geometry(b, nbr_idx)
-        # the pair terms first, then the others, ordered after the pair
-        # energy (the same numbers: see sequenced_after)
+        # the pair terms first, then the others on positions ordered after
+        # the pair energy (the same values, sequenced_after; measured bit for
+        # bit on paper-0.762 in float64 on the CPU, where XLA could in
+        # principle fuse, and so round, differently); every term is still
+        # added in the order of ``active``
         parts = {}
         slots = None
         for name, term in pair_terms:
@@ -278,6 +287,9 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
                     parts[name] = term(late, geometry, p)
         for name, _ in active:
             c = parts[name]
+            if isinstance(c.grain_force, T.SlotForce) != (name in PAIR_TERMS):
+                # (at trace time) a slot force outside PAIR_TERMS would be lost
+                raise TypeError(f"force term {name!r}: a SlotForce exactly when it is in PAIR_TERMS")
             if not isinstance(c.grain_force, T.SlotForce):
                 gf = gf + c.grain_force
             df, energy = df + c.digger_force, energy + c.energy
@@ -384,10 +396,6 @@ def update_neighbors(model: Model, nbrs, pos: jax.Array):
             lambda: (nbrs.idx, nbrs.error))
         return nbrs._replace(inner=inner, idx=idx, error=error)
     return model.neighbor_fn.update(model.to_cells(pos), nbrs)
-
-
-#: the terms summed per pair slot of the neighbour list (``SlotForce``)
-PAIR_TERMS = ("grain_elastic", "grain_damping")
 
 
 def sequenced_after(x: jax.Array, after: jax.Array) -> jax.Array:
