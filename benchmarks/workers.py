@@ -59,6 +59,7 @@ def main():
                          "(default: the scene's)")
     ap.add_argument("--spec-steps", type=float, default=87_770,
                     help="steps per push of the SPEC baseline (accuracy_cost)")
+    ap.add_argument("--name", default="workers", help="results/NAME.{json,md}")
     args = ap.parse_args()
 
     import jaxdig
@@ -91,7 +92,7 @@ def main():
     base = rows[0]["us_per_realisation_step"]
     for r in rows:
         r["speedup_vs_first_row"] = base / r["us_per_realisation_step"]
-    write_tables("workers", rows, {"scene": args.scene, "relaxer": scene.relax.method,
+    write_tables(args.name, rows, {"scene": args.scene, "relaxer": scene.relax.method,
                                    "numba_us_per_step": numba["us_per_realisation_step"],
                                    "spec_steps_per_push": args.spec_steps,
                                    "expected_bumps": bumps,
