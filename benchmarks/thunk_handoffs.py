@@ -47,8 +47,7 @@ def context_switches() -> int:
 def loop_rows(scene, packings, steps: int, repeats: int) -> list[dict]:
     import jax
     import jax.numpy as jnp
-    from jaxdig.physics.compose import needs_rebuild
-    from jaxdig.relax import DIVERGENCE_KE, converged
+    from jaxdig.engine import step_due
     from step_throughput import pushed_start
 
     m, relaxer, p, dyn, nbrs, diam = pushed_start(scene, packings)
@@ -67,10 +66,7 @@ def loop_rows(scene, packings, steps: int, repeats: int) -> list[dict]:
                     d, n, it, _ = c
                     d = step(d, diam, nbrs.idx, p)
                     n = n + 1
-                    ok = jnp.isfinite(d.pe) & (d.ke < DIVERGENCE_KE)
-                    after = d.pe if how == "sequenced" else None
-                    stop = (converged(d, p) | (n >= p.max_steps) | ~ok
-                            | needs_rebuild(m, nbrs, d.pos, after=after))
+                    stop = step_due(m, nbrs, d, n, p, sequenced=how == "sequenced")
                     return d, n, it + 1, stop
                 return jax.lax.while_loop(go, advance, (d, jnp.int32(0), jnp.int32(0), jnp.bool_(False)))
 

@@ -114,6 +114,18 @@ class Lane(NamedTuple):
     rec: Records
 
 
+def step_due(model: Model, nbrs, dyn: Dynamics, steps, p: Params, *, sequenced: bool = True):
+    """What the one-lane loop checks after every step, as one flag: the
+    relaxation converged, reached ``max_steps`` or blew up (scalar health
+    checks: a NaN energy compares false; ``outcome()`` has the full ones),
+    or the neighbour list is stale. ``sequenced`` (the engine's form) orders
+    the skin check after the step's energy (``needs_rebuild(...,
+    after=pe)``); ``benchmarks/thunk_handoffs.py`` also times it without."""
+    ok = jnp.isfinite(dyn.pe) & (dyn.ke < DIVERGENCE_KE)
+    return (converged(dyn, p) | (steps >= p.max_steps) | ~ok
+            | needs_rebuild(model, nbrs, dyn.pos, after=dyn.pe if sequenced else None))
+
+
 def _where(flag, a, b):
     return jax.tree_util.tree_map(lambda x, y: jnp.where(
         jnp.reshape(flag, flag.shape + (1,) * (x.ndim - flag.ndim)), x, y), a, b)
@@ -333,12 +345,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
                 dyn, steps, it, _ = c
                 dyn = step(dyn, lane.diam, nbrs.idx, p)
                 steps = steps + 1
-                # scalar health checks (NaN compares false); outcome() has
-                # the full ones
-                ok = jnp.isfinite(dyn.pe) & (dyn.ke < DIVERGENCE_KE)
-                due = (converged(dyn, p) | (steps >= p.max_steps) | ~ok
-                       | needs_rebuild(model, nbrs, dyn.pos, after=dyn.pe))
-                return dyn, steps, it + 1, due
+                return dyn, steps, it + 1, step_due(model, nbrs, dyn, steps, p)
 
             return jax.lax.while_loop(go, advance, (dyn, steps, it, due))
 

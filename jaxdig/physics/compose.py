@@ -419,10 +419,11 @@ def needs_rebuild(model: Model, nbrs, pos: jax.Array, after: jax.Array | None = 
     """True where a grain has moved more than skin/2 since the last build.
 
     ``after``: a scalar from the end of the step (the engine passes the
-    potential energy), added times 0 to the squared displacements so that the
-    check runs after the step's force evaluation instead of beside it. The
-    values are unchanged (a finite x + 0 is x; a NaN ``after`` makes the
-    check False, and the health check stops the loop). XLA's CPU runtime
+    potential energy); the squared displacements are ordered after it
+    (:func:`sequenced_after`) so that the check runs after the step's force
+    evaluation instead of beside it. The values are unchanged for a finite
+    ``after``; a NaN makes the check False, and the health check stops the
+    loop. XLA's CPU runtime
     runs the thunks of a loop body as a dataflow graph and hands ready
     thunks to its thread pool when several are ready at once; the check,
     which needs only the new positions, was ready beside the force chain
@@ -437,7 +438,7 @@ def needs_rebuild(model: Model, nbrs, pos: jax.Array, after: jax.Array | None = 
     # components added explicitly: a sum over the axis of 2 is a kernel of its own on CPU
     d2 = dr[:, 0] ** 2 + dr[:, 1] ** 2
     if after is not None:
-        d2 = d2 + 0.0 * after
+        d2 = sequenced_after(d2, after)
     return jnp.any(d2 > (0.5 * model.skin) ** 2)
 
 
