@@ -279,7 +279,7 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
                 parts[name] = c = term(b, geometry, p)
             slots = c.grain_force if slots is None else slots + c.grain_force
         if slots is not None:
-            sf, se, pair_energy = pairs.total(slots, nbr_idx, b.pos.shape[0])
+            pair_energy = pairs.energy(slots)
         late = b if slots is None else b._replace(pos=sequenced_after(b.pos, pair_energy))
         for name, term in active:
             if name not in parts:
@@ -298,7 +298,8 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
             if c.grain_energy is not None:
                 per_grain.append(c.grain_energy)
         if slots is not None:
-            gf, energy = gf + sf, energy + pair_energy
+            gf, se = pairs.total(slots, nbr_idx, gf)
+            energy = energy + pair_energy
             if se is not None:
                 per_grain.append(se)
         rows = [T.sum_rows(jnp.stack(per_grain))] if per_grain else []

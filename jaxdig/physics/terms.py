@@ -166,12 +166,16 @@ class PairLayout(NamedTuple):
 
     Attributes:
       geometry: ``(bodies, nbr_idx) -> PairGeometry``.
-      total: ``(slot_force, nbr_idx, n_grains) -> (force [N, 2],
-        grain_energy [N] or None, energy [])``: the pair terms' summed
-        entries as forces on every grain and the pairs' potential energy.
+      total: ``(slot_force, nbr_idx, base [N, 2]) -> (base + force [N, 2],
+        grain_energy [N] or None)``: the pair terms' summed entries added,
+        as forces, to ``base`` (the other terms' forces on the grains).
+      energy: ``slot_force -> []``: the pairs' potential energy where the
+        layout sums it over entries (half list), else 0 (the dense list's
+        energy comes per grain from ``total``).
     """
     geometry: Callable
     total: Callable
+    energy: Callable
 
 
 def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False) -> PairLayout:
@@ -182,9 +186,10 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False) 
     and carries half the pair's energy. ``half=True``: jax-md's
     ``OrderedSparse`` list ``[2, P]`` (row 0 the receiver j, row 1 the
     sender i, j < i), where every pair appears once: the pair arithmetic
-    is done once and the force is added to i and subtracted from j by two
-    scatter-adds (``numerics.neighbor_format``; 1.3-2x cheaper per step on
-    the CPU, ``benchmarks/neighbor_format.py``).
+    is done once and the force, as one complex number ``fx + i fy`` per
+    pair, is added to i and subtracted from j by two scatters
+    (``numerics.neighbor_format``; 1.3-2x cheaper per step on the CPU,
+    ``benchmarks/neighbor_format.py``).
 
     Each neighbour's position, diameter and (with ``velocities``) velocity is
     gathered once per evaluation. Differences ``r_i - r_j`` are taken per
@@ -234,14 +239,26 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False) 
             j = jnp.where(real, nbr_idx[0], 0)
             return contacts(b, i, j, real)
 
-        def total(f: "SlotForce", nbr_idx: jax.Array, n_grains: int):
-            # padding entries carry index N: dropped by the scatter
+        def total(f: "SlotForce", nbr_idx: jax.Array, base: jax.Array):
+            # Padding entries carry index N: dropped by the scatter. The
+            # pair forces go out as one complex number per pair, fx + i fy,
+            # and both ends read that one array (subtracted at j: a - f is
+            # a + (-f) exactly). With an [P, 2] real update XLA evaluated
+            # every pair's arithmetic once per component and once per
+            # scatter (four times); now it does so once. Complex adds are
+            # componentwise, so each sum is the real scatter's, in the same
+            # order; the values still move at rounding level because XLA's
+            # CPU backend contracts a * b + c into FMAs within a fusion,
+            # and the fusions changed (1.2x less time per step,
+            # benchmarks/thunk_handoffs.py, 2026-12-17).
             i, j = nbr_idx[1], nbr_idx[0]
-            fxy = jnp.stack([f.x, f.y], axis=-1)
-            out = jnp.zeros((n_grains, 2), fxy.dtype).at[i].add(fxy, mode="drop")
-            out = out.at[j].add(-fxy, mode="drop")
-            energy = jnp.zeros((), fxy.dtype) if f.energy is None else jnp.sum(f.energy)
-            return out, None, energy
+            fz = jax.lax.complex(f.x, f.y)
+            bz = jax.lax.complex(base[:, 0], base[:, 1])
+            out = bz.at[i].add(fz, mode="drop").at[j].subtract(fz, mode="drop")
+            return jnp.stack([jnp.real(out), jnp.imag(out)], axis=-1), None
+
+        def energy(f: "SlotForce"):
+            return jnp.zeros((), f.x.dtype) if f.energy is None else jnp.sum(f.energy)
     else:
         def geometry(b: Bodies, nbr_idx: jax.Array) -> PairGeometry:
             n_grains = b.pos.shape[0]
@@ -249,11 +266,14 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False) 
             real = idx < n_grains
             return contacts(b, None, jnp.where(real, idx, 0), real)
 
-        def total(f: "SlotForce", nbr_idx: jax.Array, n_grains: int):
+        def total(f: "SlotForce", nbr_idx: jax.Array, base: jax.Array):
             force, grain_energy = f.total()
-            return force, grain_energy, jnp.zeros((), force.dtype)
+            return base + force, grain_energy
 
-    return PairLayout(geometry, total)
+        def energy(f: "SlotForce"):
+            return jnp.zeros((), f.x.dtype)
+
+    return PairLayout(geometry, total, energy)
 
 
 def grain_elastic() -> Term:

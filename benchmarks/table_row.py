@@ -1,0 +1,89 @@
+"""One Table I row end to end (issue 4): a paper scene's ensemble with the
+default relaxer, run to SPEC 5's stop rules, timed from the call to the
+results dataset (packings, compiles and set-up included).
+
+The run is ``jaxdig.run(scene, R, seed, strategy=..., workers=W)``, the same
+as ``jaxdig run --scene SCENE --realisations R --workers W --strategy map``.
+The numba loop of ``step_throughput`` runs first, in the same process, as a
+yardstick of the machine's speed at the time (this machine's speed has
+drifted by up to ~8x between days). Rows: one per realisation (bumps,
+pushes, ejections, travel, steps, why it stopped) and one for the ensemble
+(wall time, the dataset's own compute time, realisation-steps, us per
+realisation-step of wall time, the numba yardstick); the Table I row of the
+run beside the paper's is written after the table.
+
+Writes ``results/table_row[_NAME].{json,md}``; ``--out FILE.nc`` keeps the
+results file (``jaxdig analyze FILE.nc`` prints the row again).
+
+    python benchmarks/table_row.py                       # paper-0.762 x 10, ~15-25 min
+    python benchmarks/table_row.py --realisations 2 --max-bumps 200 --name short
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import RESULTS, machine_info, write_tables  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="paper-0.762")
+    ap.add_argument("--realisations", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--strategy", default="map")
+    ap.add_argument("--max-bumps", type=int, default=None)
+    ap.add_argument("--numba-steps", type=int, default=20_000)
+    ap.add_argument("--out", default=None, help="keep the results file here")
+    ap.add_argument("--name", default=None, help="results/table_row_NAME.{json,md}")
+    args = ap.parse_args(argv)
+
+    import numpy as np
+    import jaxdig
+    from jaxdig import analysis
+    from step_throughput import numba_rows
+
+    scene = jaxdig.preset(args.scene)
+    yard = numba_rows(scene, jaxdig.make_packings(scene, indices=[0], seed=args.seed), args.numba_steps)
+    print(yard, flush=True)
+    t0 = time.perf_counter()
+    ds = jaxdig.run(scene, args.realisations, args.seed, strategy=args.strategy,
+                    max_bumps=args.max_bumps, workers=args.workers)
+    wall = time.perf_counter() - t0
+    if args.out:
+        ds.to_netcdf(args.out)
+    steps = int(ds.total_steps.sum())
+    rows = []
+    for r in range(ds.sizes["realisation"]):
+        one = ds.isel(realisation=r)
+        rows.append({"what": f"realisation {int(ds.realisation[r])}", "bumps": int(one.n_bumps),
+                     "pushes": int(one.n_push_total), "ejections": int(one.n_eject_total),
+                     "travel_D_d": float(one.travel), "steps": int(one.total_steps),
+                     "steps_per_bump": float(one.total_steps) / max(1, int(one.n_bumps)),
+                     "stop_reason": str(one.stop_reason.values)})
+    rows.append({"what": f"ensemble, {args.workers} worker(s), {args.strategy}",
+                 "bumps": int(ds.n_bumps.sum()), "pushes": int(ds.n_push_total.sum()),
+                 "ejections": int(ds.n_eject_total.sum()), "steps": steps,
+                 "steps_per_bump": steps / max(1, int(ds.n_bumps.sum())),
+                 "wall_s": wall, "dataset_wall_s": float(np.asarray(ds.wall_time).max()),
+                 "us_per_realisation_step_wall": 1e6 * wall / max(1, steps),
+                 "numba_us_per_step": yard["us_per_realisation_step"]})
+    print(rows[-1], flush=True)
+    name = "table_row" + (f"_{args.name}" if args.name else "")
+    command = "python benchmarks/table_row.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    write_tables(name, rows, {"scene": args.scene, "realisations": args.realisations, "seed": args.seed,
+                              **machine_info(), "command": command})
+    row = analysis.render_table(analysis.table({args.scene: ds}))
+    with open(RESULTS / f"{name}.md", "a") as fh:
+        fh.write("\nTable I row of this run (`jaxdig.analysis`), beside the paper's:\n\n" + row + "\n")
+    print(row)
+
+
+if __name__ == "__main__":
+    main()
