@@ -7,7 +7,7 @@ as ``jaxdig run --scene SCENE --realisations R --workers W --strategy map``.
 The numba loop of ``step_throughput`` runs first, in the same process, as a
 yardstick of the machine's speed at the time (this machine's speed has
 drifted by up to ~8x between days). Rows: one per realisation (bumps,
-pushes, ejections, travel, steps, why it stopped) and one for the ensemble
+pushes, ejections, travel along the heading in d_s, steps, why it stopped) and one for the ensemble
 (wall time, the dataset's own compute time, realisation-steps, us per
 realisation-step of wall time, the numba yardstick); the Table I row of the
 run beside the paper's is written after the table.
@@ -64,7 +64,7 @@ def main(argv=None):
         one = ds.isel(realisation=r)
         rows.append({"what": f"realisation {int(ds.realisation[r])}", "bumps": int(one.n_bumps),
                      "pushes": int(one.n_push_total), "ejections": int(one.n_eject_total),
-                     "travel_D_d": float(one.travel), "steps": int(one.total_steps),
+                     "travel_d_s": float(one.travel), "steps": int(one.total_steps),
                      "steps_per_bump": float(one.total_steps) / max(1, int(one.n_bumps)),
                      "stop_reason": str(one.stop_reason.values)})
     rows.append({"what": f"ensemble, {args.workers} worker(s), {args.strategy}",

@@ -514,6 +514,34 @@ def test_half_and_dense_lists_give_the_same_forces(nl_case):
         np.testing.assert_allclose(np.asarray(a), np.asarray(c), **TIGHT)
 
 
+def test_complex_and_real_pair_updates_give_the_same_forces(nl_case, monkeypatch):
+    """The half list scatters its pair forces as one complex array on the
+    CPU (``complex_update``, the CPU default) and as [P, 2] reals
+    elsewhere: the same sums in the same order, so the forces, energy and
+    digger force agree to rounding (XLA may contract a * b + c into an FMA
+    in one form's fusions and not the other's), walls, padding entries and
+    periodic images included."""
+    from jaxdig.physics import terms as T
+
+    scene, model, evaluate, b = nl_case
+    idx = allocate_neighbors(model, b.pos, model.capacity).idx
+    assert bool(np.any(np.asarray(idx)[1] == b.pos.shape[0]))  # padding entries present
+    p = params_from_scene(scene)
+    # the scene's own model (the backend's default form) scatters complex on the CPU
+    default_hlo = jax.jit(model.forces).lower(b, idx, p).as_text()
+    assert ("complex<" in default_hlo) == (jax.default_backend() == "cpu")
+    original = T.pair_geometry
+    out = {}
+    for form in (True, False):
+        monkeypatch.setattr(T, "pair_geometry", functools.partial(original, complex_update=form))
+        forces = jax.jit(compose.make_model(scene).forces)
+        assert ("complex<" in forces.lower(b, idx, p).as_text()) == form
+        out[form] = forces(b, idx, p)
+    assert np.max(np.abs(out[True].grain_force)) > 0.1
+    for a, c in zip(out[True], out[False]):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), **TIGHT)
+
+
 def _reach_pairs(scene, b, idx):
     """The pairs of a half ``idx`` within their own contact distance plus
     the skin, in the list's order (numpy, minimum images)."""

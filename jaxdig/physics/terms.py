@@ -178,7 +178,8 @@ class PairLayout(NamedTuple):
     energy: Callable
 
 
-def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False) -> PairLayout:
+def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False,
+                  complex_update: bool | None = None) -> PairLayout:
     """Geometry of every candidate pair in a jax-md neighbour list.
 
     ``half=False``: a dense list ``[N, K]``, where every pair appears twice
@@ -186,10 +187,14 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False) 
     and carries half the pair's energy. ``half=True``: jax-md's
     ``OrderedSparse`` list ``[2, P]`` (row 0 the receiver j, row 1 the
     sender i, j < i), where every pair appears once: the pair arithmetic
-    is done once and the force, as one complex number ``fx + i fy`` per
-    pair, is added to i and subtracted from j by two scatters
-    (``numerics.neighbor_format``; 1.3-2x cheaper per step on the CPU,
-    ``benchmarks/neighbor_format.py``).
+    is done once and the force is added to i and subtracted from j by two
+    scatters of one update array (``numerics.neighbor_format``; 1.3-2x
+    cheaper per step on the CPU, ``benchmarks/neighbor_format.py``). With
+    ``complex_update`` (the default on the CPU backend, where it makes a
+    step ~1.3x cheaper) that array holds one complex number ``fx + i fy``
+    per pair; otherwise ``[P, 2]`` reals (the default elsewhere, whose
+    atomic scatter-adds are not known to handle complex128 well; no
+    accelerator was at hand to measure it).
 
     Each neighbour's position, diameter and (with ``velocities``) velocity is
     gathered once per evaluation. Differences ``r_i - r_j`` are taken per
@@ -231,6 +236,7 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False) 
         return PairGeometry(nx, ny, jnp.where(contact, delta, 0.0), d_ij, contact, dvx, dvy,
                             1.0 if half else 0.5)
 
+    use_complex = jax.default_backend() == "cpu" if complex_update is None else bool(complex_update)
     if half:
         def geometry(b: Bodies, nbr_idx: jax.Array) -> PairGeometry:
             n_grains = b.pos.shape[0]
@@ -240,18 +246,22 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False) 
             return contacts(b, i, j, real)
 
         def total(f: "SlotForce", nbr_idx: jax.Array, base: jax.Array):
-            # Padding entries carry index N: dropped by the scatter. The
-            # pair forces go out as one complex number per pair, fx + i fy,
-            # and both ends read that one array (subtracted at j: a - f is
-            # a + (-f) exactly). With an [P, 2] real update XLA evaluated
-            # every pair's arithmetic once per component and once per
-            # scatter (four times); now it does so once. Complex adds are
-            # componentwise, so each sum is the real scatter's, in the same
-            # order; the values still move at rounding level because XLA's
-            # CPU backend contracts a * b + c into FMAs within a fusion,
-            # and the fusions changed (1.2x less time per step,
+            # Padding entries carry index N: dropped by the scatter. Both
+            # ends read one update array (subtracted at j: a - f is a + (-f)
+            # exactly). With a separate array per end XLA evaluated every
+            # pair's arithmetic once per component and once per scatter
+            # (four times); a [P, 2] real array takes it to once per
+            # component, a complex one (fx + i fy, use_complex) to once.
+            # Complex adds are componentwise, so every sum is the real
+            # scatter's, in the same order; the values still move at
+            # rounding level between the forms because XLA's CPU backend
+            # contracts a * b + c into FMAs within a fusion, and the
+            # fusions differ (complex: ~1.3x less time per step,
             # benchmarks/thunk_handoffs.py, 2026-12-17).
             i, j = nbr_idx[1], nbr_idx[0]
+            if not use_complex:
+                fxy = jnp.stack([f.x, f.y], axis=-1)
+                return base.at[i].add(fxy, mode="drop").at[j].subtract(fxy, mode="drop"), None
             fz = jax.lax.complex(f.x, f.y)
             bz = jax.lax.complex(base[:, 0], base[:, 1])
             out = bz.at[i].add(fz, mode="drop").at[j].subtract(fz, mode="drop")
