@@ -872,6 +872,8 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
     resumes with any number of workers. Only the first task shows a
     progress bar; its run-time estimate is scaled to the ensemble
     (realisations / workers realisations' worth of steps per process).
+    With ``progress``, a line on stderr reports each realisation as its
+    task ends.
     """
     indices = list(indices)
     workers = min(workers, len(indices))
@@ -901,6 +903,8 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
     t0 = time.perf_counter()
     try:
         futures = [executor.submit(_group_job, *job) for job in jobs]
+        if progress:
+            _report_done(futures, indices, t0, scene.digger.diameter)
         parts = [f.result() for f in futures]
     except KeyboardInterrupt:
         if stop is not None:
@@ -914,6 +918,23 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
     record = join_records([r for r, _ in parts])
     record["wall_time"] = np.float64(time.perf_counter() - t0)
     return record, parts[0][1]
+
+
+def _report_done(futures, indices, t0: float, d_digger: float) -> None:
+    """With a progress bar on: one line on stderr as each realisation's task
+    ends (the bar is the first task's and covers that realisation only).
+    Returns at the first failed task, whose error ``run_groups`` raises."""
+    from concurrent.futures import as_completed
+
+    where = dict(zip(futures, indices))
+    for done, f in enumerate(as_completed(futures), 1):
+        if f.cancelled() or f.exception() is not None:
+            return
+        record, _ = f.result()
+        print(f"jaxdig: realisation {where[f]} done: {int(record['n_bumps'][0])} bumps, "
+              f"{int(record['n_eject_total'][0])} ejected, travel "
+              f"{float(record['travel'][0]) / d_digger:.3f} D_d ({done}/{len(futures)} realisations, "
+              f"{time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
 
 def join_records(parts: Sequence[dict]) -> dict:

@@ -305,6 +305,23 @@ def test_tasks_go_to_any_executor(ensemble):
         assert np.array_equal(ds[name].values, ensemble[name].values, equal_nan=True), name
 
 
+def test_workers_report_each_realisation_as_it_ends(ensemble, capsys):
+    """With a progress bar and tasks, the bar is the first task's only, so
+    every realisation's end is reported on stderr, with its bumps and
+    ejections (those of the one-process run) and how many are done."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:
+        run(TINY, 4, seed=0, max_bumps=BUMPS, workers=2, executor=pool, progress=True)
+    lines = [line for line in capsys.readouterr().err.splitlines() if " done: " in line]
+    assert len(lines) == 4
+    assert sorted(int(line.split("realisation ")[1].split()[0]) for line in lines) == [0, 1, 2, 3]
+    assert [line.split("(")[-1].split(" realisations")[0] for line in lines] == [f"{k}/4" for k in range(1, 5)]
+    for line in lines:
+        r = int(line.split("realisation ")[1].split()[0])
+        assert f"{int(ensemble.n_bumps[r])} bumps, {int(ensemble.n_eject_total[r])} ejected" in line
+
+
 @pytest.mark.parametrize("workers", [0, -1, 1.5, True])
 def test_bad_worker_count_is_refused(workers):
     with pytest.raises(ValueError, match="workers"):
