@@ -44,7 +44,6 @@ def main(argv=None):
     ap.add_argument("--name", default=None, help="results/table_row_NAME.{json,md}")
     args = ap.parse_args(argv)
 
-    import numpy as np
     import jaxdig
     from jaxdig import analysis
     from step_throughput import numba_rows
@@ -71,7 +70,7 @@ def main(argv=None):
                  "bumps": int(ds.n_bumps.sum()), "pushes": int(ds.n_push_total.sum()),
                  "ejections": int(ds.n_eject_total.sum()), "steps": steps,
                  "steps_per_bump": steps / max(1, int(ds.n_bumps.sum())),
-                 "wall_s": wall, "dataset_wall_s": float(np.asarray(ds.wall_time).max()),
+                 "wall_s": wall, "dataset_wall_s": float(ds.wall_time),
                  "us_per_realisation_step_wall": 1e6 * wall / max(1, steps),
                  "numba_us_per_step": yard["us_per_realisation_step"]})
     print(rows[-1], flush=True)

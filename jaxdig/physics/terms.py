@@ -259,13 +259,15 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False,
             # fusions differ (complex: ~1.3x less time per step,
             # benchmarks/thunk_handoffs.py, 2026-12-17).
             i, j = nbr_idx[1], nbr_idx[0]
-            if not use_complex:
-                fxy = jnp.stack([f.x, f.y], axis=-1)
-                return base.at[i].add(fxy, mode="drop").at[j].subtract(fxy, mode="drop"), None
-            fz = jax.lax.complex(f.x, f.y)
-            bz = jax.lax.complex(base[:, 0], base[:, 1])
-            out = bz.at[i].add(fz, mode="drop").at[j].subtract(fz, mode="drop")
-            return jnp.stack([jnp.real(out), jnp.imag(out)], axis=-1), None
+            if use_complex:
+                update = jax.lax.complex(f.x, f.y)
+                acc = jax.lax.complex(base[:, 0], base[:, 1])
+            else:
+                update, acc = jnp.stack([f.x, f.y], axis=-1), base
+            out = acc.at[i].add(update, mode="drop").at[j].subtract(update, mode="drop")
+            if use_complex:
+                out = jnp.stack([jnp.real(out), jnp.imag(out)], axis=-1)
+            return out, None
 
         def energy(f: "SlotForce"):
             return jnp.zeros((), f.x.dtype) if f.energy is None else jnp.sum(f.energy)
