@@ -770,11 +770,14 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
 
 def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progress: bool,
                  push_table, packings, checkpoint, resume: bool, checkpoint_every: float,
-                 capacity, estimate_lanes: float | None = None) -> tuple[dict, str]:
+                 capacity, estimate_lanes: float | None = None, report_estimate: bool = False,
+                 board_slot: int | None = None) -> tuple[dict, str]:
     """The body of :func:`run` in this process: the plain record (see
     :func:`assemble_record`) and the strategy used. ``estimate_lanes``: the
     realisations' worth of steps the printed estimate is for (default: this
-    run's)."""
+    run's). ``report_estimate``: print the estimate even without a bar.
+    ``board_slot``: in a worker of :func:`run_groups`' own pool, this task's
+    row of the progress board (:func:`_post_progress`) after every chunk."""
     from jaxdig import results
     from jaxdig.errors import JaxdigError
 
@@ -791,6 +794,7 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
                     push_table=push_table, capacity=capacity)
     state = engine.restore(arrays, meta) if arrays is not None else engine.initial_state()
     bar = _progress(engine) if progress else None
+    _post_progress(board_slot, state)
     last_save = state.wall_time
     timing = None
     # Ctrl-C from here on is taken between chunks (and saved), never inside
@@ -802,12 +806,17 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
             state = engine.advance(state)
             if interrupt.pending or (_WORKER_STOP is not None and _WORKER_STOP.is_set()):
                 raise KeyboardInterrupt
+            _post_progress(board_slot, state)
             if bar is not None:
                 _update_bar(bar, state)
-                if state.chunks == before.chunks + 1 and timing is None and before.chunks >= 1:
-                    # the first chunk compiles; time the second
-                    timing = estimate(engine, before, state, lanes=estimate_lanes)
+            if ((bar is not None or report_estimate) and timing is None
+                    and state.chunks == before.chunks + 1 and before.chunks >= 1):
+                # the first chunk compiles; time the second
+                timing = estimate(engine, before, state, lanes=estimate_lanes)
+                if bar is not None:
                     bar.write(f"jaxdig: {timing}", file=sys.stderr)
+                elif not _post_estimate(board_slot, timing):
+                    print(f"jaxdig: {timing}", file=sys.stderr, flush=True)
             if checkpoint is not None and state.wall_time - last_save >= checkpoint_every:
                 results.save_checkpoint(checkpoint, *engine.checkpoint_arrays(state))
                 last_save = state.wall_time
@@ -828,17 +837,54 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
 #: parent sets it on Ctrl-C; a task saves its checkpoint after its chunk in
 #: flight and stops)
 _WORKER_STOP = None
+#: in a worker process of :func:`run_groups`' own pool with progress on: the
+#: shared progress board, :data:`BOARD_FIELDS` per task
+_WORKER_BOARD = None
+#: what a task posts to the progress board after every chunk, summed over
+#: its lanes; after the tasks' rows, the first task's :class:`Estimate`
+#: (its fields, 0 until measured)
+BOARD_FIELDS = ("n_eject", "bump", "n_push", "total_steps")
 
 
-def _worker_init(stop) -> None:
-    """Start of a worker process: keep the stop event; ignore SIGINT, which
-    a terminal sends to the whole process group: the parent alone decides,
-    through the event, so that a task is never interrupted twice or while
-    idle."""
+def _board_size(tasks: int) -> int:
+    return len(BOARD_FIELDS) * tasks + len(Estimate._fields)
+
+
+def _worker_init(stop, board=None) -> None:
+    """Start of a worker process: keep the stop event and the progress
+    board; ignore SIGINT, which a terminal sends to the whole process group:
+    the parent alone decides, through the event, so that a task is never
+    interrupted twice or while idle."""
     import signal
-    global _WORKER_STOP
+    global _WORKER_STOP, _WORKER_BOARD
     _WORKER_STOP = stop
+    _WORKER_BOARD = board
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _post_progress(slot: int | None, state: RunState) -> None:
+    """Write a task's counts (:data:`BOARD_FIELDS`) to its row of the
+    progress board, if it has one. The parent only reads it (a torn read
+    shows a count one chunk old at worst)."""
+    if slot is None or _WORKER_BOARD is None:
+        return
+    lanes = jax.device_get(state.lanes)
+    for f, name in enumerate(BOARD_FIELDS):
+        _WORKER_BOARD[slot * len(BOARD_FIELDS) + f] = float(np.sum(getattr(lanes, name)))
+
+
+def _post_estimate(slot: int | None, timing: "Estimate") -> bool:
+    """Put the run-time estimate on the progress board, for the parent to
+    print above its bar (a worker's own stderr would cut through the bar);
+    False if this task has no board."""
+    if slot is None or _WORKER_BOARD is None:
+        return False
+    start = len(_WORKER_BOARD) - len(Estimate._fields)
+    # the time (the last field) written last: the parent takes a nonzero
+    # time for a complete estimate
+    for f, value in enumerate(timing):
+        _WORKER_BOARD[start + f] = float(value)
+    return True
 
 
 def _group_job(scene_dict: dict, indices: list, seed: int, kwargs: dict) -> tuple[dict, str]:
@@ -869,19 +915,28 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
     instance a Dask ``Client.get_executor()`` for a cluster) or to a local
     pool of ``workers`` spawned processes. Each realisation checkpoints to a
     file of its own (:func:`jaxdig.groups.realisation_checkpoint`), so a run
-    resumes with any number of workers. Only the first task shows a
-    progress bar; its run-time estimate is scaled to the ensemble
-    (realisations / workers realisations' worth of steps per process).
-    With ``progress``, a line on stderr reports each realisation as its
-    task ends.
+    resumes with any number of workers.
+
+    With ``progress``: the first task prints the run-time estimate, scaled
+    to the ensemble (realisations / workers realisations' worth of steps per
+    process), and a line on stderr reports each realisation as its task
+    ends. On the local pool, this process shows one bar for the whole
+    ensemble, read from a board in shared memory that every task posts its
+    counts to after each chunk; on another executor, whose tasks share no
+    memory with this process, the bar is the first task's, for its
+    realisation only.
     """
     indices = list(indices)
     workers = min(workers, len(indices))
     scene_dict = scene.to_dict()
+    own = executor is None
+    # the ensemble's bar here, from the board (own pool), or the first task's
+    board = progress and own
     jobs = []
     for k, index in enumerate(indices):
         one = slice(k, k + 1)
-        kwargs = dict(strategy=strategy, progress=progress and k == 0,
+        kwargs = dict(strategy=strategy, progress=progress and k == 0 and not board,
+                      report_estimate=progress and k == 0, board_slot=k if board else None,
                       push_table=None if push_table is None else np.asarray(push_table)[one],
                       packings=None if packings is None else Packings(
                           *(None if a is None else np.asarray(a)[one] for a in packings)),
@@ -890,21 +945,22 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
                       resume=resume, checkpoint_every=checkpoint_every, capacity=capacity,
                       estimate_lanes=len(indices) / workers)
         jobs.append((scene_dict, [index], seed, kwargs))
-    own = executor is None
-    stop = None
+    stop = shared = None
     if own:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
         # spawn: a forked child would inherit JAX's threads mid-flight
         context = multiprocessing.get_context("spawn")
         stop = context.Event()
+        if board:
+            shared = context.Array("d", _board_size(len(indices)), lock=False)
         executor = ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                       initializer=_worker_init, initargs=(stop,))
+                                       initializer=_worker_init, initargs=(stop, shared))
     t0 = time.perf_counter()
     try:
         futures = [executor.submit(_group_job, *job) for job in jobs]
         if progress:
-            _report_done(futures, indices, t0, scene.digger.diameter)
+            _report_done(futures, indices, t0, scene, shared)
         parts = [f.result() for f in futures]
     except KeyboardInterrupt:
         if stop is not None:
@@ -920,21 +976,51 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
     return record, parts[0][1]
 
 
-def _report_done(futures, indices, t0: float, d_digger: float) -> None:
-    """With a progress bar on: one line on stderr as each realisation's task
-    ends (the bar is the first task's and covers that realisation only).
-    Returns at the first failed task, whose error ``run_groups`` raises."""
-    from concurrent.futures import as_completed
+def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: float = 1.0) -> None:
+    """With progress on: one line on stderr as each realisation's task ends;
+    with a progress ``board`` (:func:`run_groups`' own pool), also the
+    ensemble's bar, updated from the board every ``poll`` seconds and, as
+    each task ends, from its record. Returns at the first failed task, whose
+    error ``run_groups`` raises."""
+    from concurrent.futures import FIRST_COMPLETED, wait
 
     where = dict(zip(futures, indices))
-    for done, f in enumerate(as_completed(futures), 1):
-        if f.cancelled() or f.exception() is not None:
-            return
-        record, _ = f.result()
-        print(f"jaxdig: realisation {where[f]} done: {int(record['n_bumps'][0])} bumps, "
-              f"{int(record['n_eject_total'][0])} ejected, travel "
-              f"{float(record['travel'][0]) / d_digger:.3f} D_d ({done}/{len(futures)} realisations, "
-              f"{time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+    width = len(BOARD_FIELDS)
+    counts = np.zeros((len(futures), width))
+    ended = np.zeros(len(futures), bool)  # rows set from the task's record
+    bar = _ensemble_bar(scene, len(futures)) if board is not None else None
+    say = (lambda line: bar.write(line, file=sys.stderr)) if bar is not None else (
+        lambda line: print(line, file=sys.stderr, flush=True))
+    pending, done, told = set(futures), 0, False
+    try:
+        while pending:
+            finished, pending = wait(pending, timeout=poll, return_when=FIRST_COMPLETED)
+            if board is not None:
+                cells = np.asarray(board[:], dtype=float)
+                live = cells[:len(futures) * width].reshape(len(futures), width)
+                counts[~ended] = live[~ended]
+                timing = cells[len(futures) * width:]
+                if not told and timing[-1] > 0:
+                    say(f"jaxdig: {Estimate(int(timing[0]), *timing[1:])}")
+                    told = True
+            for f in sorted(finished, key=futures.index):
+                if f.cancelled() or f.exception() is not None:
+                    return
+                record, _ = f.result()
+                k = futures.index(f)
+                counts[k] = [np.sum(record[name]) for name in (
+                    "n_eject_total", "n_bumps", "n_push_total", "total_steps")]
+                ended[k] = True
+                done += 1
+                say(f"jaxdig: realisation {where[f]} done: {int(record['n_bumps'][0])} bumps, "
+                    f"{int(record['n_eject_total'][0])} ejected, travel "
+                    f"{float(record['travel'][0]) / scene.digger.diameter:.3f} D_d "
+                    f"({done}/{len(futures)} realisations, {time.perf_counter() - t0:.0f} s)")
+            if bar is not None:
+                _set_bar(bar, *counts.T)
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def join_records(parts: Sequence[dict]) -> dict:
@@ -1026,19 +1112,31 @@ class _DeferredInterrupt:
             self.saved = None
 
 
-def _progress(engine: Engine):
+def _ensemble_bar(scene: Scene, realisations: int):
+    """A tqdm bar of ejections towards the stop rule's count for every
+    realisation, with the bumps, pushes and steps so far beside it."""
     from tqdm.auto import tqdm
-    target = engine.scene.stop.max_ejections * len(engine.indices)
-    return tqdm(total=target, unit="ej", desc=f"{engine.scene.name} x{len(engine.indices)}",
+    target = scene.stop.max_ejections * realisations
+    return tqdm(total=target, unit="ej", desc=f"{scene.name} x{realisations}",
                 file=sys.stderr, dynamic_ncols=True, mininterval=2.0)
+
+
+def _progress(engine: Engine):
+    return _ensemble_bar(engine.scene, len(engine.indices))
+
+
+def _set_bar(bar, n_eject, bumps, pushes, steps):
+    """Show per-realisation counts (arrays, one entry per realisation) on a
+    bar of :func:`_ensemble_bar`: ejections up to each one's target."""
+    per_lane = bar.total // max(1, len(n_eject))
+    bar.set_postfix(bumps=int(np.sum(bumps)), pushes=int(np.sum(pushes)),
+                    steps=int(np.sum(steps)), refresh=False)
+    bar.update(int(np.sum(np.minimum(n_eject, per_lane))) - bar.n)
 
 
 def _update_bar(bar, state: RunState):
     lanes = jax.device_get(state.lanes)
-    per_lane = bar.total // max(1, len(lanes.n_eject))
-    bar.set_postfix(bumps=int(np.sum(lanes.bump)), pushes=int(np.sum(lanes.n_push)),
-                    steps=int(np.sum(lanes.total_steps)), refresh=False)
-    bar.update(int(np.sum(np.minimum(lanes.n_eject, per_lane))) - bar.n)
+    _set_bar(bar, lanes.n_eject, lanes.bump, lanes.n_push, lanes.total_steps)
 
 
 def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:

@@ -279,17 +279,28 @@ def test_pruned_neighbour_list_over_a_long_paper_run():
     assert_same_datasets(pruned, half, skip=("wall_time", "pe"))
 
 
-def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path):
+def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path, capsys):
     """``workers=2`` runs the four realisations as tasks on two spawned
     processes at once: every member and record is bit-identical to the
     one-process run (the bump records padded to the longest), and each
-    realisation checkpoints to its own file."""
+    realisation checkpoints to its own file. With progress on, this process
+    shows one bar for the whole ensemble (fed by the workers' board), which
+    ends at the ensemble's bumps, pushes and steps, and writes a line per
+    realisation as it ends."""
     ckpt = tmp_path / "run.ckpt"
-    two = run(TINY, 4, seed=0, max_bumps=BUMPS, workers=2, checkpoint=ckpt)
+    two = run(TINY, 4, seed=0, max_bumps=BUMPS, workers=2, checkpoint=ckpt, progress=True)
     assert two.realisation.values.tolist() == [0, 1, 2, 3]
     assert_same_datasets(two, ensemble)
     assert float(two.wall_time) > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"run.r{i}.ckpt" for i in range(4)]
+    err = capsys.readouterr().err
+    assert sum(" done: " in line for line in err.splitlines()) == 4
+    # tqdm redraws with carriage returns; the last state is the bar's end
+    last = [part for part in err.replace("\r", "\n").splitlines() if part.startswith("tiny x4")][-1]
+    assert (f"bumps={int(ensemble.n_bumps.sum())}, pushes={int(ensemble.n_push_total.sum())}, "
+            f"steps={int(ensemble.total_steps.sum())}") in last
+    ejected = int(np.minimum(ensemble.n_eject_total.values, TINY.stop.max_ejections).sum())
+    assert f"{ejected}/{4 * TINY.stop.max_ejections}" in last
 
 
 def test_tasks_go_to_any_executor(ensemble):
@@ -320,6 +331,43 @@ def test_workers_report_each_realisation_as_it_ends(ensemble, capsys):
     for line in lines:
         r = int(line.split("realisation ")[1].split()[0])
         assert f"{int(ensemble.n_bumps[r])} bumps, {int(ensemble.n_eject_total[r])} ejected" in line
+
+
+def test_ensemble_bar_reads_the_board_and_prints_the_estimate(capsys):
+    """The parent's side of the progress board: live counts from the board
+    until a task ends, its record's after; the first task's estimate printed
+    once, above the bar, as soon as its time is on the board."""
+    from concurrent.futures import Future
+
+    from jaxdig.engine import BOARD_FIELDS, Estimate, _board_size, _report_done
+
+    board = np.zeros(_board_size(2))
+    board[:len(BOARD_FIELDS)] = [3, 40, 37, 90_000]             # task 0, still running
+    board[-len(Estimate._fields):] = Estimate(1000, 950.0, 12.5, 1800.0)
+    running, ended = Future(), Future()
+    record = {"n_bumps": np.array([25]), "n_eject_total": np.array([2]), "n_push_total": np.array([23]),
+              "total_steps": np.array([50_000]), "travel": np.array([1.5])}
+    ended.set_result((record, "map"))
+
+    def finish_later():
+        # task 0 ends after a few polls, with its record (not the board's counts)
+        import time as _time
+        _time.sleep(0.3)
+        running.set_result(({"n_bumps": np.array([41]), "n_eject_total": np.array([3]),
+                             "n_push_total": np.array([38]), "total_steps": np.array([91_000]),
+                             "travel": np.array([2.0])}, "map"))
+
+    import threading
+    threading.Thread(target=finish_later).start()
+    _report_done([running, ended], [0, 1], 0.0, TINY, board, poll=0.05)
+    err = capsys.readouterr().err
+    lines = err.replace("\r", "\n").splitlines()
+    assert sum("jaxdig: estimate 30 min" in line for line in lines) == 1
+    assert [line.split(" done:")[0] for line in lines if " done: " in line] == [
+        "jaxdig: realisation 1", "jaxdig: realisation 0"]
+    last = [line for line in lines if line.startswith("tiny x2")][-1]
+    assert "bumps=66, pushes=61, steps=141000" in last
+    assert f"5/{2 * TINY.stop.max_ejections}" in last
 
 
 @pytest.mark.parametrize("workers", [0, -1, 1.5, True])

@@ -387,6 +387,41 @@ def test_newtons_third_law(pbc_config, digger_damping):
     np.testing.assert_allclose(total, 0.0, **TIGHT)
 
 
+def test_a_term_left_out_is_exactly_its_contribution_missing(pbc_config):
+    """``make_model(leave_out=)`` (for the step-cost benchmark) drops just
+    the named term: without ``digger_elastic`` the grains lose the digger's
+    contact forces (``model.digger_contacts``) and the digger their
+    reaction; without ``grain_damping`` the velocities stop mattering. Names
+    that are not the scene's terms, or the elastic contacts, are refused."""
+    pos, diam, vel = pbc_config
+    scene = PBC.replace({"contact.digger_damping": False})
+    p = params_from_scene(scene)
+    b = _bodies(pos, vel, diam, PBC.digger_start, (0.2, -0.1))
+    idx = all_pairs(len(pos))
+    full = make_model(scene).forces(b, idx, p)
+    no_digger = make_model(scene, leave_out=("digger_elastic",))
+    rows, energy = make_model(scene).digger_contacts(b, p)
+    on_grains = np.sum(np.asarray(rows), axis=0)
+    assert np.max(np.abs(on_grains)) > 0.1                # the digger is loaded
+    part = no_digger.forces(b, idx, p)
+    np.testing.assert_allclose(np.asarray(full.grain_force) - np.asarray(part.grain_force), on_grains,
+                               **TIGHT)
+    np.testing.assert_allclose(np.asarray(full.digger_force) - np.asarray(part.digger_force),
+                               -on_grains.sum(axis=0), **TIGHT)
+    np.testing.assert_allclose(float(full.energy) - float(part.energy), float(np.sum(energy)), **TIGHT)
+    undamped = make_model(scene, leave_out=("grain_damping",))
+    plain = scene.replace({"contact.b_n": 0.0, "contact.b_t": 0.0})   # the scene's own switch
+    np.testing.assert_allclose(np.asarray(undamped.forces(b, idx, p).grain_force),
+                               np.asarray(make_model(plain).forces(b, idx, params_from_scene(plain))
+                                          .grain_force), **TIGHT)
+    assert not np.allclose(np.asarray(undamped.forces(b, idx, p).grain_force),
+                           np.asarray(full.grain_force), rtol=0, atol=1e-6)
+    assert "grain_damping" not in undamped.term_names and "grain_damping" in make_model(scene).term_names
+    for bad in (("grain_elastic",), ("container_walls",), ("nonsense",)):
+        with pytest.raises(ValueError, match="leave_out"):
+            make_model(scene, leave_out=bad)
+
+
 def _touches_recess_wall(pos, diam, scene):
     R_, s = scene.digger.diameter / 2, scene.digger.recess
     e, ep = _frame(scene.digger.heading)

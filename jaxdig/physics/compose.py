@@ -219,11 +219,14 @@ def pruned_slots(model: Model, capacity: int) -> int:
 PAIR_TERMS = ("grain_elastic", "grain_damping")
 
 
-def make_model(scene: Scene, *, conservative: bool = False) -> Model:
+def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = ()) -> Model:
     """Compose the force function of ``scene`` (SPEC 3-4).
 
     With ``conservative=True`` the velocity-dependent terms (damping, drag)
     are left out: the elastic forces an energy minimiser (FIRE) descends.
+    ``leave_out``: names of terms not to build, for measuring what each
+    costs (``benchmarks/step_ablation.py``); such a model is not the
+    scene's physics. ``grain_elastic`` cannot be left out.
 
     Terms, each present only when the scene calls for it: grain-grain
     elastic contacts (always); grain-grain normal damping (``b_n > 0``) and
@@ -252,6 +255,12 @@ def make_model(scene: Scene, *, conservative: bool = False) -> Model:
         active.append(("container_walls", T.container_walls(scene.box)))
     if fx.drag:
         active.append(("base_drag", T.base_drag()))
+
+    unknown = set(leave_out) - {n for n, _ in active} - {"grain_elastic"}
+    if unknown or "grain_elastic" in leave_out:
+        raise ValueError(f"leave_out = {tuple(leave_out)!r}: must name terms of this scene but "
+                         f"grain_elastic ({', '.join(n for n, _ in active[1:])})")
+    active = [(n, t) for n, t in active if n not in leave_out]
 
     half = _half_list(scene)
     pairs = T.pair_geometry(scene.box, scene.periodic,
