@@ -775,9 +775,11 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
     """The body of :func:`run` in this process: the plain record (see
     :func:`assemble_record`) and the strategy used. ``estimate_lanes``: the
     realisations' worth of steps the printed estimate is for (default: this
-    run's). ``report_estimate``: print the estimate even without a bar.
-    ``board_slot``: in a worker of :func:`run_groups`' own pool, this task's
-    row of the progress board (:func:`_post_progress`) after every chunk."""
+    run's). ``report_estimate``: report the estimate even without a bar
+    (posted to the progress board if this task has a row on it, else
+    printed). ``board_slot``: in a worker of :func:`run_groups`' own pool,
+    this task's row of the progress board (:func:`_post_progress`), written
+    after every chunk."""
     from jaxdig import results
     from jaxdig.errors import JaxdigError
 
@@ -797,6 +799,7 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
     _post_progress(board_slot, state)
     last_save = state.wall_time
     timing = None
+    first_chunk = state.chunks  # (a resumed run's first chunk here compiles too)
     # Ctrl-C from here on is taken between chunks (and saved), never inside
     # a compiled chunk or a JAX finalizer, where Python would drop it
     interrupt = _DeferredInterrupt()
@@ -810,7 +813,7 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
             if bar is not None:
                 _update_bar(bar, state)
             if ((bar is not None or report_estimate) and timing is None
-                    and state.chunks == before.chunks + 1 and before.chunks >= 1):
+                    and state.chunks == before.chunks + 1 and before.chunks >= first_chunk + 1):
                 # the first chunk compiles; time the second
                 timing = estimate(engine, before, state, lanes=estimate_lanes)
                 if bar is not None:
@@ -917,13 +920,14 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
     file of its own (:func:`jaxdig.groups.realisation_checkpoint`), so a run
     resumes with any number of workers.
 
-    With ``progress``: the first task prints the run-time estimate, scaled
-    to the ensemble (realisations / workers realisations' worth of steps per
-    process), and a line on stderr reports each realisation as its task
-    ends. On the local pool, this process shows one bar for the whole
-    ensemble, read from a board in shared memory that every task posts its
-    counts to after each chunk; on another executor, whose tasks share no
-    memory with this process, the bar is the first task's, for its
+    With ``progress``: the run-time estimate of the first task, scaled to
+    the ensemble (realisations / workers realisations' worth of steps per
+    process), and a line on stderr as each realisation's task ends. On the
+    local pool this process shows one bar for the whole ensemble, read
+    every second from a board in shared memory that every task posts its
+    counts to after each chunk, and prints the estimate the first task
+    posts there; on another executor, whose tasks share no memory with this
+    process, the bar and the estimate are the first task's, for its
     realisation only.
     """
     indices = list(indices)
@@ -999,8 +1003,10 @@ def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: fl
                 cells = np.asarray(board[:], dtype=float)
                 live = cells[:len(futures) * width].reshape(len(futures), width)
                 counts[~ended] = live[~ended]
-                timing = cells[len(futures) * width:]
-                if not told and timing[-1] > 0:
+                if not told and board[len(board) - 1] > 0:
+                    # the time is posted last: once it is there, a fresh read
+                    # of the estimate cannot catch it half written
+                    timing = np.asarray(board[len(futures) * width:], dtype=float)
                     say(f"jaxdig: {Estimate(int(timing[0]), *timing[1:])}")
                     told = True
             for f in sorted(finished, key=futures.index):

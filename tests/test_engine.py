@@ -333,7 +333,34 @@ def test_workers_report_each_realisation_as_it_ends(ensemble, capsys):
         assert f"{int(ensemble.n_bumps[r])} bumps, {int(ensemble.n_eject_total[r])} ejected" in line
 
 
-def test_ensemble_bar_reads_the_board_and_prints_the_estimate(capsys):
+def test_a_task_posts_its_counts_and_the_estimate_to_the_board(monkeypatch):
+    """The workers' side of the progress board: a task's row holds its
+    lanes' ejections, bumps, pushes and steps after each chunk; the first
+    task's estimate goes after the rows; without a board nothing is posted
+    and the estimate is left for the task to print."""
+    from jaxdig import engine as engine_module
+    from jaxdig.engine import BOARD_FIELDS, Estimate, _board_size, _post_estimate, _post_progress
+
+    eng = Engine(TINY.replace({"stop.max_bumps": 2}), [0], seed=0)
+    state = eng.advance(eng.initial_state())
+    lanes = jax.device_get(state.lanes)
+    board = np.zeros(_board_size(3))
+    monkeypatch.setattr(engine_module, "_WORKER_BOARD", board)
+    _post_progress(1, state)
+    width = len(BOARD_FIELDS)
+    assert board[:width].tolist() == [0.0] * width and board[2 * width:].tolist() == [0.0] * (width + 4)
+    assert board[width:2 * width].tolist() == [float(np.sum(lanes.n_eject)), float(np.sum(lanes.bump)),
+                                               float(np.sum(lanes.n_push)), float(np.sum(lanes.total_steps))]
+    assert board[width + 1] >= 1 and board[width + 3] > 0            # a bump relaxed
+    assert _post_estimate(0, Estimate(500, 900.0, 20.0, 60.0))
+    assert board[-4:].tolist() == [500.0, 900.0, 20.0, 60.0]
+    _post_progress(None, state)                                      # a task without a row
+    assert not _post_estimate(None, Estimate(1, 1.0, 1.0, 1.0))
+    monkeypatch.setattr(engine_module, "_WORKER_BOARD", None)
+    assert not _post_estimate(0, Estimate(1, 1.0, 1.0, 1.0))
+
+
+def test_ensemble_bar_reads_the_board_and_prints_the_estimate(capsys, monkeypatch):
     """The parent's side of the progress board: live counts from the board
     until a task ends, its record's after; the first task's estimate printed
     once, above the bar, as soon as its time is on the board."""
@@ -358,8 +385,21 @@ def test_ensemble_bar_reads_the_board_and_prints_the_estimate(capsys):
                              "travel": np.array([2.0])}, "map"))
 
     import threading
+
+    from jaxdig import engine as engine_module
+
+    shown = []
+    real_set_bar = engine_module._set_bar
+
+    def spy(bar, n_eject, bumps, pushes, steps):
+        shown.append(int(np.sum(bumps)))
+        real_set_bar(bar, n_eject, bumps, pushes, steps)
+
+    monkeypatch.setattr(engine_module, "_set_bar", spy)
     threading.Thread(target=finish_later).start()
     _report_done([running, ended], [0, 1], 0.0, TINY, board, poll=0.05)
+    # the live row (40 bumps) beside the ended task's record (25), then the records
+    assert 65 in shown and shown[-1] == 66
     err = capsys.readouterr().err
     lines = err.replace("\r", "\n").splitlines()
     assert sum("jaxdig: estimate 30 min" in line for line in lines) == 1

@@ -418,7 +418,10 @@ def test_a_term_left_out_is_exactly_its_contribution_missing(pbc_config):
                            np.asarray(full.grain_force), rtol=0, atol=1e-6)
     assert "grain_damping" not in undamped.term_names and "grain_damping" in make_model(scene).term_names
     for bad in (("grain_elastic",), ("container_walls",), ("nonsense",)):
-        with pytest.raises(ValueError, match="leave_out"):
+        with pytest.raises(ValueError, match=f"leave_out: {bad[0]} cannot be left out.*grain_damping"):
+            make_model(scene, leave_out=bad)
+    for bad in ("grain_damping", None):
+        with pytest.raises(ValueError, match="leave_out = .*: must be a tuple of term names"):
             make_model(scene, leave_out=bad)
 
 

@@ -256,15 +256,19 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
     if fx.drag:
         active.append(("base_drag", T.base_drag()))
 
-    unknown = set(leave_out) - {n for n, _ in active} - {"grain_elastic"}
-    if unknown or "grain_elastic" in leave_out:
-        raise ValueError(f"leave_out = {tuple(leave_out)!r}: must name terms of this scene but "
-                         f"grain_elastic ({', '.join(n for n, _ in active[1:])})")
+    if isinstance(leave_out, str) or not isinstance(leave_out, (tuple, list, set, frozenset)):
+        raise ValueError(f"leave_out = {leave_out!r}: must be a tuple of term names")
+    optional = [n for n, _ in active[1:]]
+    unknown = sorted(set(leave_out) - set(optional))
+    if unknown:
+        raise ValueError(f"leave_out: {', '.join(unknown)} cannot be left out of this scene; "
+                         f"its terms that can: {', '.join(optional) or 'none'}")
     active = [(n, t) for n, t in active if n not in leave_out]
+    damped = any(n == "grain_damping" for n, _ in active)
 
     half = _half_list(scene)
-    pairs = T.pair_geometry(scene.box, scene.periodic,
-                            velocities=fx.normal_damping or fx.tangential_damping, half=half)
+    # the relative velocities are gathered only for the damping term
+    pairs = T.pair_geometry(scene.box, scene.periodic, velocities=damped, half=half)
 
     pair_terms = [(n, t) for n, t in active if n in PAIR_TERMS]
 
