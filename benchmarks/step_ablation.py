@@ -44,18 +44,9 @@ VARIANTS = {
 def compiled_loop(scene, packings, steps: int, leave_out: tuple):
     """``(compiled fori_loop of steps bare steps, its arguments, fusions)``."""
     import jax
-    import jax.numpy as jnp
-    from jaxdig.physics import Bodies, allocate_neighbors, make_model, params_from_scene
-    from jaxdig.relax import make_relaxer
+    from step_throughput import pushed_start
 
-    model = make_model(scene, leave_out=leave_out)
-    relaxer = make_relaxer(scene, model)
-    p = params_from_scene(scene)
-    pos, diam = jnp.asarray(packings.positions[0]), jnp.asarray(packings.diameters[0])
-    b = Bodies(pos, jnp.zeros_like(pos) + 1e-3, diam,
-               jnp.asarray(packings.digger_position[0]) + jnp.array([0.3, 0.0]), jnp.zeros(2))
-    nbrs = allocate_neighbors(model, pos, model.capacity, diam)
-    dyn = relaxer.init(b, nbrs.idx, p)
+    _, relaxer, p, dyn, nbrs, diam = pushed_start(scene, packings, leave_out)
     loop = jax.jit(lambda d, idx, diam: jax.lax.fori_loop(
         0, steps, lambda i, d: relaxer.step(d, diam, idx, p), d))
     args = (dyn, nbrs.idx, diam)

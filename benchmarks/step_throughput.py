@@ -59,15 +59,16 @@ def numba_rows(scene, packings, steps):
             "compile_s": compile_s, "force_check_max_abs_diff": err}
 
 
-def pushed_start(scene, packings):
+def pushed_start(scene, packings, leave_out=()):
     """The start of the bare-step benchmarks: packing 0 with small grain
     velocities and the digger pushed 0.3 d_s. Returns ``(model, relaxer,
-    params, start state, neighbour list, diameters)``."""
+    params, start state, neighbour list, diameters)``. ``leave_out``: force
+    terms the model leaves out (``make_model``; ``step_ablation.py``)."""
     import jax.numpy as jnp
     from jaxdig.physics import Bodies, allocate_neighbors, make_model, params_from_scene
     from jaxdig.relax import make_relaxer
 
-    m = make_model(scene)
+    m = make_model(scene, leave_out=leave_out)
     relaxer = make_relaxer(scene, m)
     p = params_from_scene(scene)
     pos = jnp.asarray(packings.positions[0])

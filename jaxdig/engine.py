@@ -844,9 +844,11 @@ _WORKER_STOP = None
 #: shared progress board, :data:`BOARD_FIELDS` per task
 _WORKER_BOARD = None
 #: what a task posts to the progress board after every chunk, summed over
-#: its lanes; after the tasks' rows, the first task's :class:`Estimate`
-#: (its fields, 0 until measured)
+#: its lanes (the :class:`Lane` fields), with the record fields that hold
+#: the same counts when it ends; after the tasks' rows, the first task's
+#: :class:`Estimate` (its fields, 0 until measured)
 BOARD_FIELDS = ("n_eject", "bump", "n_push", "total_steps")
+RECORD_COUNTS = ("n_eject_total", "n_bumps", "n_push_total", "total_steps")
 
 
 def _board_size(tasks: int) -> int:
@@ -871,9 +873,14 @@ def _post_progress(slot: int | None, state: RunState) -> None:
     shows a count one chunk old at worst)."""
     if slot is None or _WORKER_BOARD is None:
         return
-    lanes = jax.device_get(state.lanes)
-    for f, name in enumerate(BOARD_FIELDS):
-        _WORKER_BOARD[slot * len(BOARD_FIELDS) + f] = float(np.sum(getattr(lanes, name)))
+    for f, count in enumerate(_lane_counts(state)):
+        _WORKER_BOARD[slot * len(BOARD_FIELDS) + f] = float(np.sum(count))
+
+
+def _lane_counts(state: RunState) -> list:
+    """The lanes' :data:`BOARD_FIELDS`, one array each (fetched alone, not
+    the whole lane state)."""
+    return jax.device_get([getattr(state.lanes, name) for name in BOARD_FIELDS])
 
 
 def _post_estimate(slot: int | None, timing: "Estimate") -> bool:
@@ -988,7 +995,7 @@ def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: fl
     error ``run_groups`` raises."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    where = dict(zip(futures, indices))
+    position = {f: k for k, f in enumerate(futures)}
     width = len(BOARD_FIELDS)
     counts = np.zeros((len(futures), width))
     ended = np.zeros(len(futures), bool)  # rows set from the task's record
@@ -1009,16 +1016,15 @@ def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: fl
                     timing = np.asarray(board[len(futures) * width:], dtype=float)
                     say(f"jaxdig: {Estimate(int(timing[0]), *timing[1:])}")
                     told = True
-            for f in sorted(finished, key=futures.index):
+            for f in sorted(finished, key=position.get):
                 if f.cancelled() or f.exception() is not None:
                     return
                 record, _ = f.result()
-                k = futures.index(f)
-                counts[k] = [np.sum(record[name]) for name in (
-                    "n_eject_total", "n_bumps", "n_push_total", "total_steps")]
+                k = position[f]
+                counts[k] = [np.sum(record[name]) for name in RECORD_COUNTS]
                 ended[k] = True
                 done += 1
-                say(f"jaxdig: realisation {where[f]} done: {int(record['n_bumps'][0])} bumps, "
+                say(f"jaxdig: realisation {indices[k]} done: {int(record['n_bumps'][0])} bumps, "
                     f"{int(record['n_eject_total'][0])} ejected, travel "
                     f"{float(record['travel'][0]) / scene.digger.diameter:.3f} D_d "
                     f"({done}/{len(futures)} realisations, {time.perf_counter() - t0:.0f} s)")
@@ -1141,8 +1147,7 @@ def _set_bar(bar, n_eject, bumps, pushes, steps):
 
 
 def _update_bar(bar, state: RunState):
-    lanes = jax.device_get(state.lanes)
-    _set_bar(bar, lanes.n_eject, lanes.bump, lanes.n_push, lanes.total_steps)
+    _set_bar(bar, *_lane_counts(state))
 
 
 def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
