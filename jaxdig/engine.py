@@ -32,6 +32,7 @@ import functools
 import os
 import sys
 import time
+from concurrent.futures import FIRST_EXCEPTION, wait
 from pathlib import Path
 from typing import Any, NamedTuple, Sequence
 
@@ -763,8 +764,15 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
     if workers == 1 and executor is None:
         record, used = _run_records(scene, indices, seed, **kwargs)
     else:
-        record, used = run_groups(scene, indices, seed, workers=int(workers), executor=executor,
-                                  **kwargs)
+        from jaxdig.errors import RealisationError
+        try:
+            record, used = run_groups(scene, indices, seed, workers=int(workers),
+                                      executor=executor, **kwargs)
+        except RealisationError as err:
+            if err.records is not None:
+                err.partial = results.to_dataset(err.records, scene, seed=seed,
+                                                  extra_attrs={"strategy": strategy})
+            raise
     return results.to_dataset(record, scene, seed=seed, extra_attrs={"strategy": used})
 
 
@@ -936,6 +944,11 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
     posts there; on another executor, whose tasks share no memory with this
     process, the bar and the estimate are the first task's, for its
     realisation only.
+
+    If a task fails, the run stops at once, as on Ctrl-C (tasks not started
+    are cancelled; on the local pool the running ones save their checkpoints
+    and stop), and raises :class:`jaxdig.errors.RealisationError`, which
+    names the realisation and keeps the records of those that had finished.
     """
     indices = list(indices)
     workers = min(workers, len(indices))
@@ -968,23 +981,74 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
         executor = ProcessPoolExecutor(max_workers=workers, mp_context=context,
                                        initializer=_worker_init, initargs=(stop, shared))
     t0 = time.perf_counter()
+    futures, failed = [], None
     try:
         futures = [executor.submit(_group_job, *job) for job in jobs]
         if progress:
             _report_done(futures, indices, t0, scene, shared)
-        parts = [f.result() for f in futures]
+        # in the order the tasks end, so that a failure is seen at once,
+        # not after every task submitted before it
+        wait(futures, return_when=FIRST_EXCEPTION)
+        failed = _failed(futures)
+        if failed is not None:
+            # stop the others as on Ctrl-C (below), then say what is kept
+            _stop_tasks(futures, stop)
     except KeyboardInterrupt:
-        if stop is not None:
-            # every running task saves its checkpoint after its chunk in
-            # flight and stops; tasks not started are cancelled
-            stop.set()
+        # every running task saves its checkpoint after its chunk in
+        # flight and stops; tasks not started are cancelled
+        _stop_tasks(futures, stop)
         raise
     finally:
         if own:
             executor.shutdown(wait=True, cancel_futures=True)
+    if failed is not None:
+        raise _realisation_error(futures, indices, failed, checkpoint,
+                                 time.perf_counter() - t0) from failed.exception()
+    parts = [f.result() for f in futures]
     record = join_records([r for r, _ in parts])
     record["wall_time"] = np.float64(time.perf_counter() - t0)
     return record, parts[0][1]
+
+
+def _failed(futures):
+    """The first of the tasks, in the run's order, that ended with an error
+    (not a cancelled one), or ``None``."""
+    return next((f for f in futures if f.done() and not f.cancelled()
+                 and f.exception() is not None), None)
+
+
+def _stop_tasks(futures, stop) -> None:
+    """Cancel the tasks not started; on the local pool (``stop``, the pool's
+    event) also tell the running ones to save their checkpoints after their
+    chunk in flight and stop. Tasks running on another executor cannot be
+    reached and run on; their results are not waited for."""
+    if stop is not None:
+        stop.set()
+    for f in futures:
+        f.cancel()
+
+
+def _realisation_error(futures, indices: list, failed, checkpoint, wall_time: float):
+    """The :class:`RealisationError` of a run whose task ``failed``: the
+    realisations that finished before the run stopped keep their records."""
+    from jaxdig.errors import RealisationError
+
+    k = futures.index(failed)
+    finished = [i for i, f in zip(indices, futures) if f.done() and not f.cancelled()
+                and f.exception() is None]
+    records = join_records([f.result()[0] for f in futures if f.done() and not f.cancelled()
+                            and f.exception() is None]) if finished else None
+    if records is not None:
+        records["wall_time"] = np.float64(wall_time)
+    cause = failed.exception()
+    kept = (f"realisation{'s' if len(finished) > 1 else ''} "
+            f"{', '.join(map(str, finished))} finished (kept: the error's .partial)"
+            if finished else "no realisation had finished")
+    where = ("; every realisation's progress is in its checkpoint next to "
+             f"{checkpoint}, to resume from" if checkpoint is not None else "")
+    return RealisationError(
+        f"realisation {indices[k]} failed ({type(cause).__name__}: {cause}); the run stopped: "
+        f"{kept}{where}", index=indices[k], finished=finished, records=records)
 
 
 def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: float = 1.0) -> None:
@@ -993,7 +1057,7 @@ def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: fl
     ensemble's bar, updated from the board every ``poll`` seconds and, as
     each task ends, from its record. Returns at the first failed task, whose
     error ``run_groups`` raises."""
-    from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures import FIRST_COMPLETED
 
     position = {f: k for k, f in enumerate(futures)}
     width = len(BOARD_FIELDS)
@@ -1160,6 +1224,7 @@ def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
     the results are written.
     """
     from jaxdig import results
+    from jaxdig.errors import RealisationError
 
     if not args.quiet:
         print(f"jaxdig: {scene.name}, {args.realisations} realisations, seed {args.seed}, "
@@ -1170,6 +1235,12 @@ def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
         ds = run(scene, args.realisations, args.seed, strategy=args.strategy,
                  progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
                  checkpoint_every=args.checkpoint_every, workers=workers)
+    except RealisationError as err:
+        import traceback
+        # the task's own traceback (a worker's comes with its remote one)
+        traceback.print_exception(err.__cause__, file=sys.stderr)
+        print(f"jaxdig: {err}. Continue with: {resume_command(args, out)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         if not any(path.exists() for path in saved):
             print("jaxdig: interrupted before the first chunk finished; nothing to resume "

@@ -3,11 +3,39 @@
 :class:`JaxdigError` is an error the user can act on (a bad argument, a
 missing or incompatible file); the command line prints its message as one
 line, without a traceback. Scene validation raises
-:class:`jaxdig.scene.SceneError` instead.
+:class:`jaxdig.scene.SceneError` instead. :class:`RealisationError` is a
+realisation's task that failed in a run with workers: the run stops at
+once and keeps what the other tasks computed.
 """
 
-__all__ = ["JaxdigError"]
+__all__ = ["JaxdigError", "RealisationError"]
 
 
 class JaxdigError(Exception):
     """An error caused by the user's input, reported as one line."""
+
+
+class RealisationError(RuntimeError):
+    """A realisation's task failed in a run with worker processes or an
+    executor (:func:`jaxdig.engine.run_groups`). The run stopped as soon as
+    the failure was seen: tasks not started were cancelled, and on the local
+    pool the running ones saved their checkpoints (if the run has any) after
+    their chunk in flight and stopped. The task's own error is the
+    ``__cause__``.
+
+    Attributes:
+      index: the failed realisation.
+      finished: the indices of the realisations that had run to their stop
+        rule, in the run's order.
+      records: their plain records (:func:`jaxdig.engine.join_records`),
+        ``None`` if none had finished.
+      partial: the same as an ``xarray.Dataset`` (set by :func:`jaxdig.run`;
+        ``None`` if none had finished).
+    """
+
+    def __init__(self, message: str, *, index: int, finished: list, records=None):
+        super().__init__(message)
+        self.index = index
+        self.finished = list(finished)
+        self.records = records
+        self.partial = None

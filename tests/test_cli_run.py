@@ -98,3 +98,30 @@ def test_cli_run_errors(tmp_path, args, needle):
     assert needle in p.stderr
     assert "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_cli_run_says_which_realisation_failed(tmp_path, monkeypatch, capsys):
+    """A task that fails in ``jaxdig run --workers``: the command returns 1,
+    shows the task's own traceback, then one line naming the realisation,
+    what was kept, and the command that resumes the run (the run itself
+    stopping and keeping its records is tested in tests/test_engine.py)."""
+    from jaxdig import cli, engine
+    from jaxdig.errors import RealisationError
+
+    def failing(*args, **kwargs):
+        try:
+            raise ValueError("boom")
+        except ValueError as cause:
+            raise RealisationError("realisation 1 failed (ValueError: boom); the run stopped: "
+                                   "realisation 0 finished", index=1, finished=[0]) from cause
+
+    monkeypatch.setattr(engine, "run", failing)
+    out = tmp_path / "run.nc"
+    code = cli.main(["run", "--realisations", "2", "--workers", "2", "--quiet", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 1 and not out.exists()
+    assert "Traceback" in err and 'raise ValueError("boom")' in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("jaxdig: realisation 1 failed (ValueError: boom)")
+    assert last.endswith(f"Continue with: jaxdig run --scene tiny --realisations 2 --seed 0 --out "
+                         f"{out} --workers 2 --checkpoint-every 30 --quiet --resume")

@@ -316,6 +316,79 @@ def test_tasks_go_to_any_executor(ensemble):
         assert np.array_equal(ds[name].values, ensemble[name].values, equal_nan=True), name
 
 
+def test_a_failed_task_stops_the_run_at_once_and_keeps_the_finished(ensemble, monkeypatch):
+    """A realisation whose task fails stops the run as soon as it fails, not
+    after the tasks submitted before it end: on three threads, realisation 0
+    is still running (held on an event), 2 has finished and 3 has taken its
+    thread (held too) when 1 fails, so the error arrives while 0 runs,
+    names 1 and its cause, and keeps 2's records (those of the one-process
+    run) as ``.partial``. 1's thread may take 4 before the run cancels the
+    queue; 5, left queued behind it, is never run."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from jaxdig import engine
+    from jaxdig.errors import RealisationError
+
+    real_job = engine._group_job
+    release, two_done, started = threading.Event(), threading.Event(), []
+
+    def job(scene_dict, indices, seed, kwargs):
+        started.append(indices[0])
+        if indices != [1] and indices != [2]:
+            release.wait(120)
+            return None
+        if indices == [1]:
+            two_done.wait(120)
+            raise ValueError("boom")
+        out = real_job(scene_dict, indices, seed, kwargs)
+        two_done.set()
+        return out
+
+    monkeypatch.setattr(engine, "_group_job", job)
+    with ThreadPoolExecutor(3) as pool:
+        try:
+            with pytest.raises(RealisationError) as info:
+                run(TINY, 6, seed=0, max_bumps=BUMPS, workers=3, executor=pool)
+            assert not release.is_set()  # 0 was still running
+        finally:
+            release.set()
+    err = info.value
+    assert err.index == 1 and err.finished == [2]
+    assert isinstance(err.__cause__, ValueError)
+    assert str(err).startswith("realisation 1 failed (ValueError: boom); the run stopped: "
+                               "realisation 2 finished")
+    assert {0, 1, 2, 3} <= set(started) and 5 not in started
+    assert err.partial.realisation.values.tolist() == [2]
+    for name in ("digger_position", "relax_steps", "final_positions", "n_push", "n_bumps"):
+        assert np.array_equal(err.partial[name].values, ensemble[name].values[2:3],
+                              equal_nan=True), name
+
+
+def test_a_failed_worker_stops_the_others_and_they_save(tmp_path):
+    """On run_groups' own pool of processes, a task that fails (realisation
+    1's checkpoint path is a directory, so resuming it fails at once) stops
+    the running ones through the pool's event: realisation 0, set to run
+    100,000 bumps, saves its checkpoint after its chunk in flight and stops
+    there, far short of its stop rule, and the error says where the
+    progress is."""
+    from jaxdig import results
+    from jaxdig.errors import JaxdigError, RealisationError
+
+    ckpt = tmp_path / "run.ckpt"
+    (tmp_path / "run.r1.ckpt").mkdir()
+    with pytest.raises(RealisationError) as info:
+        run(TINY, 2, seed=0, max_bumps=100_000, workers=2, checkpoint=ckpt, resume=True,
+            checkpoint_every=0.0)
+    err = info.value
+    assert err.index == 1 and err.finished == [] and err.partial is None
+    assert isinstance(err.__cause__, JaxdigError) and "run.r1.ckpt" in str(err.__cause__)
+    assert "progress is in its checkpoint" in str(err)
+    arrays, meta = results.load_checkpoint(tmp_path / "run.r0.ckpt")
+    assert meta["indices"] == [0]
+    assert 0 < arrays["rec_bump_0"].size < 100_000
+
+
 def test_workers_report_each_realisation_as_it_ends(ensemble, capsys):
     """With a progress bar and tasks, the bar is the first task's only, so
     every realisation's end is reported on stderr, with its bumps and
