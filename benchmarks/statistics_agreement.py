@@ -34,7 +34,12 @@ as many sittings as it needs, and be read back:
 
 or with ``--run-dir RUNS``, which keeps every run of the comparison (SPEC's
 or a ``--baseline`` setting's) as ``RUNS/<label>.nc`` and checkpoints it
-while it runs, so the same command resumes after a stop.
+while it runs, so the same command resumes after a stop. While it runs (or
+between sittings), ``--partial`` with the same arguments compares on what
+the SPEC run has done so far: each realisation's first B bumps, B the fewest
+any has, read from its checkpoints (:func:`jaxdig.peek`), against the other
+settings run to B bumps; a realisation's first B bumps are those of a run to
+B bumps, so this is the comparison at a budget of B bumps.
 """
 
 from __future__ import annotations
@@ -74,13 +79,21 @@ SETTINGS = {
 }
 
 
-def observables(ds):
+def observables(ds, bumps: int | None = None):
     """Per-push advance along the heading and Delta N samples, one array per
-    realisation each; ejections and pushes in all."""
+    realisation each; ejections and pushes in all. With ``bumps``: of each
+    realisation's first ``bumps`` bumps only (bump 0, the first relaxation,
+    included, as ``stop.max_bumps`` counts them), ejections and pushes then
+    counted from those bumps' records: what a run to ``bumps`` bumps gives."""
     from jaxdig.results import scene_of
 
     kind = ds.bump_kind.values
     pos = ds.digger_position.values
+    if bumps is not None:
+        if np.any(ds.n_bumps.values < bumps):
+            raise SystemExit(f"bumps = {bumps}: more than a realisation of this run has "
+                             f"({int(ds.n_bumps.min())})")
+        kind, pos = kind[:, :bumps], pos[:, :bumps]
     heading = np.asarray(scene_of(ds).heading_vector)
     adv, dn = [], []
     for r in range(kind.shape[0]):
@@ -92,7 +105,10 @@ def observables(ds):
         events = np.nonzero(k == 1)[0]
         n_push = np.cumsum(k == 0)
         dn.append(np.diff(n_push[events]) if len(events) > 1 else np.zeros(0, np.int64))
-    return adv, dn, int(np.sum(ds.n_eject_total.values)), int(np.sum(ds.n_push_total.values))
+    if bumps is None:
+        return adv, dn, int(np.sum(ds.n_eject_total.values)), int(np.sum(ds.n_push_total.values))
+    ejected = ds.n_ejected.values[:, :bumps]
+    return adv, dn, int(np.sum(np.where(kind == 1, ejected, 0))), int(np.sum(kind == 0))
 
 
 def permutation_ks(a: list, b: list, max_masks: int = 4096, seed: int = 0) -> float:
@@ -132,10 +148,13 @@ def permutation_ks(a: list, b: list, max_masks: int = 4096, seed: int = 0) -> fl
     return float(np.mean(stats >= stats[0] - 1e-12))  # mask 0: the observed split
 
 
-def _summary(ds, seconds: float):
+def _summary(ds, seconds: float, bumps: int | None = None):
     """A run's entry in the comparison: its observables, wall time, mean
-    steps per push and stop reasons."""
-    return (observables(ds), seconds, float(ds.relax_steps.where(ds.bump_kind == 0).mean()),
+    steps per push and stop reasons (of its first ``bumps`` bumps, if
+    given: ``running`` for a run read part-way)."""
+    cut = ds if bumps is None else ds.isel(bump=slice(0, bumps))
+    return (observables(ds, bumps), seconds,
+            float(cut.relax_steps.where(cut.bump_kind == 0).mean()),
             " ".join(sorted(set(str(v) for v in ds.stop_reason.values))))
 
 
@@ -195,7 +214,15 @@ def main():
                          "if it is this comparison's run), DIR/<label>.nc.ckpt while running "
                          "(resumed after a stop), so a comparison at the issue's budget can span "
                          "sittings; wall_s then counts the last sitting only")
+    ap.add_argument("--partial", action="store_true",
+                    help="compare on what the SPEC run in --run-dir has done so far (read from its "
+                         "checkpoints by jaxdig.peek, the run undisturbed): every realisation's "
+                         "first B bumps, B the fewest any has; the other settings run to B bumps "
+                         "(not kept in --run-dir); the table's name ends in _partial")
     args = ap.parse_args()
+    if args.partial and (args.run_dir is None or args.baseline != "spec"):
+        raise SystemExit("--partial: needs --run-dir (where the SPEC run checkpoints) and the "
+                         "SPEC baseline")
 
     from scipy.stats import ks_2samp
 
@@ -223,7 +250,27 @@ def main():
         print(label, "from", path, flush=True)
         return _summary(ds, float(ds.wall_time))
 
+    bumps = args.bumps
+    if args.partial:
+        from jaxdig.results import scene_of
+
+        done = args.run_dir / f"{slug(first)}.nc"
+        if done.exists():
+            raise SystemExit(f"--partial: {done} is finished; run without --partial")
+        ds = jaxdig.peek(done.with_name(done.name + ".ckpt"))
+        key = lambda sc: sc.replace({"name": "baseline"}).to_dict()
+        if key(scene_of(ds)) != key(base.replace({"stop.max_bumps": args.bumps})) \
+                or ds.realisation.values.tolist() != list(range(args.realisations)):
+            raise SystemExit(f"--partial: the run in {args.run_dir} is not this comparison's "
+                             f"(scene, --bumps or realisations 0..{args.realisations - 1})")
+        bumps = int(ds.n_bumps.min())
+        runs[first] = _summary(ds, float(ds.wall_time), bumps)
+        print(f"{first}: the first {bumps} bumps of every realisation, from its checkpoints "
+              f"({int(ds.n_bumps.sum())} bumps so far)", flush=True)
+
     for label in [first] + [x for x in args.settings.split(",") if x != first]:
+        if label in runs:
+            continue
         scene = base if label.startswith("SPEC") else base.replace(SETTINGS[label])
         cache = args.baseline_cache if label.startswith("SPEC") else None
         if label.startswith("SPEC") and args.baseline_run is not None:
@@ -241,14 +288,14 @@ def main():
                 continue
             print(f"{cache}: made for other arguments ({' '.join(z['key'])}), running the baseline",
                   flush=True)
-        saved = None if args.run_dir is None else args.run_dir / f"{slug(label)}.nc"
+        saved = None if args.run_dir is None or args.partial else args.run_dir / f"{slug(label)}.nc"
         if saved is not None and saved.exists():
             runs[label] = read_back(label, saved, scene, "--run-dir")
             continue
         t0 = time.perf_counter()
         keep = {} if saved is None else {"checkpoint": saved.with_name(saved.name + ".ckpt"),
                                          "resume": True, "checkpoint_every": 120.0}
-        ds = jaxdig.run(scene, args.realisations, seed=0, max_bumps=args.bumps, packings=packings,
+        ds = jaxdig.run(scene, args.realisations, seed=0, max_bumps=bumps, packings=packings,
                         strategy=args.strategy, workers=args.workers, **keep)
         runs[label] = _summary(ds, time.perf_counter() - t0)
         if saved is not None:
@@ -283,8 +330,13 @@ def main():
     name = "statistics_agreement" + ("" if args.scene == "tiny" else f"_{args.scene}")
     if args.baseline != "spec":
         name += "_vs_" + re.sub(r"[^A-Za-z0-9.]+", "_", args.baseline).strip("_")
+    partial = {}
+    if args.partial:
+        name += "_partial"
+        partial = {"partial": f"the first {bumps} bumps of each realisation of a {args.bumps}-bump "
+                              f"SPEC run still running"}
     write_tables(name, rows, {"scene": args.scene, "tol": args.tol, "realisations": args.realisations,
-                              "bumps": args.bumps, **machine_info(),
+                              "bumps": bumps, **partial, **machine_info(),
                               "command": "python benchmarks/statistics_agreement.py " + " ".join(sys.argv[1:])})
 
 

@@ -24,7 +24,7 @@ from jaxdig import _xla_flags  # noqa: F401  (XLA CPU flags, before anything imp
 __all__ = [
     "Scene", "SceneError", "preset", "preset_names", "load_scene",
     "make_packings", "Packings", "evaluate_forces", "potential_energy",
-    "run", "load", "relax", "Status",
+    "run", "peek", "load", "relax", "Status",
 ]
 
 _LAZY = {
@@ -33,7 +33,7 @@ _LAZY = {
     "make_packings": "jaxdig.packing", "Packings": "jaxdig.packing",
     "evaluate_forces": "jaxdig.physics", "potential_energy": "jaxdig.physics",
     "relax": "jaxdig.relax", "Status": "jaxdig.status",
-    "run": "jaxdig.engine", "load": "jaxdig.results",
+    "run": "jaxdig.engine", "peek": "jaxdig.engine", "load": "jaxdig.results",
 }
 
 try:

@@ -134,11 +134,7 @@ def _check_checkpoint(ckpt: Path, scene: Scene, args: argparse.Namespace, indice
     checkpoint gives one line naming it."""
     from jaxdig import results
 
-    _, meta = results.load_checkpoint(ckpt)
-    missing = [key for key in ("scene", "seed", "indices", "capacity", "chunks", "wall_time")
-               if key not in meta]
-    if missing:
-        raise JaxdigError(f"{ckpt}: not a checkpoint of jaxdig run (no {missing[0]!r} entry)")
+    [(_, _, meta)] = results.load_run_checkpoints([ckpt])
     if meta["scene"] != scene.to_dict() or meta["seed"] != args.seed \
             or meta["indices"] != indices:
         raise JaxdigError(f"{ckpt}: checkpoint of another run (scene, seed or realisations "
@@ -210,6 +206,48 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from jaxdig.engine import run_cli
 
     return run_cli(args, scene, out, ckpt)
+
+
+def _cmd_peek(args: argparse.Namespace) -> int:
+    """The results so far of a run that is running or was stopped, from its
+    checkpoints: a line per realisation, and with ``--out`` a results file
+    that ``analyze``, ``plot`` and ``table`` read."""
+    run_out = Path(args.run)
+    out = None
+    if args.out is not None:
+        out = _writable_file(args.out)
+        if out.resolve() == run_out.resolve():
+            raise JaxdigError(f"{out}: is where the run writes its results; choose another --out")
+        if out.name.endswith(".ckpt"):
+            raise JaxdigError(f"{out}: names a checkpoint file; choose another --out")
+        if out.exists() and not args.force:
+            raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
+    from jaxdig import results
+    from jaxdig.groups import checkpoints_of
+
+    ckpt = run_out.with_name(run_out.name + ".ckpt")
+    files = checkpoints_of(ckpt)
+    if not files:
+        raise JaxdigError(f"{run_out}: no checkpoint next to it ({ckpt.name}, or "
+                          f"{run_out.name}.r<i>.ckpt with --workers): the run has not saved one yet, "
+                          f"or it has finished (its results are in {run_out.name})")
+    results.load_run_checkpoints(files)  # a bad file gives one line before JAX starts
+    from jaxdig.engine import peek
+
+    ds = peek(ckpt)
+    diameter = float(ds.attrs["scene.digger.diameter"])
+    for r in range(ds.sizes["realisation"]):
+        one = ds.isel(realisation=r)
+        print(f"realisation {int(one.realisation)}: {int(one.n_bumps)} bumps, "
+              f"{int(one.n_eject_total)} ejected, {int(one.n_push_total)} pushes, travel "
+              f"{float(one.travel) / diameter:.3f} D_d, {one.stop_reason.item()}")
+    print(f"{ds.sizes['realisation']} realisations, {int(ds.n_bumps.sum())} bumps, "
+          f"{int(ds.total_steps.sum())} steps, {float(ds.wall_time):.0f} s of compute "
+          f"(the longest task)")
+    if out is not None:
+        results.save(ds, out)
+        print(f"jaxdig: the results so far written to {out}", file=sys.stderr)
+    return 0
 
 
 def _positive_float(text: str) -> float:
@@ -415,6 +453,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
                      help="compute time between checkpoints (default: %(default)s)")
     run.set_defaults(handler=_cmd_run)
+
+    look = sub.add_parser("peek", help="the results so far of a running or stopped run",
+                          description="Read the checkpoints of a jaxdig run that is still "
+                                      "running (or was stopped) and print each realisation's "
+                                      "progress; with --out, write the results so far as a "
+                                      "results file. The run is not disturbed.")
+    look.add_argument("run", metavar="RUN.nc", help="the --out of the run")
+    look.add_argument("--out", default=None, metavar="FILE.nc",
+                      help="write the results so far here")
+    look.add_argument("--force", action="store_true", help="overwrite an existing --out file")
+    look.set_defaults(handler=_cmd_peek)
     _add_analysis_parsers(sub)
     return parser
 

@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdig.groups import checkpoint_files, realisation_checkpoint
+from jaxdig.groups import checkpoint_files, checkpoints_of, realisation_checkpoint
 from jaxdig.packing import Packings, make_packings
 from jaxdig.physics import api as physics_api
 from jaxdig.physics.compose import (Model, allocate_neighbors, grow_capacity, make_model,
@@ -1097,6 +1097,46 @@ def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: fl
     finally:
         if bar is not None:
             bar.close()
+
+
+def peek(checkpoint: str | os.PathLike):
+    """The results so far of a run that is still running, or was stopped:
+    what its checkpoints hold (:func:`checkpoints_of`), as the dataset
+    :func:`run` would return, over the realisations that have one.
+
+    The per-bump records end at each realisation's last checkpoint (up to
+    ``checkpoint_every`` seconds of compute behind a running run) and hold
+    finished bumps only; the counters (``n_push_total``, ``total_steps``,
+    ...) are the lane's at that checkpoint and may count a push whose
+    relaxation was still running. The realisations come in index order.
+    A realisation still running has
+    ``stop_reason`` ``running``. ``wall_time`` is the longest compute time
+    of the files (the run's, for tasks that ran side by side). The files are
+    only read (each is replaced atomically by the run), so a run may go on
+    while it is peeked at.
+
+    Raises:
+      JaxdigError: no checkpoint, or files of different runs (scene or seed).
+    """
+    from jaxdig import results
+    from jaxdig.errors import JaxdigError
+
+    files = checkpoints_of(checkpoint)
+    if not files:
+        raise JaxdigError(f"{checkpoint}: no checkpoint of a run there (nor per-realisation "
+                          f"files {Path(checkpoint).stem}.r<i>{Path(checkpoint).suffix})")
+    parts, wall = [], 0.0
+    loaded = results.load_run_checkpoints(files)
+    scene, seed = Scene.from_dict(loaded[0][2]["scene"]), loaded[0][2]["seed"]
+    for path, arrays, meta in loaded:
+        engine = Engine(scene, meta["indices"], seed, strategy="map",
+                        packings=_packings_from(arrays), capacity=int(meta["capacity"]))
+        parts.append(engine.record(engine.restore(arrays, meta)))
+        wall = max(wall, float(meta["wall_time"]))
+    record = join_records(parts)
+    record["wall_time"] = np.float64(wall)
+    return results.to_dataset(record, scene, seed=seed, extra_attrs={
+        "strategy": "map", "peeked_from": ", ".join(str(f) for f in files)})
 
 
 def join_records(parts: Sequence[dict]) -> dict:

@@ -7,6 +7,7 @@ it imports the engine.
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 
@@ -25,3 +26,17 @@ def realisation_checkpoint(checkpoint: str | os.PathLike, index: int) -> Path:
     processes: ``run.nc.ckpt`` -> ``run.nc.r3.ckpt``."""
     path = Path(checkpoint)
     return path.with_name(f"{path.stem}.r{index}{path.suffix}")
+
+
+def checkpoints_of(checkpoint: str | os.PathLike) -> list[Path]:
+    """The checkpoint files that a run given ``checkpoint`` writes and that
+    exist now: ``checkpoint`` itself (a run in one process), or else its
+    per-realisation files (:func:`realisation_checkpoint`, a run with
+    workers), by realisation index."""
+    path = Path(checkpoint)
+    if path.is_file():
+        return [path]
+    pattern = re.compile(re.escape(path.stem) + r"\.r(\d+)" + re.escape(path.suffix) + "$")
+    found = [(int(m.group(1)), q) for q in path.parent.glob(f"{path.stem}.r*{path.suffix}")
+             if (m := pattern.match(q.name)) and q.is_file()]
+    return [q for _, q in sorted(found)]

@@ -58,7 +58,7 @@ import zlib
 from importlib.metadata import PackageNotFoundError, version as _dist_version
 from numbers import Integral, Real
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import xarray as xr
@@ -606,6 +606,35 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dic
     if not isinstance(meta, dict):
         raise JaxdigError(f"{path}: not a jaxdig checkpoint (its metadata is not a table)")
     return arrays, meta
+
+
+#: the metadata every checkpoint of a jaxdig run holds
+RUN_CHECKPOINT_KEYS = ("scene", "seed", "indices", "capacity", "chunks", "wall_time")
+
+
+def load_run_checkpoints(paths: Sequence[str | os.PathLike]) -> list[tuple[Path, dict, dict]]:
+    """Read the checkpoints of one run (:func:`load_checkpoint` each):
+    ``(path, arrays, meta)`` per file.
+
+    Raises:
+      JaxdigError: a file is not a checkpoint of a jaxdig run, or the files
+        are of different runs (scene or seed), or two hold one realisation;
+        one line that names the file.
+    """
+    out, seen = [], set()
+    for path in map(Path, paths):
+        arrays, meta = load_checkpoint(path)
+        missing = [k for k in RUN_CHECKPOINT_KEYS if k not in meta]
+        if missing:
+            raise JaxdigError(f"{path}: not a checkpoint of jaxdig run (no {missing[0]!r} entry)")
+        if out and (meta["scene"] != out[0][2]["scene"] or meta["seed"] != out[0][2]["seed"]):
+            raise JaxdigError(f"{path}: checkpoint of another run than {out[0][0]} (scene or "
+                              f"seed differ)")
+        if seen & set(meta["indices"]):
+            raise JaxdigError(f"{path}: holds a realisation that another checkpoint holds too")
+        seen |= set(meta["indices"])
+        out.append((path, arrays, meta))
+    return out
 
 
 # --------------------------------------------------------------------------

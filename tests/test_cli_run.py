@@ -125,3 +125,30 @@ def test_cli_run_says_which_realisation_failed(tmp_path, monkeypatch, capsys):
     assert last.startswith("jaxdig: realisation 1 failed (ValueError: boom)")
     assert last.endswith(f"Continue with: jaxdig run --scene tiny --realisations 2 --seed 0 --out "
                          f"{out} --workers 2 --checkpoint-every 30 --quiet --resume")
+
+
+def test_cli_peek_reads_a_runs_checkpoints(tmp_path, capsys):
+    """``jaxdig peek RUN.nc`` reads the checkpoint a run keeps next to its
+    results file (here one left by a finished run of two realisations in
+    this process), prints a line per realisation with its bumps, ejections
+    and pushes, and with --out writes them as a results file equal to the
+    run's; it refuses to write over the run's own results file."""
+    import jaxdig
+    from jaxdig import cli
+
+    scene = jaxdig.preset("tiny")
+    run_out = tmp_path / "run.nc"
+    ds = jaxdig.run(scene, 2, seed=0, max_bumps=3, checkpoint=tmp_path / "run.nc.ckpt")
+    part = tmp_path / "part.nc"
+    assert cli.main(["peek", str(run_out), "--out", str(part)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    for r in range(2):
+        assert lines[r].startswith(f"realisation {r}: {int(ds.n_bumps[r])} bumps, "
+                                   f"{int(ds.n_eject_total[r])} ejected, "
+                                   f"{int(ds.n_push_total[r])} pushes")
+    assert lines[2].startswith(f"2 realisations, {int(ds.n_bumps.sum())} bumps")
+    peeked = results.load(part)
+    for name in ("digger_position", "relax_steps", "final_positions", "n_push", "stop_reason"):
+        assert np.array_equal(peeked[name].values, ds[name].values), name
+    assert cli.main(["peek", str(run_out), "--out", str(run_out)]) == 2
+    assert "is where the run writes its results" in capsys.readouterr().err

@@ -293,6 +293,10 @@ def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path, capsys):
     assert_same_datasets(two, ensemble)
     assert float(two.wall_time) > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"run.r{i}.ckpt" for i in range(4)]
+    # what the finished run's checkpoints hold, read back: the run's results
+    peeked = jaxdig.peek(ckpt)
+    assert_same_datasets(peeked, ensemble)
+    assert peeked.attrs["peeked_from"].count(".ckpt") == 4
     err = capsys.readouterr().err
     assert sum(" done: " in line for line in err.splitlines()) == 4
     # tqdm redraws with carriage returns; the last state is the bar's end
@@ -365,7 +369,7 @@ def test_a_failed_task_stops_the_run_at_once_and_keeps_the_finished(ensemble, mo
                               equal_nan=True), name
 
 
-def test_a_failed_worker_stops_the_others_and_they_save(tmp_path):
+def test_a_failed_worker_stops_the_others_and_they_save(ensemble, tmp_path):
     """On run_groups' own pool of processes, a task that fails (realisation
     1's checkpoint path is a directory, so resuming it fails at once) stops
     the running ones through the pool's event: realisation 0, set to run
@@ -387,6 +391,17 @@ def test_a_failed_worker_stops_the_others_and_they_save(tmp_path):
     arrays, meta = results.load_checkpoint(tmp_path / "run.r0.ckpt")
     assert meta["indices"] == [0]
     assert 0 < arrays["rec_bump_0"].size < 100_000
+    # the stopped run's results so far (jaxdig.peek): realisation 0, still
+    # running, its bumps those of any run of it (here the module's
+    # ensemble, up to the bumps both have)
+    so_far = jaxdig.peek(ckpt)
+    assert so_far.realisation.values.tolist() == [0]
+    assert so_far.stop_reason.values.tolist() == ["running"]
+    n = int(so_far.n_bumps[0])
+    assert n == arrays["rec_bump_0"].size
+    for name in ("digger_position", "relax_steps", "bump_kind", "n_push", "pe"):
+        assert np.array_equal(so_far[name].values[:1, :min(n, BUMPS)],
+                              ensemble[name].values[:1, :min(n, BUMPS)], equal_nan=True), name
 
 
 def test_workers_report_each_realisation_as_it_ends(ensemble, capsys):

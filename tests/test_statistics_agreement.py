@@ -1,5 +1,6 @@
 """The realisation-level permutation KS test of
-``benchmarks/statistics_agreement.py`` (no JAX: plain samples)."""
+``benchmarks/statistics_agreement.py`` and its cut of a run to its first bumps (no JAX: plain samples and a
+hand-made record)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import numpy as np
 from scipy.stats import ks_2samp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from statistics_agreement import permutation_ks  # noqa: E402
+from statistics_agreement import observables, permutation_ks  # noqa: E402
 
 
 def _walks(rng, scales, n=400):
@@ -59,3 +60,38 @@ def test_unpaired_or_empty_runs_give_nan():
     a = [np.arange(5.0)] * 3
     assert np.isnan(permutation_ks(a, a[:2]))
     assert np.isnan(permutation_ks([np.zeros(0)] * 3, a))
+
+
+def test_observables_of_the_first_bumps():
+    """``observables(ds, bumps)``: what a run to ``bumps`` bumps gives, from
+    a longer run's records. One realisation, bumps 0..7 of kinds relax,
+    push, push, eject (2 grains), push, push, eject (1), push, the digger
+    advancing 1, 2, ... along x: cut at 5 bumps, the pushes are bumps 1, 2
+    and 4 (advances 1, 2, 4), one ejection event (no Delta N), 2 grains,
+    3 pushes; the whole run has Delta N = 2 and its totals from the
+    counters."""
+    from jaxdig import results
+    from jaxdig.scene import preset
+    from jaxdig.status import Status
+
+    bumps = 8
+    sizes = {"realisation": 1, "bump": bumps, "grain": 4, "slot": 2, "xy": 2}
+    record = {"realisation": np.arange(1)}
+    for name, (dims, dtype, *_rest) in results.VARIABLES.items():
+        record[name] = np.zeros([sizes[d] for d in dims], dtype)
+    record["bump_kind"][0] = [2, 0, 0, 1, 0, 0, 1, 0]
+    record["n_ejected"][0] = [0, 0, 0, 2, 0, 0, 1, 0]
+    x = np.cumsum(np.arange(bumps, dtype=float))
+    record["digger_position"][0] = np.stack([x, np.zeros(bumps)], axis=1)
+    record["n_bumps"][:] = bumps
+    record["n_eject_total"][:] = 3
+    record["n_push_total"][:] = 5
+    record["status"][:] = Status.MAX_BUMPS
+    ds = results.to_dataset(record, preset("tiny"), seed=0)
+
+    adv, dn, ejected, pushes = observables(ds, 5)
+    assert adv[0].tolist() == [1.0, 2.0, 4.0] and dn[0].size == 0
+    assert (ejected, pushes) == (2, 3)
+    adv, dn, ejected, pushes = observables(ds)
+    assert adv[0].tolist() == [1.0, 2.0, 4.0, 5.0, 7.0] and dn[0].tolist() == [2]
+    assert (ejected, pushes) == (3, 5)
