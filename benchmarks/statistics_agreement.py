@@ -260,11 +260,19 @@ def main():
         ds = jaxdig.peek(done.with_name(done.name + ".ckpt"))
         key = lambda sc: sc.replace({"name": "baseline"}).to_dict()
         if key(scene_of(ds)) != key(base.replace({"stop.max_bumps": args.bumps})) \
-                or ds.realisation.values.tolist() != list(range(args.realisations)):
+                or int(ds.attrs.get("seed", -1)) != 0:
             raise SystemExit(f"--partial: the run in {args.run_dir} is not this comparison's "
-                             f"(scene, --bumps or realisations 0..{args.realisations - 1})")
+                             f"(scene, --bumps or seed 0)")
+        absent = sorted(set(range(args.realisations)) - set(ds.realisation.values.tolist()))
+        if absent or ds.sizes["realisation"] != args.realisations:
+            raise SystemExit(f"--partial: realisations {absent or ds.realisation.values.tolist()} "
+                             f"of the run in {args.run_dir}: need a checkpoint of each of "
+                             f"0..{args.realisations - 1}, and no other")
         bumps = int(ds.n_bumps.min())
-        runs[first] = _summary(ds, float(ds.wall_time), bumps)
+        if bumps < 2:
+            raise SystemExit(f"--partial: a realisation has {bumps} bump(s) so far; wait for more")
+        # (its compute time for the first B bumps is not known: NaN)
+        runs[first] = _summary(ds, float("nan"), bumps)
         print(f"{first}: the first {bumps} bumps of every realisation, from its checkpoints "
               f"({int(ds.n_bumps.sum())} bumps so far)", flush=True)
 

@@ -232,6 +232,9 @@ def _cmd_peek(args: argparse.Namespace) -> int:
                           f"{run_out.name}.r<i>.ckpt with --workers): the run has not saved one yet, "
                           f"or it has finished (its results are in {run_out.name})")
     results.load_run_checkpoints(files)  # a bad file gives one line before JAX starts
+    from jaxdig import _compile_cache
+
+    _compile_cache.enable()  # the run's compiled programs, if it left them there
     from jaxdig.engine import peek
 
     ds = peek(ckpt)

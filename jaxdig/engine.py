@@ -815,7 +815,9 @@ def _run_records(scene: Scene, indices: list, seed: int, *, strategy: str, progr
         while engine.running(state):
             before = state
             state = engine.advance(state)
-            if interrupt.pending or (_WORKER_STOP is not None and _WORKER_STOP.is_set()):
+            if (interrupt.pending or (_WORKER_STOP is not None and _WORKER_STOP.is_set())) \
+                    and engine.running(state):
+                # (a chunk that ended the realisation is kept: it returns)
                 raise KeyboardInterrupt
             _post_progress(board_slot, state)
             if bar is not None:
@@ -906,7 +908,12 @@ def _post_estimate(slot: int | None, timing: "Estimate") -> bool:
 
 
 def _group_job(scene_dict: dict, indices: list, seed: int, kwargs: dict) -> tuple[dict, str]:
-    """One task of :func:`run_groups` (a realisation), in a worker process."""
+    """One task of :func:`run_groups` (a realisation), in a worker process.
+    A task the pool had already queued when the run was told to stop (a
+    process pool hands a worker its next task early, where it can no longer
+    be cancelled) stops before it builds anything, and saves nothing."""
+    if _WORKER_STOP is not None and _WORKER_STOP.is_set():
+        raise KeyboardInterrupt
     return _run_records(Scene.from_dict(scene_dict), indices, seed, **kwargs)
 
 
@@ -993,17 +1000,18 @@ def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int,
         if failed is not None:
             # stop the others as on Ctrl-C (below), then say what is kept
             _stop_tasks(futures, stop)
-    except KeyboardInterrupt:
-        # every running task saves its checkpoint after its chunk in
-        # flight and stops; tasks not started are cancelled
+    except BaseException:
+        # Ctrl-C (or any error here): every running task saves its
+        # checkpoint after its chunk in flight and stops; tasks not started
+        # are cancelled
         _stop_tasks(futures, stop)
         raise
     finally:
         if own:
             executor.shutdown(wait=True, cancel_futures=True)
     if failed is not None:
-        raise _realisation_error(futures, indices, failed, checkpoint,
-                                 time.perf_counter() - t0) from failed.exception()
+        raise _realisation_error(futures, indices, failed, checkpoint, time.perf_counter() - t0,
+                                 own) from failed.exception()
     parts = [f.result() for f in futures]
     record = join_records([r for r, _ in parts])
     record["wall_time"] = np.float64(time.perf_counter() - t0)
@@ -1028,27 +1036,42 @@ def _stop_tasks(futures, stop) -> None:
         f.cancel()
 
 
-def _realisation_error(futures, indices: list, failed, checkpoint, wall_time: float):
+def _realisation_error(futures, indices: list, failed, checkpoint, wall_time: float,
+                       own_pool: bool):
     """The :class:`RealisationError` of a run whose task ``failed``: the
-    realisations that finished before the run stopped keep their records."""
+    realisations that finished before the run stopped keep their records.
+    If a worker process died, the pool fails every task it had not finished
+    with ``BrokenProcessPool`` and cannot say whose process it was: then no
+    realisation is named, and the killed tasks saved nothing since their
+    last periodic checkpoint."""
+    from concurrent.futures.process import BrokenProcessPool
+
     from jaxdig.errors import RealisationError
 
-    k = futures.index(failed)
-    finished = [i for i, f in zip(indices, futures) if f.done() and not f.cancelled()
-                and f.exception() is None]
-    records = join_records([f.result()[0] for f in futures if f.done() and not f.cancelled()
-                            and f.exception() is None]) if finished else None
+    ok = [f.done() and not f.cancelled() and f.exception() is None for f in futures]
+    finished = [i for i, good in zip(indices, ok) if good]
+    records = join_records([f.result()[0] for f, good in zip(futures, ok) if good]) \
+        if finished else None
     if records is not None:
         records["wall_time"] = np.float64(wall_time)
     cause = failed.exception()
-    kept = (f"realisation{'s' if len(finished) > 1 else ''} "
-            f"{', '.join(map(str, finished))} finished (kept: the error's .partial)"
-            if finished else "no realisation had finished")
-    where = ("; every realisation's progress is in its checkpoint next to "
-             f"{checkpoint}, to resume from" if checkpoint is not None else "")
-    return RealisationError(
-        f"realisation {indices[k]} failed ({type(cause).__name__}: {cause}); the run stopped: "
-        f"{kept}{where}", index=indices[k], finished=finished, records=records)
+    text = (" ".join(str(cause).split()[:40]) or "no message")  # one line
+    if isinstance(cause, BrokenProcessPool):
+        index = None
+        headline = f"a worker process died ({text})"
+        kept = "the unfinished realisations kept only their last periodic checkpoints"
+    else:
+        index = indices[futures.index(failed)]
+        headline = f"realisation {index} failed ({type(cause).__name__}: {text})"
+        kept = ("the running realisations saved their checkpoints and stopped" if own_pool else
+                "tasks already running on the executor were not stopped and may still be "
+                "writing their checkpoints")
+    done = (f"realisation{'s' if len(finished) > 1 else ''} {', '.join(map(str, finished))} "
+            f"had finished (their records: the error's .records and .partial)" if finished
+            else "no realisation had finished")
+    where = "" if checkpoint is None else f"; the checkpoints are beside {checkpoint}"
+    return RealisationError(f"{headline}; the run stopped: {done}; {kept}{where}",
+                            index=index, finished=finished, records=records, headline=headline)
 
 
 def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: float = 1.0) -> None:
@@ -1101,42 +1124,88 @@ def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: fl
 
 def peek(checkpoint: str | os.PathLike):
     """The results so far of a run that is still running, or was stopped:
-    what its checkpoints hold (:func:`checkpoints_of`), as the dataset
-    :func:`run` would return, over the realisations that have one.
+    what its checkpoints hold (:func:`jaxdig.groups.checkpoints_of`), as the
+    dataset :func:`run` would return, over the realisations that have one,
+    in index order.
 
-    The per-bump records end at each realisation's last checkpoint (up to
-    ``checkpoint_every`` seconds of compute behind a running run) and hold
-    finished bumps only; the counters (``n_push_total``, ``total_steps``,
-    ...) are the lane's at that checkpoint and may count a push whose
-    relaxation was still running. The realisations come in index order.
-    A realisation still running has
-    ``stop_reason`` ``running``. ``wall_time`` is the longest compute time
-    of the files (the run's, for tasks that ran side by side). The files are
-    only read (each is replaced atomically by the run), so a run may go on
-    while it is peeked at.
+    Each realisation's records end at its last checkpoint (up to
+    ``checkpoint_every`` seconds of compute behind a running run). One still
+    running (``stop_reason`` ``running``) is given as a run to the bumps it
+    has recorded (:func:`_to_recorded_bumps`): its counters, travel and
+    final digger position are those of its last recorded bump, while its
+    lane at the checkpoint may be part-way through the next one;
+    ``final_positions`` alone are the grains' positions at the checkpoint,
+    mid-relaxation. ``wall_time`` is the longest compute time of the files
+    (the run's if all its tasks ran side by side; less if some waited for a
+    worker). The files are only read (the run replaces each atomically), so
+    a run may go on while it is peeked at.
 
     Raises:
-      JaxdigError: no checkpoint, or files of different runs (scene or seed).
+      JaxdigError: no checkpoint, files that are not checkpoints of one run,
+        or a one-process checkpoint beside per-realisation ones.
     """
     from jaxdig import results
     from jaxdig.errors import JaxdigError
+    from jaxdig.scene import SceneError
 
     files = checkpoints_of(checkpoint)
     if not files:
         raise JaxdigError(f"{checkpoint}: no checkpoint of a run there (nor per-realisation "
                           f"files {Path(checkpoint).stem}.r<i>{Path(checkpoint).suffix})")
+    if len(files) > 1 and files[0] == Path(checkpoint):
+        raise JaxdigError(f"{checkpoint}: a one-process checkpoint beside per-realisation ones "
+                          f"({files[1].name}, ...): one of them is left from another run; "
+                          f"remove it")
     parts, wall = [], 0.0
     loaded = results.load_run_checkpoints(files)
-    scene, seed = Scene.from_dict(loaded[0][2]["scene"]), loaded[0][2]["seed"]
+    try:
+        scene, seed = Scene.from_dict(loaded[0][2]["scene"]), int(loaded[0][2]["seed"])
+    except (SceneError, TypeError, ValueError, KeyError) as exc:
+        raise JaxdigError(f"{files[0]}: its scene cannot be read ({exc})") from None
     for path, arrays, meta in loaded:
-        engine = Engine(scene, meta["indices"], seed, strategy="map",
-                        packings=_packings_from(arrays), capacity=int(meta["capacity"]))
-        parts.append(engine.record(engine.restore(arrays, meta)))
+        try:
+            engine = Engine(scene, [int(i) for i in meta["indices"]], seed, strategy="map",
+                            packings=_packings_from(arrays), capacity=int(meta["capacity"]))
+            parts.append(_to_recorded_bumps(engine.record(engine.restore(arrays, meta)), scene))
+        except JaxdigError as exc:
+            raise JaxdigError(f"{path}: {exc}") from None
+        except (TypeError, ValueError, KeyError, IndexError) as exc:
+            raise JaxdigError(f"{path}: cannot read this checkpoint's state ({exc})") from None
         wall = max(wall, float(meta["wall_time"]))
     record = join_records(parts)
     record["wall_time"] = np.float64(wall)
     return results.to_dataset(record, scene, seed=seed, extra_attrs={
-        "strategy": "map", "peeked_from": ", ".join(str(f) for f in files)})
+        "peeked_from": ", ".join(str(f) for f in files)})
+
+
+def _to_recorded_bumps(record: dict, scene: Scene) -> dict:
+    """A plain record in which every realisation still running is what a
+    run to its recorded bumps would give: a lane's counters move when a bump
+    starts (a push or a capture counts at once) and its digger while that
+    bump relaxes, but a bump is recorded only once relaxed. So the pushes,
+    ejections, per-grain ejection counts and relaxation steps are summed
+    over the records, and the final digger position and travel are those
+    after the last recorded bump. Finished realisations are left as they
+    are (for them the two agree; a test checks it)."""
+    out = dict(record)
+    heading = np.asarray(scene.heading_vector)
+    for name in ("n_push_total", "n_eject_total", "eject_count", "total_steps",
+                 "final_digger_position", "travel"):
+        out[name] = np.array(record[name], copy=True)
+    for r in np.nonzero(record["status"] == Status.RUNNING)[0]:
+        n = int(record["n_bumps"][r])
+        kind = record["bump_kind"][r, :n]
+        ejected = record["ejected_grains"][r, :n][kind == KIND_EJECTION]
+        out["n_push_total"][r] = np.sum(kind == KIND_PUSH)
+        out["n_eject_total"][r] = np.sum(record["n_ejected"][r, :n][kind == KIND_EJECTION])
+        out["eject_count"][r] = np.bincount(ejected[ejected >= 0],
+                                            minlength=out["eject_count"].shape[1])
+        out["total_steps"][r] = np.sum(record["relax_steps"][r, :n])
+        if n:
+            out["final_digger_position"][r] = record["digger_position"][r, n - 1]
+            out["travel"][r] = (record["digger_position"][r, n - 1]
+                                - record["initial_digger_position"][r]) @ heading
+    return out
 
 
 def join_records(parts: Sequence[dict]) -> dict:
@@ -1276,11 +1345,7 @@ def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
                  progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
                  checkpoint_every=args.checkpoint_every, workers=workers)
     except RealisationError as err:
-        import traceback
-        # the task's own traceback (a worker's comes with its remote one)
-        traceback.print_exception(err.__cause__, file=sys.stderr)
-        print(f"jaxdig: {err}. Continue with: {resume_command(args, out)}", file=sys.stderr)
-        return 1
+        return _failed_run(err, args, out, saved)
     except KeyboardInterrupt:
         if not any(path.exists() for path in saved):
             print("jaxdig: interrupted before the first chunk finished; nothing to resume "
@@ -1296,6 +1361,37 @@ def run_cli(args, scene: Scene, out: Path, ckpt: Path) -> int:
     if not args.quiet:
         _summary(ds)
     return 0
+
+
+def _failed_run(err, args, out: Path, saved: list) -> int:
+    """``jaxdig run``'s report of a run stopped by a failed task
+    (:class:`jaxdig.errors.RealisationError`). A user error raised inside a
+    task (a file it could not read or write, a checkpoint that does not fit
+    the scene) is one line, exit code 2, as if raised here; anything else
+    shows the task's traceback, then one line with what is kept and how to
+    go on, exit code 1."""
+    import traceback
+
+    from jaxdig.errors import JaxdigError
+    from jaxdig.scene import SceneError
+
+    cause = err.__cause__
+    where = "" if err.index is None else f"realisation {err.index}: "
+    if isinstance(cause, (JaxdigError, SceneError)):
+        raise JaxdigError(f"{where}{cause}") from None
+    if isinstance(cause, OSError):
+        name = f"{cause.filename}: " if cause.filename else ""
+        raise JaxdigError(f"{where}{name}{cause.strerror or cause}") from None
+    # the task's own traceback (a worker's comes with its remote one)
+    traceback.print_exception(cause, file=sys.stderr)
+    kept = [str(path) for path in saved if path.exists()]
+    if kept:
+        tail = (f"the run stopped; its progress is in {', '.join(kept)}. Continue with: "
+                f"{resume_command(args, out)}")
+    else:
+        tail = "the run stopped before any checkpoint was saved; run the same command again"
+    print(f"jaxdig: {err.headline}; {tail}", file=sys.stderr)
+    return 1
 
 
 def resume_command(args, out: Path) -> str:

@@ -24,7 +24,9 @@ class RealisationError(RuntimeError):
     ``__cause__``.
 
     Attributes:
-      index: the failed realisation.
+      index: the failed realisation (``None`` if a worker process died,
+        which fails every task it had not finished and cannot say whose).
+      headline: what failed, in one line.
       finished: the indices of the realisations that had run to their stop
         rule, in the run's order.
       records: their plain records (:func:`jaxdig.engine.join_records`),
@@ -33,9 +35,24 @@ class RealisationError(RuntimeError):
         ``None`` if none had finished).
     """
 
-    def __init__(self, message: str, *, index: int, finished: list, records=None):
+    def __init__(self, message: str, *, index: int | None, finished: list, records=None,
+                 headline: str | None = None):
         super().__init__(message)
         self.index = index
         self.finished = list(finished)
         self.records = records
+        self.headline = message if headline is None else headline
         self.partial = None
+
+    def __reduce__(self):
+        # keyword-only arguments: pickle (an outer process pool, Dask) needs
+        # to be told how to rebuild the error
+        return (_rebuild_realisation_error,
+                (str(self), self.index, self.finished, self.records, self.headline, self.partial))
+
+
+def _rebuild_realisation_error(message, index, finished, records, headline, partial):
+    err = RealisationError(message, index=index, finished=finished, records=records,
+                           headline=headline)
+    err.partial = partial
+    return err

@@ -30,13 +30,16 @@ def realisation_checkpoint(checkpoint: str | os.PathLike, index: int) -> Path:
 
 def checkpoints_of(checkpoint: str | os.PathLike) -> list[Path]:
     """The checkpoint files that a run given ``checkpoint`` writes and that
-    exist now: ``checkpoint`` itself (a run in one process), or else its
+    exist now: ``checkpoint`` itself (a run in one process), then its
     per-realisation files (:func:`realisation_checkpoint`, a run with
-    workers), by realisation index."""
+    workers) by realisation index. Both kinds at once mean one is left from
+    another run; the caller decides."""
     path = Path(checkpoint)
-    if path.is_file():
-        return [path]
     pattern = re.compile(re.escape(path.stem) + r"\.r(\d+)" + re.escape(path.suffix) + "$")
-    found = [(int(m.group(1)), q) for q in path.parent.glob(f"{path.stem}.r*{path.suffix}")
-             if (m := pattern.match(q.name)) and q.is_file()]
-    return [q for _, q in sorted(found)]
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        names = [q for q in folder.iterdir() if pattern.match(q.name) and q.is_file()]
+    except OSError:
+        names = []
+    found = sorted(names, key=lambda q: int(pattern.match(q.name).group(1)))
+    return ([path] if path.is_file() else []) + found

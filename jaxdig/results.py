@@ -627,6 +627,11 @@ def load_run_checkpoints(paths: Sequence[str | os.PathLike]) -> list[tuple[Path,
         missing = [k for k in RUN_CHECKPOINT_KEYS if k not in meta]
         if missing:
             raise JaxdigError(f"{path}: not a checkpoint of jaxdig run (no {missing[0]!r} entry)")
+        indices = meta["indices"]
+        if not isinstance(indices, list) or not all(
+                isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in indices):
+            raise JaxdigError(f"{path}: not a checkpoint of jaxdig run (its 'indices' entry is "
+                              f"not a list of realisation indices)")
         if out and (meta["scene"] != out[0][2]["scene"] or meta["seed"] != out[0][2]["seed"]):
             raise JaxdigError(f"{path}: checkpoint of another run than {out[0][0]} (scene or "
                               f"seed differ)")

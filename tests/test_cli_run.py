@@ -101,30 +101,49 @@ def test_cli_run_errors(tmp_path, args, needle):
 
 
 def test_cli_run_says_which_realisation_failed(tmp_path, monkeypatch, capsys):
-    """A task that fails in ``jaxdig run --workers``: the command returns 1,
-    shows the task's own traceback, then one line naming the realisation,
-    what was kept, and the command that resumes the run (the run itself
-    stopping and keeping its records is tested in tests/test_engine.py)."""
-    from jaxdig import cli, engine
-    from jaxdig.errors import RealisationError
+    """A task that fails in ``jaxdig run --workers``: the command shows the
+    task's own traceback, then one line naming the realisation and the
+    command that resumes the run from the checkpoints there are, or, if
+    none was saved, that it must start again (exit code 1). A user error
+    inside a task (here a checkpoint it could not read) is one line, exit
+    code 2, no traceback. (The run itself stopping and keeping its records
+    is tested in tests/test_engine.py.)"""
+    from jaxdig import cli, engine, results
+    from jaxdig.errors import JaxdigError, RealisationError
+
+    cause = {}
 
     def failing(*args, **kwargs):
         try:
-            raise ValueError("boom")
-        except ValueError as cause:
-            raise RealisationError("realisation 1 failed (ValueError: boom); the run stopped: "
-                                   "realisation 0 finished", index=1, finished=[0]) from cause
+            raise cause["error"]
+        except Exception as exc:
+            raise RealisationError("the whole message", index=1, finished=[0],
+                                   headline=f"realisation 1 failed ({exc})") from exc
 
     monkeypatch.setattr(engine, "run", failing)
     out = tmp_path / "run.nc"
-    code = cli.main(["run", "--realisations", "2", "--workers", "2", "--quiet", "--out", str(out)])
+    argv = ["run", "--realisations", "2", "--workers", "2", "--quiet", "--out", str(out)]
+
+    cause["error"] = ValueError("boom")
+    assert cli.main(argv) == 1
     err = capsys.readouterr().err
-    assert code == 1 and not out.exists()
-    assert "Traceback" in err and 'raise ValueError("boom")' in err
-    last = err.strip().splitlines()[-1]
-    assert last.startswith("jaxdig: realisation 1 failed (ValueError: boom)")
-    assert last.endswith(f"Continue with: jaxdig run --scene tiny --realisations 2 --seed 0 --out "
-                         f"{out} --workers 2 --checkpoint-every 30 --quiet --resume")
+    assert "Traceback" in err and "ValueError: boom" in err
+    assert err.strip().splitlines()[-1] == ("jaxdig: realisation 1 failed (boom); the run stopped "
+                                            "before any checkpoint was saved; run the same "
+                                            "command again")
+
+    results.save_checkpoint(tmp_path / "run.nc.r0.ckpt", {"x": np.zeros(1)}, {})
+    assert cli.main(argv + ["--force"]) == 1
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith(f"jaxdig: realisation 1 failed (boom); the run stopped; its progress "
+                           f"is in {tmp_path / 'run.nc.r0.ckpt'}. Continue with: jaxdig run ")
+    assert last.endswith(f"--out {out} --workers 2 --checkpoint-every 30 --quiet --resume")
+
+    cause["error"] = JaxdigError("x.ckpt: corrupt or truncated checkpoint")
+    assert cli.main(argv + ["--force"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.strip() == "jaxdig: error: realisation 1: x.ckpt: corrupt or truncated checkpoint"
 
 
 def test_cli_peek_reads_a_runs_checkpoints(tmp_path, capsys):

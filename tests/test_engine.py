@@ -324,10 +324,13 @@ def test_a_failed_task_stops_the_run_at_once_and_keeps_the_finished(ensemble, mo
     """A realisation whose task fails stops the run as soon as it fails, not
     after the tasks submitted before it end: on three threads, realisation 0
     is still running (held on an event), 2 has finished and 3 has taken its
-    thread (held too) when 1 fails, so the error arrives while 0 runs,
-    names 1 and its cause, and keeps 2's records (those of the one-process
-    run) as ``.partial``. 1's thread may take 4 before the run cancels the
-    queue; 5, left queued behind it, is never run."""
+    thread (held too) when 1 fails. The error comes while 0 is held (none
+    of the held tasks waits out its timeout), names 1 and its cause, and
+    keeps 2's records (those of the one-process run) as ``.partial``; it
+    survives pickling (an outer pool or Dask carries it back). 1's thread
+    may take 4 before the run cancels the queue; 5, left queued behind it,
+    is never run."""
+    import pickle
     import threading
     from concurrent.futures import ThreadPoolExecutor
 
@@ -335,59 +338,73 @@ def test_a_failed_task_stops_the_run_at_once_and_keeps_the_finished(ensemble, mo
     from jaxdig.errors import RealisationError
 
     real_job = engine._group_job
-    release, two_done, started = threading.Event(), threading.Event(), []
+    release, two_done, started, timed_out = threading.Event(), threading.Event(), [], []
+
+    class Pool(ThreadPoolExecutor):
+        def submit(self, fn, *args, **kwargs):
+            future = super().submit(fn, *args, **kwargs)
+            if args[1] == [2]:  # set once 2's future holds its result
+                future.add_done_callback(lambda _: two_done.set())
+            return future
 
     def job(scene_dict, indices, seed, kwargs):
         started.append(indices[0])
-        if indices != [1] and indices != [2]:
-            release.wait(120)
-            return None
         if indices == [1]:
             two_done.wait(120)
             raise ValueError("boom")
-        out = real_job(scene_dict, indices, seed, kwargs)
-        two_done.set()
-        return out
+        if indices == [2]:
+            return real_job(scene_dict, indices, seed, kwargs)
+        if not release.wait(120):
+            timed_out.append(indices[0])
 
     monkeypatch.setattr(engine, "_group_job", job)
-    with ThreadPoolExecutor(3) as pool:
+    with Pool(3) as pool:
         try:
             with pytest.raises(RealisationError) as info:
                 run(TINY, 6, seed=0, max_bumps=BUMPS, workers=3, executor=pool)
-            assert not release.is_set()  # 0 was still running
         finally:
             release.set()
+    assert timed_out == []
     err = info.value
     assert err.index == 1 and err.finished == [2]
     assert isinstance(err.__cause__, ValueError)
     assert str(err).startswith("realisation 1 failed (ValueError: boom); the run stopped: "
-                               "realisation 2 finished")
+                               "realisation 2 had finished")
+    assert "tasks already running on the executor were not stopped" in str(err)
     assert {0, 1, 2, 3} <= set(started) and 5 not in started
     assert err.partial.realisation.values.tolist() == [2]
     for name in ("digger_position", "relax_steps", "final_positions", "n_push", "n_bumps"):
         assert np.array_equal(err.partial[name].values, ensemble[name].values[2:3],
                               equal_nan=True), name
+    back = pickle.loads(pickle.dumps(err))
+    assert (str(back), back.index, back.finished, back.headline) == (
+        str(err), 1, [2], "realisation 1 failed (ValueError: boom)")
+    assert np.array_equal(back.partial.n_push.values, err.partial.n_push.values)
 
 
 def test_a_failed_worker_stops_the_others_and_they_save(ensemble, tmp_path):
     """On run_groups' own pool of processes, a task that fails (realisation
-    1's checkpoint path is a directory, so resuming it fails at once) stops
-    the running ones through the pool's event: realisation 0, set to run
-    100,000 bumps, saves its checkpoint after its chunk in flight and stops
-    there, far short of its stop rule, and the error says where the
-    progress is."""
+    1's checkpoint path is a directory, so resuming it fails at once; 2's
+    too, should its worker take it before the stop) stops the others
+    through the pool's event: realisation 0, set to run 100,000 bumps,
+    saves its checkpoint after its chunk in flight and stops there, far
+    short of its stop rule; 3, which the pool had already handed on and
+    could not cancel, starts after the stop and leaves without building or
+    saving anything. The error says what was kept."""
     from jaxdig import results
     from jaxdig.errors import JaxdigError, RealisationError
 
     ckpt = tmp_path / "run.ckpt"
     (tmp_path / "run.r1.ckpt").mkdir()
+    (tmp_path / "run.r2.ckpt").mkdir()
     with pytest.raises(RealisationError) as info:
-        run(TINY, 2, seed=0, max_bumps=100_000, workers=2, checkpoint=ckpt, resume=True,
+        run(TINY, 4, seed=0, max_bumps=100_000, workers=2, checkpoint=ckpt, resume=True,
             checkpoint_every=0.0)
     err = info.value
     assert err.index == 1 and err.finished == [] and err.partial is None
     assert isinstance(err.__cause__, JaxdigError) and "run.r1.ckpt" in str(err.__cause__)
-    assert "progress is in its checkpoint" in str(err)
+    assert "the running realisations saved their checkpoints and stopped" in str(err)
+    assert not (tmp_path / "run.r3.ckpt").exists()
     arrays, meta = results.load_checkpoint(tmp_path / "run.r0.ckpt")
     assert meta["indices"] == [0]
     assert 0 < arrays["rec_bump_0"].size < 100_000
@@ -399,9 +416,34 @@ def test_a_failed_worker_stops_the_others_and_they_save(ensemble, tmp_path):
     assert so_far.stop_reason.values.tolist() == ["running"]
     n = int(so_far.n_bumps[0])
     assert n == arrays["rec_bump_0"].size
+    assert int(so_far.n_push_total[0]) == int(np.sum(so_far.bump_kind.values[0, :n] == 0))
     for name in ("digger_position", "relax_steps", "bump_kind", "n_push", "pe"):
         assert np.array_equal(so_far[name].values[:1, :min(n, BUMPS)],
                               ensemble[name].values[:1, :min(n, BUMPS)], equal_nan=True), name
+
+
+def test_a_running_lane_is_read_as_a_run_to_its_recorded_bumps(ensemble):
+    """``peek`` gives a realisation still running the counters of a run to
+    the bumps it has recorded (``_to_recorded_bumps``: pushes, ejections,
+    per-grain ejection counts and steps summed over the records, the digger
+    and travel after the last one). On finished realisations, marked as
+    running, those sums give back the engine's own counters exactly."""
+    from jaxdig.engine import _to_recorded_bumps
+
+    names = ("status", "n_bumps", "bump_kind", "n_ejected", "ejected_grains", "relax_steps",
+             "digger_position", "initial_digger_position", "n_push_total", "n_eject_total",
+             "eject_count", "total_steps", "final_digger_position", "travel")
+    record = {name: ensemble[name].values for name in names if name != "status"}
+    record["status"] = np.full(ensemble.sizes["realisation"], int(Status.RUNNING))
+    again = _to_recorded_bumps(record, TINY)
+    for name in ("n_push_total", "n_eject_total", "eject_count", "total_steps",
+                 "final_digger_position"):
+        assert np.array_equal(again[name], record[name]), name
+    np.testing.assert_allclose(again["travel"], record["travel"], rtol=0, atol=1e-12)
+    # a finished realisation is left as it is
+    record["status"][:] = int(Status.MAX_BUMPS)
+    record["n_push_total"] = record["n_push_total"] + 1
+    assert np.array_equal(_to_recorded_bumps(record, TINY)["n_push_total"], record["n_push_total"])
 
 
 def test_workers_report_each_realisation_as_it_ends(ensemble, capsys):
