@@ -1,0 +1,79 @@
+"""How the walled digger's pace changes on its way to the far wall, for a
+start of its own (SPEC 5's default start, x = 0.35 L_c, is a [choice]: the
+paper gives none).
+
+Runs paper-0.762 with the digger's centre starting at ``--start`` x L_c
+(and W_c / 2), the default relaxer and SPEC's stop rule (50 ejections, or
+D_d of travel along the heading), and prints, per realisation, the bump at
+which the digger's relaxed position first reached each fifth of D_d of
+travel, the gap left between its front and the far wall at the start, and
+the ejections before it first came within 1e-3 D_d of its furthest point.
+The paper's walled digger "slows down while approaching the wall of the
+container perpendicular to its moving direction" (SPEC 7: after about
+0.6 D_d, reaching at most about 0.9 D_d after 50 ejections).
+
+    python scripts/digger_start.py --start 0.5 --realisations 4 --max-bumps 9000 --out start.nc
+
+A long run can be read part-way with ``jaxdig peek start.nc`` (it
+checkpoints to ``start.nc.ckpt``, and ``--resume`` continues it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def milestones(ds, marks=(0.2, 0.4, 0.6, 0.8, 1.0)) -> list[dict]:
+    """Per realisation: the first bump whose relaxed digger has travelled
+    each mark (in D_d) along x, None if it never did; the furthest travel;
+    the first bump within 1e-3 D_d of it, and the ejection events before
+    that bump."""
+    diameter = float(ds.attrs["scene.digger.diameter"])
+    rows = []
+    for r in range(ds.sizes["realisation"]):
+        one = ds.isel(realisation=r)
+        n = int(one.n_bumps)
+        x = (one.digger_position.values[:n, 0] - float(one.initial_digger_position[0])) / diameter
+        reached = {m: (int(np.argmax(x >= m)) if np.any(x >= m) else None) for m in marks}
+        near = int(np.argmax(x >= x.max() - 1e-3))
+        rows.append({"realisation": int(one.realisation), "bumps": n, "stop": one.stop_reason.item(),
+                     "reached": reached, "furthest": float(x.max()), "bump_near_furthest": near,
+                     "events_before_furthest": int(np.sum(one.bump_kind.values[:near] == 1))})
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--start", type=float, default=0.35,
+                    help="the digger centre's start, a fraction of L_c (default: %(default)s)")
+    ap.add_argument("--realisations", type=int, default=4)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-bumps", type=int, default=20000)
+    ap.add_argument("--out", type=Path, required=True, help="results file (netCDF)")
+    args = ap.parse_args(argv)
+    import jaxdig
+    from jaxdig import results
+
+    base = jaxdig.preset("paper-0.762")
+    length, width = base.container.length, base.container.width
+    if not 0.0 < args.start < 1.0:
+        raise SystemExit(f"--start = {args.start}: must lie in (0, 1), a fraction of L_c")
+    scene = base.replace({"digger.start": [args.start * length, width / 2],
+                          "stop.max_bumps": args.max_bumps})
+    gap = (length - args.start * length - scene.digger.diameter / 2) / scene.digger.diameter
+    ds = jaxdig.run(scene, args.realisations, seed=args.seed, strategy="map", progress=True,
+                    checkpoint=args.out.with_name(args.out.name + ".ckpt"), resume=True,
+                    checkpoint_every=60.0)
+    results.save(ds, args.out)
+    print(f"start {args.start} L_c: the front {gap:.3f} D_d from the far wall")
+    for row in milestones(ds):
+        print(row)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
