@@ -39,7 +39,8 @@ from jaxdig import _backend  # noqa: E402,F401  (x64)
 
 
 # The test files' measured cost (seconds of worker time, compiles included,
-# `pytest -n 2 --dist loadfile` on 2026-12-16 with the unbounded cache; runs
+# `pytest -n 2 --dist loadfile` on 2026-12-16 with the unbounded cache, test_engine and
+# test_cli_run plus their tests of 2026-12-17; runs
 # of one tree differ by up to 1.6x per file on this machine).
 # The files run heaviest first (with `--no-loadscope-reorder`, pyproject's
 # addopts: xdist would otherwise order them by their number of tests), so
@@ -47,9 +48,9 @@ from jaxdig import _backend  # noqa: E402,F401  (x64)
 # last heavy file alone (754 s of wall time for 1,340 s of work, before).
 # A file not listed runs after these; the order changes no result.
 FILE_SECONDS = {
-    "test_hard_cases.py": 230, "test_engine.py": 202, "test_relax.py": 117,
+    "test_hard_cases.py": 230, "test_engine.py": 222, "test_relax.py": 117,
     "test_packing.py": 72, "test_faults.py": 65, "test_physics.py": 61,
-    "test_cli_analysis.py": 36, "test_reference_case.py": 36, "test_cli_run.py": 22,
+    "test_cli_analysis.py": 36, "test_reference_case.py": 36, "test_cli_run.py": 27,
     "test_plots.py": 15,
 }
 
