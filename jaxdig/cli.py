@@ -231,7 +231,13 @@ def _cmd_peek(args: argparse.Namespace) -> int:
         raise JaxdigError(f"{run_out}: no checkpoint next to it ({ckpt.name}, or "
                           f"{run_out.name}.r<i>.ckpt with --workers): the run has not saved one yet, "
                           f"or it has finished (its results are in {run_out.name})")
-    results.load_run_checkpoints(files)  # a bad file gives one line before JAX starts
+    try:
+        results.load_run_checkpoints(files)  # a bad file gives one line before JAX starts
+    except JaxdigError as exc:
+        if any(not f.exists() for f in files):
+            raise JaxdigError(f"{exc} (it was there a moment ago: the run may have just "
+                              f"finished; its results go to {run_out})") from None
+        raise
     from jaxdig import _compile_cache
 
     _compile_cache.enable()  # the run's compiled programs, if it left them there

@@ -171,3 +171,17 @@ def test_cli_peek_reads_a_runs_checkpoints(tmp_path, capsys):
         assert np.array_equal(peeked[name].values, ds[name].values), name
     assert cli.main(["peek", str(run_out), "--out", str(run_out)]) == 2
     assert "is where the run writes its results" in capsys.readouterr().err
+
+
+def test_cli_peek_at_a_run_that_just_finished(tmp_path, monkeypatch, capsys):
+    """A checkpoint that is gone by the time ``jaxdig peek`` reads it (the
+    run finished and removed it in between; simulated by listing a file
+    that is not there): one line that says so and where the results go."""
+    from jaxdig import cli, groups
+
+    run_out = tmp_path / "run.nc"
+    monkeypatch.setattr(groups, "checkpoints_of", lambda ckpt: [tmp_path / "run.nc.r0.ckpt"])
+    assert cli.main(["peek", str(run_out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert err.endswith(f"the run may have just finished; its results go to {run_out})")
