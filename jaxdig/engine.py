@@ -202,30 +202,46 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         k = lane.rec_count
         return jax.tree_util.tree_map(lambda buf, v: buf.at[k].set(v), lane.rec, values)
 
+    after_push = scene.protocol.capture_check == "pushed"
+
     def next_bump(lane: Lane, p: Params, table) -> Lane:
-        """SPEC 5 steps 2-4: capture and eject, or push; then reset the relaxation."""
+        """SPEC 5 steps 2-4: capture and eject, or push; then reset the
+        relaxation. With ``protocol.capture_check = "pushed"`` (not SPEC)
+        every bump pushes, and the capture check looks at the pushed state;
+        a bump that captures is then an ejection event that also pushed,
+        and its resistance force is that of the push (before the captured
+        grains move)."""
         d = lane.dyn
-        b = Bodies(d.pos, d.vel, lane.diam, d.dpos, d.dvel)
-        cap = capture_fn(b, p)
-        captured = cap.count > 0
         if table is None:
             draw = draw_push(jax.random.fold_in(lane.key, lane.n_push), p)
         else:
             draw = table[jnp.clip(lane.n_push, 0, table.shape[0] - 1)]
-        draw = jnp.where(captured, 0.0, draw)
-        dpos = jnp.where(captured, d.dpos, push_digger(d.dpos, draw, p))
+        if after_push:
+            dpos = push_digger(d.dpos, draw, p)
+            pushed = Bodies(d.pos, d.vel, lane.diam, dpos, d.dvel)
+            net, absum = physics_api.resistance_force(model.digger_contacts, pushed, p)
+            cap = capture_fn(pushed, p)
+            captured = cap.count > 0
+            did_push = jnp.ones((), bool)
+        else:
+            cap = capture_fn(Bodies(d.pos, d.vel, lane.diam, d.dpos, d.dvel), p)
+            captured = cap.count > 0
+            draw = jnp.where(captured, 0.0, draw)
+            dpos = jnp.where(captured, d.dpos, push_digger(d.dpos, draw, p))
+            did_push = ~captured
         nbrs = update_neighbors(model, lane.nbrs, cap.pos)
         nb = Bodies(cap.pos, d.vel, lane.diam, dpos, d.dvel)
-        net, absum = physics_api.resistance_force(model.digger_contacts, nb, p)
+        if not after_push:
+            net, absum = physics_api.resistance_force(model.digger_contacts, nb, p)
         nan2 = jnp.full(2, jnp.nan, dtype)
         dyn = relaxer.init(nb, nbrs.idx, p)
         return lane._replace(
             dyn=dyn, nbrs=nbrs, bump=lane.bump + 1, steps=jnp.zeros((), jnp.int32),
-            n_push=lane.n_push + (~captured).astype(jnp.int32),
+            n_push=lane.n_push + did_push.astype(jnp.int32),
             n_eject=lane.n_eject + cap.count,
             kind=jnp.where(captured, KIND_EJECTION, KIND_PUSH).astype(jnp.int32),
             push=draw, n_captured=cap.count, captured=cap.ids,
-            res_net=jnp.where(captured, nan2, net), res_abs=jnp.where(captured, nan2, absum),
+            res_net=jnp.where(did_push, net, nan2), res_abs=jnp.where(did_push, absum, nan2),
             eject_count=lane.eject_count + cap.mask.astype(jnp.int32))
 
     def finish(lane: Lane, flag, relax_status, p: Params, table) -> Lane:
@@ -1184,7 +1200,8 @@ def _to_recorded_bumps(record: dict, scene: Scene) -> dict:
     starts (a push or a capture counts at once) and its digger while that
     bump relaxes, but a bump is recorded only once relaxed. So the pushes,
     ejections, per-grain ejection counts and relaxation steps are summed
-    over the records, and the final digger position and travel are those
+    over the records (the pushes: the last bump's count), and the final
+    digger position and travel are those
     after the last recorded bump. Finished realisations are left as they
     are (for them the two agree; a test checks it)."""
     out = dict(record)
@@ -1196,7 +1213,9 @@ def _to_recorded_bumps(record: dict, scene: Scene) -> dict:
         n = int(record["n_bumps"][r])
         kind = record["bump_kind"][r, :n]
         ejected = record["ejected_grains"][r, :n][kind == KIND_EJECTION]
-        out["n_push_total"][r] = np.sum(kind == KIND_PUSH)
+        # (the pushes so far as recorded: a bump of protocol.capture_check
+        # "pushed" can push and eject)
+        out["n_push_total"][r] = record["n_push"][r, n - 1] if n else 0
         out["n_eject_total"][r] = np.sum(record["n_ejected"][r, :n][kind == KIND_EJECTION])
         out["eject_count"][r] = np.bincount(ejected[ejected >= 0],
                                             minlength=out["eject_count"].shape[1])

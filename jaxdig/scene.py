@@ -189,22 +189,37 @@ class Contact:
         _set(self, "digger_damping", _bool("contact.digger_damping", self.digger_damping))
 
 
+#: where the bump protocol looks for grains in the recess (:class:`Protocol`)
+CAPTURE_CHECKS = ("relaxed", "pushed")
+
+
 @dataclass(frozen=True)
 class Protocol:
     """The bump protocol (SPEC 5): a push moves the digger by
     |N(0, alpha_x sigma)| along the heading and N(0, alpha_y sigma) sideways,
     with ``sigma`` given as a fraction of D_d; a captured grain is moved back by
-    D_d/2 + ``eject_offset`` (d_s)."""
+    D_d/2 + ``eject_offset`` (d_s).
+
+    ``capture_check``: ``relaxed`` (SPEC 5, the default) looks for grains in
+    the recess in the relaxed state, and a bump that captures makes no push;
+    ``pushed`` (not SPEC: a reading of the paper's text, "during the course
+    of quasi-static movement, the digger relocates granular particles whose
+    centers fall into its recess area") pushes on every bump and looks right
+    after the push, before relaxing, so one bump may push and eject.
+    """
     alpha_x: float = 5.0
     alpha_y: float = 2.0
     sigma: float = 0.005
     eject_offset: float = 3.0
+    capture_check: str = "relaxed"
 
     def __post_init__(self):
         _set(self, "alpha_x", _range("protocol.alpha_x", self.alpha_x, 0.0, 1e3))
         _set(self, "alpha_y", _range("protocol.alpha_y", self.alpha_y, 0.0, 1e3))
         _set(self, "sigma", _range("protocol.sigma", self.sigma, 0.0, 1.0, lo_open=True))
         _set(self, "eject_offset", _range("protocol.eject_offset", self.eject_offset, 0.0, 1e4))
+        _set(self, "capture_check", _choice("protocol.capture_check", self.capture_check,
+                                            CAPTURE_CHECKS))
 
 
 RELAX_METHODS = ("verlet", "fire", "hybrid")

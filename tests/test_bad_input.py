@@ -137,6 +137,8 @@ CASES = [
     _scene_case("length-negative", "[container]\nlength = -5.0", "container.length"),
     _scene_case("width-zero", "[container]\nwidth = 0.0", "container.width"),
     _scene_case("dt-nan", "[relax]\ndt = nan", "relax.dt"),
+    _scene_case("capture-check-unknown", "[protocol]\ncapture_check = \"sideways\"",
+                "protocol.capture_check"),
     _scene_case("dt-inf", "[relax]\ndt = inf", "relax.dt"),
     _scene_case("dt-negative", "[relax]\ndt = -0.05", "relax.dt"),
     _scene_case("eps-minus-inf", "[contact]\neps = -inf", "contact.eps"),

@@ -126,6 +126,39 @@ def test_a_grain_in_the_recess_is_ejected_and_that_bump_makes_no_push():
     assert final[0] < float(ds.digger_position.values[0, 2, 0])
 
 
+@pytest.mark.parametrize("check", ["relaxed", "pushed"])
+def test_where_the_capture_check_looks(check):
+    """A grain 0.3 d_s ahead of the recess mouth, on the axis (so it meets
+    the carved radius R - s and does not touch the digger), and a first
+    push of 0.6 d_s straight ahead that brings its centre into the recess.
+    SPEC 5 (``relaxed``): bump 1 pushes (nothing was in the recess), bump 2
+    captures and makes no push. ``pushed`` (the paper's wording, not SPEC):
+    bump 1 pushes, finds the grain in the recess at once and ejects it, one
+    bump that both pushed (its draw and resistance force recorded) and
+    captured."""
+    scene = TINY.replace({"grains.count": 2, "stop.max_bumps": 4,
+                          "protocol.capture_check": check})
+    r = scene.digger.diameter / 2
+    x0 = np.array(scene.digger_start)
+    pos = np.array([[x0[0] + r + 0.3, x0[1]], [1.0, 1.0]])
+    pk = jaxdig.Packings.from_arrays(pos[None], np.ones((1, 2)), x0[None], scene)
+    table = np.zeros((1, 8, 2))
+    table[0, :, 0] = [0.6] + [0.01] * 7
+    ds = run(scene, 1, packings=pk, push_table=table)
+    kind, n_push = ds.bump_kind.values[0, :3].tolist(), ds.n_push.values[0, :3].tolist()
+    if check == "relaxed":
+        assert kind == [2, 0, 1] and n_push == [0, 1, 1]
+        assert np.all(np.isnan(ds.resistance_force.values[0, 2]))
+        assert ds.push_displacement.values[0, 1].tolist() == [0.6, 0.0]
+    else:
+        assert kind == [2, 1, 0] and n_push == [0, 1, 2]
+        assert ds.push_displacement.values[0, 1].tolist() == [0.6, 0.0]
+        assert np.all(np.isfinite(ds.resistance_force.values[0, 1:3]))
+    event = kind.index(1)
+    assert ds.n_ejected.values[0, event] == 1 and ds.ejected_grains.values[0, event, 0] == 0
+    assert int(ds.n_eject_total.values[0]) == 1
+
+
 # --- the ensemble ---------------------------------------------------------
 
 def test_dataset_schema_and_bookkeeping(ensemble):
@@ -430,7 +463,7 @@ def test_a_running_lane_is_read_as_a_run_to_its_recorded_bumps(ensemble):
     running, those sums give back the engine's own counters exactly."""
     from jaxdig.engine import _to_recorded_bumps
 
-    names = ("status", "n_bumps", "bump_kind", "n_ejected", "ejected_grains", "relax_steps",
+    names = ("status", "n_bumps", "bump_kind", "n_ejected", "n_push", "ejected_grains", "relax_steps",
              "digger_position", "initial_digger_position", "n_push_total", "n_eject_total",
              "eject_count", "total_steps", "final_digger_position", "travel")
     record = {name: ensemble[name].values for name in names if name != "status"}
