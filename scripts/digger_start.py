@@ -13,6 +13,7 @@ container perpendicular to its moving direction" (SPEC 7: after about
 0.6 D_d, reaching at most about 0.9 D_d after 50 ejections).
 
     python scripts/digger_start.py --start 0.5 --realisations 4 --max-bumps 9000 --out start.nc
+    python scripts/digger_start.py --set protocol.capture_check=pushed --out pushed.nc
 
 A long run can be read part-way with ``jaxdig peek start.nc`` (it
 checkpoints to ``start.nc.ckpt``, and ``--resume`` continues it).
@@ -53,6 +54,9 @@ def main(argv=None) -> int:
     ap.add_argument("--realisations", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-bumps", type=int, default=20000)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="another scene change, e.g. protocol.capture_check=pushed or "
+                         "digger.mass=1000 (repeatable; numbers are read as numbers)")
     ap.add_argument("--out", type=Path, required=True, help="results file (netCDF)")
     args = ap.parse_args(argv)
     import jaxdig
@@ -62,8 +66,16 @@ def main(argv=None) -> int:
     length, width = base.container.length, base.container.width
     if not 0.0 < args.start < 1.0:
         raise SystemExit(f"--start = {args.start}: must lie in (0, 1), a fraction of L_c")
-    scene = base.replace({"digger.start": [args.start * length, width / 2],
-                          "stop.max_bumps": args.max_bumps})
+    changes = {"digger.start": [args.start * length, width / 2], "stop.max_bumps": args.max_bumps}
+    for item in args.set:
+        field, sep, text = item.partition("=")
+        if not sep or not field:
+            raise SystemExit(f"--set {item!r}: must be FIELD=VALUE")
+        try:
+            changes[field] = float(text)
+        except ValueError:
+            changes[field] = text
+    scene = base.replace(changes)
     gap = (length - args.start * length - scene.digger.diameter / 2) / scene.digger.diameter
     ds = jaxdig.run(scene, args.realisations, seed=args.seed, strategy="map", progress=True,
                     checkpoint=args.out.with_name(args.out.name + ".ckpt"), resume=True,
