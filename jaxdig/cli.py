@@ -232,7 +232,7 @@ def _cmd_peek(args: argparse.Namespace) -> int:
                           f"{run_out.name}.r<i>.ckpt with --workers): the run has not saved one yet, "
                           f"or it has finished (its results are in {run_out.name})")
     try:
-        results.load_run_checkpoints(files)  # a bad file gives one line before JAX starts
+        loaded = results.load_run_checkpoints(files)  # a bad file: one line, before JAX starts
     except JaxdigError as exc:
         if any(not f.exists() for f in files):
             raise JaxdigError(f"{exc} (it was there a moment ago: the run may have just "
@@ -243,7 +243,7 @@ def _cmd_peek(args: argparse.Namespace) -> int:
     _compile_cache.enable()  # the run's compiled programs, if it left them there
     from jaxdig.engine import peek
 
-    ds = peek(ckpt)
+    ds = peek(ckpt, loaded=loaded)
     diameter = float(ds.attrs["scene.digger.diameter"])
     for r in range(ds.sizes["realisation"]):
         one = ds.isel(realisation=r)

@@ -219,20 +219,20 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         if after_push:
             dpos = push_digger(d.dpos, draw, p)
             pushed = Bodies(d.pos, d.vel, lane.diam, dpos, d.dvel)
-            net, absum = physics_api.resistance_force(model.digger_contacts, pushed, p)
             cap = capture_fn(pushed, p)
-            captured = cap.count > 0
             did_push = jnp.ones((), bool)
         else:
             cap = capture_fn(Bodies(d.pos, d.vel, lane.diam, d.dpos, d.dvel), p)
-            captured = cap.count > 0
-            draw = jnp.where(captured, 0.0, draw)
-            dpos = jnp.where(captured, d.dpos, push_digger(d.dpos, draw, p))
-            did_push = ~captured
+            draw = jnp.where(cap.count > 0, 0.0, draw)
+            dpos = jnp.where(cap.count > 0, d.dpos, push_digger(d.dpos, draw, p))
+            did_push = cap.count == 0
+        captured = cap.count > 0
         nbrs = update_neighbors(model, lane.nbrs, cap.pos)
         nb = Bodies(cap.pos, d.vel, lane.diam, dpos, d.dvel)
-        if not after_push:
-            net, absum = physics_api.resistance_force(model.digger_contacts, nb, p)
+        # the force of the push: on the grains as they were (pushed), or on
+        # the bump's start (SPEC: no grain moved where the digger pushed)
+        net, absum = physics_api.resistance_force(model.digger_contacts,
+                                                  pushed if after_push else nb, p)
         nan2 = jnp.full(2, jnp.nan, dtype)
         dyn = relaxer.init(nb, nbrs.idx, p)
         return lane._replace(
@@ -1138,7 +1138,7 @@ def _report_done(futures, indices, t0: float, scene: Scene, board=None, poll: fl
             bar.close()
 
 
-def peek(checkpoint: str | os.PathLike):
+def peek(checkpoint: str | os.PathLike, *, loaded: list | None = None):
     """The results so far of a run that is still running, or was stopped:
     what its checkpoints hold (:func:`jaxdig.groups.checkpoints_of`), as the
     dataset :func:`run` would return, over the realisations that have one,
@@ -1154,7 +1154,10 @@ def peek(checkpoint: str | os.PathLike):
     mid-relaxation. ``wall_time`` is the longest compute time of the files
     (the run's if all its tasks ran side by side; less if some waited for a
     worker). The files are only read (the run replaces each atomically), so
-    a run may go on while it is peeked at.
+    a run may go on while it is peeked at. ``loaded``: the files as
+    :func:`jaxdig.results.load_run_checkpoints` read them, if the caller
+    has (the command line reads them before JAX starts), so they are not
+    read twice.
 
     Raises:
       JaxdigError: no checkpoint, files that are not checkpoints of one run,
@@ -1164,16 +1167,14 @@ def peek(checkpoint: str | os.PathLike):
     from jaxdig.errors import JaxdigError
     from jaxdig.scene import SceneError
 
-    files = checkpoints_of(checkpoint)
-    if not files:
-        raise JaxdigError(f"{checkpoint}: no checkpoint of a run there (nor per-realisation "
-                          f"files {Path(checkpoint).stem}.r<i>{Path(checkpoint).suffix})")
-    if len(files) > 1 and files[0] == Path(checkpoint):
-        raise JaxdigError(f"{checkpoint}: a one-process checkpoint beside per-realisation ones "
-                          f"({files[1].name}, ...): one of them is left from another run; "
-                          f"remove it")
+    if loaded is None:
+        files = checkpoints_of(checkpoint)
+        if not files:
+            raise JaxdigError(f"{checkpoint}: no checkpoint of a run there (nor per-realisation "
+                              f"files {Path(checkpoint).stem}.r<i>{Path(checkpoint).suffix})")
+        loaded = results.load_run_checkpoints(files)
+    files = [path for path, _, _ in loaded]
     parts, wall = [], 0.0
-    loaded = results.load_run_checkpoints(files)
     try:
         scene, seed = Scene.from_dict(loaded[0][2]["scene"]), int(loaded[0][2]["seed"])
     except (SceneError, TypeError, ValueError, KeyError) as exc:

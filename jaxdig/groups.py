@@ -32,8 +32,11 @@ def checkpoints_of(checkpoint: str | os.PathLike) -> list[Path]:
     """The checkpoint files that a run given ``checkpoint`` writes and that
     exist now: ``checkpoint`` itself (a run in one process), then its
     per-realisation files (:func:`realisation_checkpoint`, a run with
-    workers) by realisation index. Both kinds at once mean one is left from
-    another run; the caller decides."""
+    workers) by realisation index.
+
+    Raises:
+      JaxdigError: both kinds at once (one is left from another run).
+    """
     path = Path(checkpoint)
     pattern = re.compile(re.escape(path.stem) + r"\.r(\d+)" + re.escape(path.suffix) + "$")
     folder = path.parent if str(path.parent) else Path(".")
@@ -42,4 +45,9 @@ def checkpoints_of(checkpoint: str | os.PathLike) -> list[Path]:
     except OSError:
         names = []
     found = sorted(names, key=lambda q: int(pattern.match(q.name).group(1)))
-    return ([path] if path.is_file() else []) + found
+    if found and path.is_file():
+        from jaxdig.errors import JaxdigError
+        raise JaxdigError(f"{path}: a one-process checkpoint beside per-realisation ones "
+                          f"({found[0].name}, ...): one of them is left from another run; "
+                          f"remove it")
+    return [path] if path.is_file() else found

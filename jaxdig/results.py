@@ -635,9 +635,9 @@ def load_run_checkpoints(paths: Sequence[str | os.PathLike]) -> list[tuple[Path,
         if out and (meta["scene"] != out[0][2]["scene"] or meta["seed"] != out[0][2]["seed"]):
             raise JaxdigError(f"{path}: checkpoint of another run than {out[0][0]} (scene or "
                               f"seed differ)")
-        if seen & set(meta["indices"]):
+        if seen & set(indices):
             raise JaxdigError(f"{path}: holds a realisation that another checkpoint holds too")
-        seen |= set(meta["indices"])
+        seen |= set(indices)
         out.append((path, arrays, meta))
     return out
 
