@@ -927,10 +927,21 @@ def _group_job(scene_dict: dict, indices: list, seed: int, kwargs: dict) -> tupl
     """One task of :func:`run_groups` (a realisation), in a worker process.
     A task the pool had already queued when the run was told to stop (a
     process pool hands a worker its next task early, where it can no longer
-    be cancelled) stops before it builds anything, and saves nothing."""
+    be cancelled) stops before it builds anything, and saves nothing.
+
+    A task that fails sets the stop event itself before its error leaves
+    the worker: the parent learns of the failure only when the error has
+    come back to it, and by then this worker may already have taken the
+    next task (with the event still clear, that task would have started
+    a run and saved a checkpoint before seeing the stop)."""
     if _WORKER_STOP is not None and _WORKER_STOP.is_set():
         raise KeyboardInterrupt
-    return _run_records(Scene.from_dict(scene_dict), indices, seed, **kwargs)
+    try:
+        return _run_records(Scene.from_dict(scene_dict), indices, seed, **kwargs)
+    except BaseException:
+        if _WORKER_STOP is not None:
+            _WORKER_STOP.set()
+        raise
 
 
 def run_groups(scene: Scene, indices: Sequence[int], seed: int, *, workers: int, executor=None,
