@@ -17,6 +17,13 @@ same process, and the bump's cost is compared with it: the SPEC baseline's
 ``--spec-steps`` steps per push (``accuracy_cost``) at numba's speed
 against the measured steps per bump at jaxdig's.
 
+``--method verlet`` runs the scene's damped Verlet (SPEC's relaxation,
+``relax.dt`` 0.05) instead of the default relaxer: the issue's per-step
+target is stated for it (damped Verlet, 10 realisations, x64, <= 4 us per
+realisation-step and >= 1.5x faster than the numba loop). The numba loop
+then runs before and after the jaxdig runs and the rows compare with the
+mean of the two, so that a drift of the machine between them shows.
+
 ``--stages`` runs each worker count with each ``relax.creep_stages``
 (1: the Euler creep; s > 1: the s-stage Chebyshev creep), so that their
 steps per bump and cost per step come from the same run.
@@ -25,6 +32,7 @@ Writes ``results/workers.{json,md}``.
 
     python benchmarks/workers.py                     # about 6 minutes
     python benchmarks/workers.py --workers 1,2 --bumps 10 --extra 100
+    python benchmarks/workers.py --method verlet --workers 2 --bumps 1 --extra 4 --name workers_verlet
 """
 
 from __future__ import annotations
@@ -59,6 +67,8 @@ def main():
                          "(default: the scene's)")
     ap.add_argument("--spec-steps", type=float, default=87_770,
                     help="steps per push of the SPEC baseline (accuracy_cost)")
+    ap.add_argument("--method", default=None, choices=("verlet",),
+                    help="verlet: SPEC's damped Verlet at dt 0.05 (default: the scene's relaxer)")
     ap.add_argument("--name", default="workers", help="results/NAME.{json,md}")
     args = ap.parse_args()
 
@@ -66,6 +76,8 @@ def main():
     from jaxdig.engine import EXPECTED_BUMPS
     from step_throughput import numba_rows
     scene = jaxdig.preset(args.scene)
+    if args.method == "verlet":
+        scene = scene.replace({"relax.method": "verlet", "relax.dt": 0.05})
     packings = jaxdig.make_packings(scene, indices=list(range(args.realisations)), seed=0)
     numba = numba_rows(scene.replace({"relax.method": "verlet", "relax.dt": 0.05}), packings, 20_000)
     numba_bump_s = args.spec_steps * numba["us_per_realisation_step"] * 1e-6
@@ -89,6 +101,14 @@ def main():
                      "bump_cheaper_than_numba": numba_bump_s / (steps / n_bumps * us * 1e-6),
                      "table1_row_h": bumps * steps / n_bumps * us * 1e-6 * args.realisations / 3600})
         print(rows[-1], flush=True)
+    if args.method == "verlet":
+        after = numba_rows(scene, packings, 20_000)
+        print(after, flush=True)
+        numba_us = 0.5 * (numba["us_per_realisation_step"] + after["us_per_realisation_step"])
+        for r in rows:
+            r["numba_us_before_after"] = (f'{numba["us_per_realisation_step"]:.2f} / '
+                                          f'{after["us_per_realisation_step"]:.2f}')
+            r["speedup_vs_numba"] = numba_us / r["us_per_realisation_step"]
     base = rows[0]["us_per_realisation_step"]
     for r in rows:
         r["speedup_vs_first_row"] = base / r["us_per_realisation_step"]

@@ -299,8 +299,12 @@ def grain_elastic() -> Term:
     list), and the composer sums all pair terms' entries at once.
     """
     def term(b: Bodies, g: PairGeometry, p: Params) -> Contribution:
-        mag = p.eps * g.overlap / g.d_ij ** 2
-        energy = (0.5 * g.share) * p.eps * (g.overlap / g.d_ij) ** 2
+        # one division per entry: eps delta / d^2 as eps (delta/d)(1/d) (the
+        # same to rounding; ~4% of the damped step on the CPU, 2026-12-20)
+        inv_d = 1.0 / g.d_ij
+        strain = g.overlap * inv_d
+        mag = p.eps * strain * inv_d
+        energy = (0.5 * g.share) * p.eps * strain * strain
         zero = jnp.zeros((), b.pos.dtype)
         return Contribution(SlotForce(mag * g.nx, mag * g.ny, energy), jnp.zeros(2, b.pos.dtype), zero)
     return term
@@ -381,8 +385,13 @@ def digger_geometry(displacement, *, recess: bool):
             in_square = jnp.zeros(r.shape, bool)
         d_contact = 0.5 * b.diam + rc
         delta = d_contact - r
-        return DiggerGeometry(n, jnp.where(delta > 0, delta, 0.0), d_contact, x, y, in_square)
+        out = DiggerGeometry(n, jnp.where(delta > 0, delta, 0.0), d_contact, x, y, in_square)
+        # on the CPU, computed once: without the barrier XLA recomputes the
+        # geometry inside each of the several kernels that read it (the
+        # damped step ~3% faster with it, 2026-12-20; the same values)
+        return jax.lax.optimization_barrier(out) if barrier else out
 
+    barrier = jax.default_backend() == "cpu"
     return geometry
 
 
