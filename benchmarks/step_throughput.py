@@ -75,7 +75,7 @@ def pushed_start(scene, packings, leave_out=()):
     diam = jnp.asarray(packings.diameters[0])
     b = Bodies(pos, jnp.zeros_like(pos) + 1e-3, diam,
                jnp.asarray(packings.digger_position[0]) + jnp.array([0.3, 0.0]), jnp.zeros(2))
-    nbrs = allocate_neighbors(m, pos, m.capacity, diam)
+    nbrs = allocate_neighbors(m, pos, m.capacity, diam, b.dpos)
     return m, relaxer, p, relaxer.init(b, nbrs.idx, p), nbrs, diam
 
 

@@ -21,8 +21,9 @@ against the measured steps per bump at jaxdig's.
 ``relax.dt`` 0.05) instead of the default relaxer: the issue's per-step
 target is stated for it (damped Verlet, 10 realisations, x64, <= 4 us per
 realisation-step and >= 1.5x faster than the numba loop). The numba loop
-then runs before and after the jaxdig runs and the rows compare with the
-mean of the two, so that a drift of the machine between them shows.
+then runs before the first row and after every row, and each row is
+compared with the mean of the loops just before and after it (this
+machine's speed drifts by up to ~2x within minutes).
 
 ``--stages`` runs each worker count with each ``relax.creep_stages``
 (1: the Euler creep; s > 1: the s-stage Chebyshev creep), so that their
@@ -81,6 +82,7 @@ def main():
     packings = jaxdig.make_packings(scene, indices=list(range(args.realisations)), seed=0)
     numba = numba_rows(scene.replace({"relax.method": "verlet", "relax.dt": 0.05}), packings, 20_000)
     numba_bump_s = args.spec_steps * numba["us_per_realisation_step"] * 1e-6
+    first_numba_us = numba["us_per_realisation_step"]
     print(numba, flush=True)
     bumps = EXPECTED_BUMPS.get(args.scene, scene.stop.max_bumps)
     rows = []
@@ -100,20 +102,20 @@ def main():
                      "bumps_per_s": n_bumps / seconds,
                      "bump_cheaper_than_numba": numba_bump_s / (steps / n_bumps * us * 1e-6),
                      "table1_row_h": bumps * steps / n_bumps * us * 1e-6 * args.realisations / 3600})
+        if args.method == "verlet":
+            # the numba loop after every row, so that each row is compared
+            # with the mean of the loop just before and just after it
+            after = numba_rows(scene, packings, 20_000)
+            before_us, after_us = numba["us_per_realisation_step"], after["us_per_realisation_step"]
+            rows[-1]["numba_us_before_after"] = f"{before_us:.2f} / {after_us:.2f}"
+            rows[-1]["speedup_vs_numba"] = 0.5 * (before_us + after_us) / us
+            numba = after
         print(rows[-1], flush=True)
-    if args.method == "verlet":
-        after = numba_rows(scene, packings, 20_000)
-        print(after, flush=True)
-        numba_us = 0.5 * (numba["us_per_realisation_step"] + after["us_per_realisation_step"])
-        for r in rows:
-            r["numba_us_before_after"] = (f'{numba["us_per_realisation_step"]:.2f} / '
-                                          f'{after["us_per_realisation_step"]:.2f}')
-            r["speedup_vs_numba"] = numba_us / r["us_per_realisation_step"]
     base = rows[0]["us_per_realisation_step"]
     for r in rows:
         r["speedup_vs_first_row"] = base / r["us_per_realisation_step"]
     write_tables(args.name, rows, {"scene": args.scene, "relaxer": scene.relax.method,
-                                   "numba_us_per_step": numba["us_per_realisation_step"],
+                                   "numba_us_per_step_first": first_numba_us,
                                    "spec_steps_per_push": args.spec_steps,
                                    "expected_bumps": bumps,
                                    **machine_info(),

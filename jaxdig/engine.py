@@ -124,7 +124,8 @@ def step_due(model: Model, nbrs, dyn: Dynamics, steps, p: Params, *, sequenced: 
     after=pe)``); ``benchmarks/thunk_handoffs.py`` also times it without."""
     ok = jnp.isfinite(dyn.pe) & (dyn.ke < DIVERGENCE_KE)
     return (converged(dyn, p) | (steps >= p.max_steps) | ~ok
-            | needs_rebuild(model, nbrs, dyn.pos, after=dyn.pe if sequenced else None))
+            | needs_rebuild(model, nbrs, dyn.pos, after=dyn.pe if sequenced else None,
+                            dpos=dyn.dpos))
 
 
 def _where(flag, a, b):
@@ -227,7 +228,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
             dpos = jnp.where(cap.count > 0, d.dpos, push_digger(d.dpos, draw, p))
             did_push = cap.count == 0
         captured = cap.count > 0
-        nbrs = update_neighbors(model, lane.nbrs, cap.pos)
+        nbrs = update_neighbors(model, lane.nbrs, cap.pos, dpos)
         nb = Bodies(cap.pos, d.vel, lane.diam, dpos, d.dvel)
         # the force of the push: on the grains as they were (pushed), or on
         # the bump's start (SPEC: no grain moved where the digger pushed)
@@ -276,11 +277,12 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
                 dyn = _where(active, new, dyn)
                 steps = steps + active.astype(jnp.int32)
                 finished = jax.vmap(converged)(dyn, params) | (steps >= params.max_steps)
-                stale = jax.vmap(lambda n, x, e: needs_rebuild(model, n, x, after=e))(
-                    nbrs, dyn.pos, dyn.pe)
+                stale = jax.vmap(lambda n, x, e, X: needs_rebuild(model, n, x, after=e, dpos=X))(
+                    nbrs, dyn.pos, dyn.pe, dyn.dpos)
                 nbrs = jax.lax.cond(
                     jnp.any(stale & active),
-                    lambda n: jax.vmap(lambda n, x: update_neighbors(model, n, x))(n, dyn.pos),
+                    lambda n: jax.vmap(lambda n, x, X: update_neighbors(model, n, x, X))(
+                        n, dyn.pos, dyn.dpos),
                     lambda n: n, nbrs)
                 return dyn, nbrs, steps, active & ~finished
 
@@ -380,7 +382,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
                 last = n == len(lane_steps) - 1 and n > 0
                 before = tuple(c for c, _ in lane_steps[:n]) if last else ()
                 dyn, steps, it, due = steps_in(k, step, dyn, L.nbrs, steps, it, due, before)
-            nbrs = update_neighbors(model, L.nbrs, dyn.pos)  # jax-md's skin/2 rule
+            nbrs = update_neighbors(model, L.nbrs, dyn.pos, dyn.dpos)  # jax-md's skin/2 rule
             relax_status = outcome(dyn, steps, p)
             # at the step limit unconverged, outcome() says STEP_LIMIT
             done = converged(dyn, p) | (relax_status != Status.RUNNING)
@@ -553,17 +555,18 @@ class Engine:
         self.capacity = int(capacity) if capacity else self.program.model.capacity
 
     # -- lanes ------------------------------------------------------------
-    def _neighbors(self, positions, capacity, diameters):
+    def _neighbors(self, positions, capacity, diameters, digger_positions):
         model = self.program.model
-        return _stack([allocate_neighbors(model, jnp.asarray(p, self.dtype), capacity, d)
-                       for p, d in zip(positions, diameters)])
+        return _stack([allocate_neighbors(model, jnp.asarray(p, self.dtype), capacity, d,
+                                          jnp.asarray(x, self.dtype))
+                       for p, d, x in zip(positions, diameters, digger_positions)])
 
     def initial_state(self, capacity: int | None = None) -> RunState:
         """Lanes at the start of bump 0 (the packings, at rest)."""
         pk = self.packings
         capacity = capacity or self.capacity
         while True:
-            nbrs = self._neighbors(pk.positions, capacity, pk.diameters)
+            nbrs = self._neighbors(pk.positions, capacity, pk.diameters, pk.digger_position)
             if not bool(jnp.any(jax.vmap(overflowed)(nbrs))):
                 break
             capacity = grow_capacity(capacity)
@@ -576,7 +579,8 @@ class Engine:
     def with_capacity(self, lanes: Lane, capacity: int) -> Lane:
         """The same lanes with neighbour lists rebuilt at a new capacity."""
         return lanes._replace(nbrs=self._neighbors(np.asarray(lanes.dyn.pos), capacity,
-                                                   np.asarray(lanes.diam)))
+                                                   np.asarray(lanes.diam),
+                                                   np.asarray(lanes.dyn.dpos)))
 
     # -- chunks -----------------------------------------------------------
     def advance(self, state: RunState) -> RunState:
@@ -640,10 +644,14 @@ def _record_tail(engine: Engine, field: str) -> tuple:
 def _restore(engine: Engine, arrays: dict, meta: dict) -> RunState:
     template = engine.initial_state(capacity=int(meta["capacity"]))
     leaves, treedef = jax.tree_util.tree_flatten(template.lanes)
-    saved = [arrays[f"lane_{k:03d}"] for k in range(len(leaves))]
-    if any(np.shape(a) != np.shape(b) for a, b in zip(saved, leaves)):
+    n_saved = sum(1 for name in arrays if name.startswith("lane_"))
+    saved = [arrays.get(f"lane_{k:03d}") for k in range(len(leaves))]
+    if n_saved != len(leaves) or any(a is None or np.shape(a) != np.shape(b)
+                                     for a, b in zip(saved, leaves)):
         from jaxdig.errors import JaxdigError
-        raise JaxdigError("checkpoint does not match this scene's state layout")
+        raise JaxdigError(f"checkpoint does not match this scene's state layout ({n_saved} lane "
+                          f"arrays saved, {len(leaves)} expected: written by another version "
+                          f"of jaxdig?)")
     lanes = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(a) for a in saved])
     records = {f: [[arrays[f"rec_{f}_{r}"]] if len(arrays[f"rec_{f}_{r}"]) else []
                    for r in range(len(engine.indices))] for f in Records._fields}

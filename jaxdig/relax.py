@@ -671,7 +671,7 @@ def relax_loop(relaxer: Relaxer, model: Model):
         def body(c):
             dyn, nbrs, steps, _ = c
             dyn = relaxer.step(dyn, b.diam, nbrs.idx, p)
-            nbrs = update_neighbors(model, nbrs, dyn.pos)
+            nbrs = update_neighbors(model, nbrs, dyn.pos, dyn.dpos)
             return dyn, nbrs, steps + 1, outcome(dyn, steps + 1, p)
 
         steps0 = jnp.zeros((), jnp.int32)
@@ -706,7 +706,7 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
     b = Bodies(pos, vel, jnp.asarray(diameters, dtype), jnp.asarray(digger_position, dtype), dvel)
     capacity = model.capacity
     while True:
-        nbrs = allocate_neighbors(model, pos, capacity, b.diam)
+        nbrs = allocate_neighbors(model, pos, capacity, b.diam, b.dpos)
         result, nbrs = run(b, nbrs, params_from_scene(scene, dtype))
         if int(result.status) != Status.NEIGHBOR_OVERFLOW:
             return result

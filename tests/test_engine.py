@@ -284,17 +284,31 @@ def test_cores_equals_map_bit_for_bit(ensemble):
         assert np.array_equal(cores[name].values, ensemble[name].values, equal_nan=True), name
 
 
+#: the records of a run that are counts, kinds and indices (exact whatever
+#: the rounding of the forces), and those that are real numbers
+DISCRETE = ("bump_kind", "n_ejected", "ejected_grains", "n_push", "relax_steps", "relax_status",
+            "n_bumps", "n_push_total", "n_eject_total", "eject_count", "total_steps",
+            "stop_reason", "status")
+
+
 def test_pruned_neighbour_list_gives_the_ensemble(ensemble):
     """``numerics.neighbor_format = "half-pruned"`` (the default): the force
     loop runs over the pairs within their own reach only, re-pruned at
-    every rebuild of jax-md's list (captures and pushes included); every
-    member and record is that of the half list as built bit for bit (the
-    forces are), but the potential energy, a sum over fewer slots that XLA
-    reduces in another order: to rounding (measured 2.6e-16 relative)."""
+    every rebuild of jax-md's list (captures and pushes included), and the
+    digger's contacts over the grains that can reach it
+    (``compose.PrunedNeighbors.near``). Every count, kind and step number
+    is that of the half list as built, exactly; the positions, forces and
+    energies to rounding: the pair forces are the half list's bit for bit,
+    but the digger's reaction and energy are sums over fewer grains (7e-15
+    d_s apart after 5 bumps, measured 2026-12-20)."""
     assert TINY.numerics.neighbor_format == "half-pruned"
     half = run(TINY.replace({"numerics.neighbor_format": "half"}), 4, seed=0, max_bumps=BUMPS)
-    np.testing.assert_allclose(ensemble.pe.values, half.pe.values, rtol=1e-13, atol=0)
-    assert_same_datasets(ensemble, half, skip=("wall_time", "pe"))
+    assert_same_datasets(ensemble, half, names=DISCRETE)
+    for name in ("digger_position", "final_positions", "final_digger_position", "travel",
+                 "resistance_force", "resistance_abs"):
+        np.testing.assert_allclose(ensemble[name].values, half[name].values, rtol=0, atol=1e-12,
+                                   err_msg=name)
+    np.testing.assert_allclose(ensemble.pe.values, half.pe.values, rtol=1e-9, atol=0)
 
 
 @pytest.mark.slow  # ~3 min on the paper scene; the tiny check above runs by default
@@ -607,6 +621,26 @@ def test_resume_equals_uninterrupted(ensemble, tmp_path):
         assert np.array_equal(resumed[name].values, straight[name].values, equal_nan=True), name
     # a smaller chunk does not change the physics
     np.testing.assert_array_equal(straight.digger_position.values, ensemble.digger_position.values)
+
+
+def test_a_checkpoint_of_another_state_layout_is_refused(tmp_path):
+    """A checkpoint whose lane arrays are not this version's state (one
+    missing, one too many, one of another shape: written by another jaxdig,
+    e.g. before the neighbour list tracked the digger) is refused with one
+    line that says so; a matching one restores."""
+    from jaxdig.errors import JaxdigError
+
+    engine = Engine(TINY, [0, 1], seed=0)
+    arrays, meta = engine.checkpoint_arrays(engine.initial_state())
+    lanes = sorted(k for k in arrays if k.startswith("lane_"))
+    assert engine.restore(dict(arrays), meta).capacity == meta["capacity"]
+    fewer = {k: v for k, v in arrays.items() if k != lanes[3]}
+    more = {**arrays, f"lane_{len(lanes):03d}": np.zeros(2)}
+    other = {**arrays, lanes[0]: np.zeros(np.shape(arrays[lanes[0]]) + (3,))}
+    for bad in (fewer, more, other):
+        with pytest.raises(JaxdigError, match="state layout") as info:
+            engine.restore(bad, meta)
+        assert "\n" not in str(info.value)
 
 
 def test_a_chunk_takes_the_scenes_step_budget_without_recompiling():

@@ -103,19 +103,22 @@ def _assert_whole(out: Path, ckpt: Path, ref) -> None:
             path
 
 
-def _wait_for_checkpoints(proc, ckpt: Path, count: int) -> None:
+def _wait_for_checkpoints(proc, ckpt: Path, count: int) -> list:
     """Until the checkpoint has been written ``count`` times (each write
-    renames a new file over it) or the process ends."""
-    seen, last = 0, None
+    renames a new file over it) or the process ends; the times it was seen
+    written (``time.monotonic()``)."""
+    seen, last = [], None
     deadline = time.monotonic() + 300
-    while seen < count and proc.poll() is None and time.monotonic() < deadline:
+    while len(seen) < count and proc.poll() is None and time.monotonic() < deadline:
         try:
             inode = ckpt.stat().st_ino
         except FileNotFoundError:
             inode = None
         if inode is not None and inode != last:
-            seen, last = seen + 1, inode
-        time.sleep(0.005)
+            seen.append(time.monotonic())
+            last = inode
+        time.sleep(0.002)
+    return seen
 
 
 def _kill_and_resume(delay, env, scene_file, d, ref, *, after_checkpoints=0):
@@ -220,8 +223,12 @@ def test_sigint_saves_and_says_how_to_resume(env, scene_file, reference, tmp_pat
     proc = _start_interruptible(_command(scene_file, out), env, tmp_path)
     chunks = int(np.ceil(ref.total_steps.values.max() / SCENE.numerics.chunk_steps))
     rng = random.Random(7)
-    _wait_for_checkpoints(proc, ckpt, rng.randint(1, max(1, chunks - 2)))
-    time.sleep(rng.uniform(0.0, 0.05))
+    seen = _wait_for_checkpoints(proc, ckpt, rng.randint(2, max(2, chunks - 2)))
+    # somewhere in the next chunk, not past it: a chunk of this scene takes
+    # ~20-40 ms on a quiet machine, so the pause is a fraction of the last
+    # interval between two writes (a Ctrl-C in the run's last chunk lets
+    # it finish, exit status 0)
+    time.sleep(rng.uniform(0.0, 0.5) * (seen[-1] - seen[-2] if len(seen) > 1 else 0.0))
     line = _interrupt(proc)
     assert str(ckpt) in line
     assert ckpt.exists() and not out.exists()

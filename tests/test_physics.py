@@ -611,10 +611,12 @@ def test_pruned_half_list_keeps_the_pairs_in_reach_and_the_same_forces(nl_case):
     half = allocate_neighbors(model, b.pos, model.capacity)
     pruned = allocate_neighbors(pmodel, b.pos, pmodel.capacity, b.diam)
     assert not bool(overflowed(pruned))
-    assert pruned.idx.shape == (2, compose.pruned_slots(pmodel, pmodel.capacity))
-    assert pruned.idx.shape[1] < half.idx.shape[1]
+    assert pruned.pairs.shape == (2, compose.pruned_slots(pmodel, pmodel.capacity))
+    assert pruned.pairs.shape[1] < half.idx.shape[1]
     n = b.pos.shape[0]
-    kept = [(j, i) for j, i in zip(*np.asarray(pruned.idx)) if i < n]
+    # allocated without the digger's position: every grain its candidate
+    assert not pruned.tracks_digger and np.array_equal(np.asarray(pruned.near), np.arange(n))
+    kept = [(j, i) for j, i in zip(*np.asarray(pruned.pairs)) if i < n]
     assert kept == _reach_pairs(scene, b, half.idx)
     assert 0 < len(kept) < int(np.sum(np.asarray(half.idx)[1] < n))
     f_half, f_pruned = evaluate(b, half.idx, p), evaluate(b, pruned.idx, p)
@@ -625,13 +627,13 @@ def test_pruned_half_list_keeps_the_pairs_in_reach_and_the_same_forces(nl_case):
     np.testing.assert_allclose(float(f_pruned.energy), float(f_half.energy), rtol=1e-14)
     # a small move keeps the list; one past skin/2 rebuilds and prunes again
     small = compose.update_neighbors(pmodel, pruned, b.pos + 0.1 * pscene.numerics.skin)
-    np.testing.assert_array_equal(np.asarray(small.idx), np.asarray(pruned.idx))
+    np.testing.assert_array_equal(np.asarray(small.pairs), np.asarray(pruned.pairs))
     shift = np.zeros_like(np.asarray(b.pos))
     shift[0] = [0.6 * pscene.numerics.skin, 0.0]
     moved = b._replace(pos=b.pos + shift)
     again = compose.update_neighbors(pmodel, pruned, moved.pos)
     fresh = allocate_neighbors(pmodel, moved.pos, pmodel.capacity, b.diam)
-    np.testing.assert_array_equal(np.asarray(again.idx), np.asarray(fresh.idx))
+    np.testing.assert_array_equal(np.asarray(again.pairs), np.asarray(fresh.pairs))
     np.testing.assert_array_equal(np.asarray(again.reference_position),
                                   np.asarray(pmodel.to_cells(moved.pos)))
     # too few slots: the overflow flag the engine grows the lists on
@@ -641,6 +643,88 @@ def test_pruned_half_list_keeps_the_pairs_in_reach_and_the_same_forces(nl_case):
     assert bool(overflowed(pruned._replace(error=short)))
     with pytest.raises(ValueError, match="diameters"):
         allocate_neighbors(pmodel, b.pos, pmodel.capacity)
+
+
+def test_pruned_list_tracks_the_grains_that_can_touch_the_digger(nl_case):
+    """A pruned list allocated with the digger's position lists, in index
+    order, exactly the grains within ``R + d_i/2 + 2 skin`` of its centre
+    (``near``, ``digger_slots`` slots); the forces over it are those over
+    every grain (the digger's contacts evaluated on ``near`` only). Then,
+    for random moves of every grain and of the digger by up to one skin
+    each (what the rebuild rules allow between two listings: a grain moves
+    up to skin/2 from jax-md's reference on either side of a listing that
+    the digger triggered), every
+    grain left out still feels an exact zero from the digger (disk and
+    recess), while the listed ones include grains that touch it. The
+    digger moving past one skin makes the list stale (``needs_rebuild``)
+    and ``update_neighbors`` lists the candidates again around it, as a
+    fresh allocation does; below one skin it keeps them. Too few slots
+    overflow; a list that tracks the digger refuses updates without its
+    position."""
+    scene, model, evaluate, b = nl_case
+    pscene = scene.replace({"numerics.neighbor_format": "half-pruned"})
+    pmodel = compose.make_model(pscene)
+    p = params_from_scene(scene)
+    n = b.pos.shape[0]
+    skin = pscene.numerics.skin
+    # grains against the digger: two at its surface, one in the recess
+    pos = np.asarray(b.pos).copy()
+    e = np.asarray(scene.heading_vector)
+    x0 = np.asarray(b.dpos)
+    pos[5] = x0 + (R + 0.3) * np.array([-e[1], e[0]])
+    pos[6] = x0 - (R + 0.4) * e
+    pos[7] = x0 + (R - 0.5 * S) * e
+    b = b._replace(pos=jnp.asarray(pos))
+    nbrs = allocate_neighbors(pmodel, b.pos, pmodel.capacity, b.diam, b.dpos)
+    assert nbrs.tracks_digger and not bool(overflowed(nbrs))
+    assert nbrs.near.shape == (compose.digger_slots(pmodel, pmodel.capacity, n),)
+    dr = np.asarray(jax.vmap(pmodel.displacement, (0, None))(b.pos, b.dpos))
+    reach = R + 2 * skin + 0.5 * np.asarray(b.diam)
+    listed = [int(i) for i in np.asarray(nbrs.near) if i < n]
+    assert listed == [i for i in range(n) if np.hypot(*dr[i]) < reach[i]]
+    assert {5, 6, 7} <= set(listed) and len(listed) < n
+    np.testing.assert_array_equal(np.asarray(nbrs.near_ref), np.asarray(b.dpos))
+    f_all = evaluate(b, nbrs.pairs, p)
+    f_near = evaluate(b, nbrs.idx, p)
+    for a, c in zip(f_near, f_all):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-14, atol=1e-15)
+    left_out = np.setdiff1d(np.arange(n), listed)
+    rng = np.random.default_rng(3)
+    contacts = jax.jit(lambda b: compose.T.sum_rows(pmodel.digger_contacts(b, p)[0]))
+    touching = 0
+    for _ in range(20):
+        step = rng.normal(size=(n, 2))
+        step *= (skin * rng.random(n) / np.hypot(*step.T))[:, None]
+        dstep = rng.normal(size=2)
+        dstep *= skin * rng.random() / np.hypot(*dstep)
+        moved = b._replace(pos=b.pos + step, dpos=b.dpos + dstep)
+        on = np.asarray(contacts(moved))
+        assert np.all(on[left_out] == 0.0)
+        touching += int(np.sum(np.any(on[listed] != 0.0, axis=1)))
+    assert touching > 0
+    # the digger past one skin: stale, and listed again around it
+    check = jax.jit(lambda x, X: compose.needs_rebuild(pmodel, nbrs, x, dpos=X))
+    for frac, stale in ((0.9, False), (1.1, True)):
+        dpos = b.dpos + frac * skin * jnp.asarray(e)
+        assert bool(check(b.pos, dpos)) == stale
+        again = compose.update_neighbors(pmodel, nbrs, b.pos, dpos)
+        if stale:
+            fresh = allocate_neighbors(pmodel, b.pos, pmodel.capacity, b.diam, dpos)
+            np.testing.assert_array_equal(np.asarray(again.near), np.asarray(fresh.near))
+            np.testing.assert_array_equal(np.asarray(again.near_ref), np.asarray(dpos))
+        else:
+            np.testing.assert_array_equal(np.asarray(again.near), np.asarray(nbrs.near))
+            np.testing.assert_array_equal(np.asarray(again.near_ref), np.asarray(b.dpos))
+        np.testing.assert_array_equal(np.asarray(again.pairs), np.asarray(nbrs.pairs))
+    # too few slots: the overflow flag the engine grows the lists on
+    _, full = compose._near(pmodel, b.pos, b.diam, b.dpos, len(listed))
+    _, short = compose._near(pmodel, b.pos, b.diam, b.dpos, len(listed) - 1)
+    assert not bool(full) and bool(short)
+    assert bool(overflowed(nbrs._replace(near_error=short)))
+    with pytest.raises(ValueError, match="digger"):
+        compose.needs_rebuild(pmodel, nbrs, b.pos)
+    with pytest.raises(ValueError, match="digger"):
+        compose.update_neighbors(pmodel, nbrs, b.pos)
 
 
 def test_skin_check_sequenced_after_the_step_keeps_its_answer(nl_case):

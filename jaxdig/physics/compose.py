@@ -55,6 +55,10 @@ class Model(NamedTuple):
         (:class:`PrunedNeighbors`).
       prune_ratio: the pruned list's slots per slot of jax-md's list
         (:func:`prune_ratio`).
+      digger_reach: the pruned list's reach around the digger's centre,
+        ``R + 2 skin`` (plus each grain's radius; :func:`_near`).
+      digger_ratio: slots of the pruned list's digger candidates per slot
+        of jax-md's list (:func:`digger_ratio`).
     """
     forces: Callable
     digger_contacts: Callable
@@ -67,6 +71,8 @@ class Model(NamedTuple):
     half: bool = False
     pruned: bool = False
     prune_ratio: float = 1.0
+    digger_reach: float = 0.0
+    digger_ratio: float = 1.0
 
 
 def params_from_scene(scene: Scene, dtype=None) -> Params:
@@ -157,6 +163,32 @@ def prune_ratio(scene: Scene) -> float:
     return min(1.0, mean / r_list ** 2)
 
 
+def digger_ratio(scene: Scene) -> float:
+    """Slots of the digger's candidate list (:class:`PrunedNeighbors`) per
+    slot of jax-md's half list, from the scene alone: the mean count of
+    centres in the ring a grain must be in to touch the digger before the
+    next rebuild, ``R <= r < R + d_L/2 + 2 skin``, plus the recess square
+    (``s^2``), at the scene's number density, times ``numerics.capacity``,
+    plus 8. For paper-0.762: 47 slots (its relaxed packing 0 has 31 grains
+    within 7.5 d_s of the digger's centre, the ring's outer radius is 7.27);
+    an overflow grows it with the pair slots."""
+    d, g, skin = scene.digger, scene.grains, scene.numerics.skin
+    radius = d.diameter / 2
+    outer = radius + 0.5 * max(1.0, g.size_ratio) + 2.0 * skin
+    density = g.phi / scene.mean_grain_area
+    expected = density * (math.pi * (outer ** 2 - radius ** 2) + d.recess ** 2)
+    return (math.ceil(scene.numerics.capacity * expected) + 8) / max(1, default_capacity(scene))
+
+
+class PairIndex(NamedTuple):
+    """What the forces read of a pruned list (``PrunedNeighbors.idx``): the
+    kept pairs [2, slots] and the digger's candidate grains [K] (both padded
+    with N). :func:`make_model`'s ``forces`` takes this or a plain index
+    array (then the digger's contacts are evaluated on every grain)."""
+    pairs: jax.Array
+    near: jax.Array
+
+
 class PrunedNeighbors(NamedTuple):
     """The half list pruned per pair (``numerics.neighbor_format =
     "half-pruned"``).
@@ -174,16 +206,47 @@ class PrunedNeighbors(NamedTuple):
     energy, a sum over fewer slots that XLA reduces in another order, to
     rounding (2.6e-16 relative, ``tests/test_engine.py``).
 
+    The same rebuilds also list the grains that can touch the digger
+    (``near``): those whose centre is within ``R + d_i/2 + 2 skin`` of the
+    digger's (``Model.digger_reach``), where the digger was then
+    (``near_ref``). The list is rebuilt when jax-md's is, and when the
+    digger has moved more than one skin from ``near_ref``
+    (:func:`needs_rebuild`, :func:`update_neighbors`): since the last
+    rebuild every grain has moved at most one skin (skin/2 from jax-md's
+    reference twice over) and the digger at most one skin, so a grain left
+    out is still farther than ``R + d_i/2`` from the digger's centre and
+    touches neither the disk nor the recess. Its contact force would be an
+    exact zero; the digger's contacts are evaluated on ``near`` only (47 of
+    262 grains on paper-0.762, ~10% of the damped step on the CPU,
+    2026-12-20). A list allocated without the digger's position lists
+    every grain (``near`` of N slots) and keeps no digger bookkeeping.
+
     Attributes:
       inner: jax-md's half list (``OrderedSparse``), the candidates.
-      idx: the kept pairs [2, slots], padded with N.
+      pairs: the kept pairs [2, slots], padded with N.
       diam: the grain diameters [N] the pruning reads.
-      error: True if more pairs were kept than ``idx`` has slots.
+      error: True if more pairs were kept than ``pairs`` has slots.
+      near: the digger's candidate grains [K], padded with N.
+      near_ref: the digger's position when ``near`` was built [2].
+      near_error: True if more grains were in reach than ``near`` has slots.
     """
     inner: partition.NeighborList
-    idx: jax.Array
+    pairs: jax.Array
     diam: jax.Array
     error: jax.Array
+    near: jax.Array
+    near_ref: jax.Array
+    near_error: jax.Array
+
+    @property
+    def idx(self) -> PairIndex:
+        """What the forces read: :class:`PairIndex`."""
+        return PairIndex(self.pairs, self.near)
+
+    @property
+    def tracks_digger(self) -> bool:
+        """(static) ``near`` is a candidate list, not every grain."""
+        return self.near.shape[-1] < self.diam.shape[-1]
 
     @property
     def reference_position(self):
@@ -191,7 +254,7 @@ class PrunedNeighbors(NamedTuple):
 
     @property
     def did_buffer_overflow(self):
-        return jnp.asarray(self.inner.did_buffer_overflow, bool) | self.error
+        return jnp.asarray(self.inner.did_buffer_overflow, bool) | self.error | self.near_error
 
 
 def _prune(model: Model, idx: jax.Array, pos: jax.Array, diam: jax.Array, slots: int):
@@ -213,10 +276,61 @@ def pruned_slots(model: Model, capacity: int) -> int:
     return max(1, int(math.ceil(capacity * model.prune_ratio)))
 
 
+def digger_slots(model: Model, capacity: int, n: int) -> int:
+    """Slots of the digger's candidate list beside a jax-md list of
+    ``capacity``, for ``n`` grains (at most ``n``)."""
+    return min(n, max(1, int(math.ceil(capacity * model.digger_ratio))))
+
+
+def _near(model: Model, pos: jax.Array, diam: jax.Array, dpos: jax.Array, slots: int):
+    """The grains within ``digger_reach + d_i/2`` of the digger's centre
+    ``dpos``, in index order, in [slots] (padded with N); and whether they
+    overflowed."""
+    n = pos.shape[0]
+    dr = jax.vmap(model.displacement, (0, None))(pos, dpos)
+    reach = 0.5 * diam + jnp.asarray(model.digger_reach, pos.dtype)
+    keep = dr[:, 0] ** 2 + dr[:, 1] ** 2 < reach ** 2
+    dest = jnp.where(keep, jnp.cumsum(keep) - 1, slots)
+    out = jnp.full((slots,), n, jnp.int32).at[dest].set(jnp.arange(n, dtype=jnp.int32), mode="drop")
+    return out, jnp.sum(keep) > slots
+
+
+def _digger_moved(model: Model, nbrs, dpos) -> jax.Array:
+    """True if a pruned list's digger candidates are stale: the digger has
+    moved more than one skin since they were listed (False where ``nbrs``
+    lists every grain)."""
+    if not (model.pruned and nbrs.tracks_digger):
+        return jnp.zeros((), bool)
+    if dpos is None:
+        raise ValueError("the pruned neighbour list tracks the digger: pass its position (dpos)")
+    dd = dpos - nbrs.near_ref
+    return dd[0] ** 2 + dd[1] ** 2 > jnp.asarray(model.skin, dd.dtype) ** 2
+
+
+def _relist_near(model: Model, nbrs, pos, dpos, when):
+    """``(near, near_ref, near_error)`` of ``nbrs``: its digger candidates
+    listed again around ``dpos`` where ``when`` (a traced flag; None:
+    always), else as they were."""
+    if not nbrs.tracks_digger:
+        return nbrs.near, nbrs.near_ref, nbrs.near_error
+    if dpos is None:
+        raise ValueError("the pruned neighbour list tracks the digger: pass its position (dpos)")
+    if when is None:
+        near, err = _near(model, pos, nbrs.diam, dpos, nbrs.near.shape[0])
+        return near, dpos, err
+    near, err = jax.lax.cond(
+        when, lambda: _near(model, pos, nbrs.diam, dpos, nbrs.near.shape[0]),
+        lambda: (nbrs.near, nbrs.near_error))
+    return near, jnp.where(when, dpos, nbrs.near_ref), err
+
+
 #: the terms whose force is per pair slot of the neighbour list (a
 #: ``SlotForce``, summed over slots by the pair layout); ``forces`` evaluates
 #: them first and the others after the pair energy
 PAIR_TERMS = ("grain_elastic", "grain_damping")
+#: the terms that take the digger's candidate grains (a pruned list's
+#: ``near``, or None: every grain) as their context
+NEAR_TERMS = ("digger_elastic",)
 
 
 def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = ()) -> Model:
@@ -272,7 +386,14 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
 
     pair_terms = [(n, t) for n, t in active if n in PAIR_TERMS]
 
-    def forces(b: Bodies, nbr_idx: jax.Array, p: Params) -> Forces:
+    def forces(b: Bodies, nbr_idx, p: Params) -> Forces:
+        # a pruned list's PairIndex: the pairs, and the digger's candidates
+        # (every grain where it lists them all)
+        near = None
+        if isinstance(nbr_idx, PairIndex):
+            nbr_idx, near = nbr_idx.pairs, nbr_idx.near
+            if near.shape[-1] >= b.pos.shape[0]:
+                near = None
         gf = jnp.zeros_like(b.pos)
         df = jnp.zeros_like(b.dpos)
         energy = jnp.zeros((), b.pos.dtype)
@@ -297,7 +418,7 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
         for name, term in active:
             if name not in parts:
                 with jax.named_scope(name):
-                    parts[name] = term(late, geometry, p)
+                    parts[name] = term(late, near if name in NEAR_TERMS else geometry, p)
         for name, _ in active:
             c = parts[name]
             if isinstance(c.grain_force, T.SlotForce) != (name in PAIR_TERMS):
@@ -336,15 +457,20 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
     pruned = scene.numerics.neighbor_format == "half-pruned"
     return Model(forces, dcontacts, displacement, neighbor_fn, to_cells,
                  default_capacity(scene), tuple(n for n, _ in active), scene.numerics.skin, half,
-                 pruned, prune_ratio(scene) if pruned else 1.0)
+                 pruned, prune_ratio(scene) if pruned else 1.0,
+                 scene.digger.diameter / 2 + 2.0 * scene.numerics.skin,
+                 digger_ratio(scene) if pruned else 1.0)
 
 
-def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None):
+def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None, dpos=None):
     """A neighbour list for ``pos`` [N, 2] with exactly ``capacity`` slots
     (static, so every lane of a batch shares it): per grain, ``idx``
     [N, capacity], for the dense list; in all, ``idx`` [2, capacity], for
     the half list. The pruned half list (:class:`PrunedNeighbors`) needs the
-    diameters ``diam`` [N]; its ``idx`` has :func:`pruned_slots` slots."""
+    diameters ``diam`` [N]; its pairs have :func:`pruned_slots` slots. With
+    the digger's position ``dpos`` [2] it also lists the digger's candidate
+    grains (:func:`digger_slots` slots), and its updates then need the
+    digger's position too; without, its candidates are every grain."""
     cells = model.to_cells(pos)
     with warnings.catch_warnings():
         # jax-md 0.2.29 scatters int64 into int32 while pruning under x64
@@ -363,9 +489,13 @@ def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None):
         if diam is None:
             raise ValueError("allocate_neighbors: the pruned half list needs the diameters")
         slots = pruned_slots(model, capacity)
+        k = n if dpos is None else digger_slots(model, capacity, n)
         template = PrunedNeighbors(template, jnp.full((2, slots), n, template.idx.dtype),
-                                   jnp.asarray(diam, pos.dtype), jnp.asarray(False))
-    return rebuild_neighbors(model, template, pos)
+                                   jnp.asarray(diam, pos.dtype), jnp.asarray(False),
+                                   jnp.arange(n, dtype=jnp.int32)[:k] if k == n
+                                   else jnp.full((k,), n, jnp.int32),
+                                   jnp.zeros(2, pos.dtype), jnp.asarray(False))
+    return rebuild_neighbors(model, template, pos, dpos)
 
 
 def all_pairs(model: Model, n: int) -> jax.Array:
@@ -386,29 +516,37 @@ def grow_capacity(capacity: int) -> int:
     return int(capacity * 1.5) + 1
 
 
-def rebuild_neighbors(model: Model, nbrs, pos: jax.Array):
+def rebuild_neighbors(model: Model, nbrs, pos: jax.Array, dpos=None):
     """Rebuild ``nbrs`` for ``pos`` unconditionally (keeps its capacity):
     the reference positions are moved by one skin, beyond jax-md's skin/2
-    rebuild threshold."""
+    rebuild threshold. A pruned list that tracks the digger lists its
+    candidates around ``dpos``."""
     cells = model.to_cells(pos)
     moved = cells.at[:, 0].add(jnp.asarray(model.skin, pos.dtype))
     if model.pruned:
         inner = model.neighbor_fn.update(cells, nbrs.inner.set(reference_position=moved))
-        idx, error = _prune(model, inner.idx, pos, nbrs.diam, nbrs.idx.shape[1])
-        return nbrs._replace(inner=inner, idx=idx, error=error)
+        pairs, error = _prune(model, inner.idx, pos, nbrs.diam, nbrs.pairs.shape[1])
+        near, near_ref, near_error = _relist_near(model, nbrs, pos, dpos, None)
+        return nbrs._replace(inner=inner, pairs=pairs, error=error, near=near, near_ref=near_ref,
+                             near_error=near_error)
     return model.neighbor_fn.update(cells, nbrs.set(reference_position=moved))
 
 
-def update_neighbors(model: Model, nbrs, pos: jax.Array):
+def update_neighbors(model: Model, nbrs, pos: jax.Array, dpos=None):
     """jax-md's skin rule: rebuild only if a grain has moved skin/2 (the
-    pruned list is pruned again where jax-md rebuilt)."""
+    pruned list is pruned again where jax-md rebuilt, and lists the
+    digger's candidates again there or where the digger, at ``dpos``, has
+    moved more than one skin since they were listed)."""
     if model.pruned:
         inner = model.neighbor_fn.update(model.to_cells(pos), nbrs.inner)
         rebuilt = jnp.any(inner.reference_position != nbrs.inner.reference_position)
-        idx, error = jax.lax.cond(
-            rebuilt, lambda: _prune(model, inner.idx, pos, nbrs.diam, nbrs.idx.shape[1]),
-            lambda: (nbrs.idx, nbrs.error))
-        return nbrs._replace(inner=inner, idx=idx, error=error)
+        pairs, error = jax.lax.cond(
+            rebuilt, lambda: _prune(model, inner.idx, pos, nbrs.diam, nbrs.pairs.shape[1]),
+            lambda: (nbrs.pairs, nbrs.error))
+        near, near_ref, near_error = _relist_near(
+            model, nbrs, pos, dpos, rebuilt | _digger_moved(model, nbrs, dpos))
+        return nbrs._replace(inner=inner, pairs=pairs, error=error, near=near, near_ref=near_ref,
+                             near_error=near_error)
     return model.neighbor_fn.update(model.to_cells(pos), nbrs)
 
 
@@ -429,8 +567,11 @@ def sequenced_after(x: jax.Array, after: jax.Array) -> jax.Array:
     return x * (1.0 + 0.0 * after).astype(x.dtype)
 
 
-def needs_rebuild(model: Model, nbrs, pos: jax.Array, after: jax.Array | None = None) -> jax.Array:
-    """True where a grain has moved more than skin/2 since the last build.
+def needs_rebuild(model: Model, nbrs, pos: jax.Array, after: jax.Array | None = None,
+                  dpos: jax.Array | None = None) -> jax.Array:
+    """True where a grain has moved more than skin/2 since the last build,
+    or (a pruned list that tracks the digger) the digger, at ``dpos``, has
+    moved more than one skin since its candidates were listed.
 
     ``after``: a scalar from the end of the step (the engine passes the
     potential energy); the squared displacements are ordered after it
@@ -453,7 +594,7 @@ def needs_rebuild(model: Model, nbrs, pos: jax.Array, after: jax.Array | None = 
     d2 = dr[:, 0] ** 2 + dr[:, 1] ** 2
     if after is not None:
         d2 = sequenced_after(d2, after)
-    return jnp.any(d2 > (0.5 * model.skin) ** 2)
+    return jnp.any(d2 > (0.5 * model.skin) ** 2) | _digger_moved(model, nbrs, dpos)
 
 
 def overflowed(nbrs) -> jax.Array:

@@ -430,12 +430,29 @@ def digger_contact_forces(geometry, *, recess: bool):
 
 def digger_elastic(contact_forces) -> Term:
     """Elastic grain-digger contacts, disk and recess walls (SPEC 4); the
-    digger feels the sum of the reactions."""
-    def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
-        rows, energy = contact_forces(b, p)
-        on_grains = sum_rows(rows)
+    digger feels the sum of the reactions.
+
+    The context ``near`` is None (every grain) or the digger's candidate
+    grains [K] of a pruned neighbour list (padded with N;
+    ``compose.PrunedNeighbors``): then the contacts are evaluated on those
+    grains only, the forces scattered back onto them, and the reaction and
+    energy summed over them. A grain left out touches neither the disk nor
+    the recess, so its force would be an exact zero."""
+    def term(b: Bodies, near, p: Params) -> Contribution:
         zero = jnp.zeros((), b.pos.dtype)
-        return Contribution(on_grains, jnp.zeros(2, b.pos.dtype), zero, -on_grains, energy)
+        if near is None:
+            rows, energy = contact_forces(b, p)
+            on_grains = sum_rows(rows)
+            return Contribution(on_grains, jnp.zeros(2, b.pos.dtype), zero, -on_grains, energy)
+        n = b.pos.shape[0]
+        real = near < n
+        k = jnp.where(real, near, 0)
+        rows, energy = contact_forces(Bodies(b.pos[k], b.vel[k], b.diam[k], b.dpos, b.dvel), p)
+        on_near = jnp.where(real[:, None], sum_rows(rows), 0.0)
+        energy = jnp.where(real, energy, 0.0)
+        sums = jnp.sum(jnp.stack([on_near[:, 0], on_near[:, 1], energy]), axis=1)
+        on_grains = jnp.zeros_like(b.pos).at[near].add(on_near, mode="drop")
+        return Contribution(on_grains, -sums[:2], sums[2])
     return term
 
 
