@@ -70,7 +70,8 @@ def bare_steps(scene, packings, steps, lanes=1):
     shape and real entries for one format (``lanes`` > 1: vmapped, a list
     per lane)."""
     compiled, dyn, compile_s, nbrs = compile_bare_step(scene, packings, steps, lanes, lane_lists=True)
-    idx = np.asarray(nbrs.idx)
+    # the pruned list's pairs (its idx also holds the digger's candidates)
+    idx = np.asarray(nbrs.pairs if hasattr(nbrs, "pairs") else nbrs.idx)
     n = np.asarray(packings.positions[0]).shape[0]
     real = int(np.sum((idx[1] if scene.numerics.neighbor_format != "dense" else idx) < n))
     return compiled, dyn, compile_s, tuple(idx.shape), real

@@ -647,8 +647,8 @@ def test_pruned_half_list_keeps_the_pairs_in_reach_and_the_same_forces(nl_case):
 
 def test_pruned_list_tracks_the_grains_that_can_touch_the_digger(nl_case):
     """A pruned list allocated with the digger's position lists, in index
-    order, exactly the grains within ``R + d_i/2 + 2 skin`` of its centre
-    (``near``, ``digger_slots`` slots); the forces over it are those over
+    order, exactly the grains within ``max(R + d_i/2, hypot(R, s/2)) + 2.5
+    skin`` of its centre (``near``, ``digger_slots`` slots); the forces over it are those over
     every grain (the digger's contacts evaluated on ``near`` only). Then,
     for random moves of every grain and of the digger by up to one skin
     each (what the rebuild rules allow between two listings: a grain moves
@@ -679,7 +679,7 @@ def test_pruned_list_tracks_the_grains_that_can_touch_the_digger(nl_case):
     assert nbrs.tracks_digger and not bool(overflowed(nbrs))
     assert nbrs.near.shape == (compose.digger_slots(pmodel, pmodel.capacity, n),)
     dr = np.asarray(jax.vmap(pmodel.displacement, (0, None))(b.pos, b.dpos))
-    reach = R + 2 * skin + 0.5 * np.asarray(b.diam)
+    reach = np.maximum(R + 0.5 * np.asarray(b.diam), np.hypot(R, 0.5 * S)) + 2.5 * skin
     listed = [int(i) for i in np.asarray(nbrs.near) if i < n]
     assert listed == [i for i in range(n) if np.hypot(*dr[i]) < reach[i]]
     assert {5, 6, 7} <= set(listed) and len(listed) < n
@@ -702,6 +702,19 @@ def test_pruned_list_tracks_the_grains_that_can_touch_the_digger(nl_case):
         assert np.all(on[left_out] == 0.0)
         touching += int(np.sum(np.any(on[listed] != 0.0, axis=1)))
     assert touching > 0
+    # the worst case: the nearest grain left out moved one skin straight at
+    # the digger, and the digger one skin straight at it
+    k = left_out[np.argmin(np.hypot(*dr[left_out].T) - reach[left_out])]
+    u = dr[k] / np.hypot(*dr[k])
+    worst = b._replace(pos=b.pos.at[k].add(-skin * u), dpos=b.dpos + skin * u)
+    assert np.all(np.asarray(contacts(worst))[k] == 0.0)
+    # a grain moved past skin/2 (jax-md rebuilds): listed again where the
+    # digger is, here taking in the grain just out of reach
+    inward = b._replace(pos=b.pos.at[k].add(-0.6 * skin * u))
+    again = compose.update_neighbors(pmodel, nbrs, inward.pos, b.dpos)
+    fresh = allocate_neighbors(pmodel, inward.pos, pmodel.capacity, b.diam, b.dpos)
+    np.testing.assert_array_equal(np.asarray(again.near), np.asarray(fresh.near))
+    assert k in np.asarray(again.near) and k not in np.asarray(nbrs.near)
     # the digger past one skin: stale, and listed again around it
     check = jax.jit(lambda x, X: compose.needs_rebuild(pmodel, nbrs, x, dpos=X))
     for frac, stale in ((0.9, False), (1.1, True)):
@@ -721,10 +734,50 @@ def test_pruned_list_tracks_the_grains_that_can_touch_the_digger(nl_case):
     _, short = compose._near(pmodel, b.pos, b.diam, b.dpos, len(listed) - 1)
     assert not bool(full) and bool(short)
     assert bool(overflowed(nbrs._replace(near_error=short)))
+    # the flags are sticky: listing again (the digger moved, or a grain)
+    # does not clear them; only a new allocation does
+    flagged = nbrs._replace(near_error=jnp.asarray(True), error=jnp.asarray(True))
+    for x, X in ((b.pos, b.dpos + 1.1 * skin * jnp.asarray(e)), (inward.pos, b.dpos)):
+        kept = compose.update_neighbors(pmodel, flagged, x, X)
+        assert bool(kept.near_error) and bool(kept.error)
     with pytest.raises(ValueError, match="digger"):
         compose.needs_rebuild(pmodel, nbrs, b.pos)
     with pytest.raises(ValueError, match="digger"):
         compose.update_neighbors(pmodel, nbrs, b.pos)
+
+
+def test_digger_candidates_reach_the_corners_of_a_wide_recess():
+    """A recess wider than ``2 sqrt(R d + d^2/4)`` puts the corners of its
+    mouth farther than ``R + d/2`` from the digger's centre: a grain resting
+    just inside a corner feels the side wall, and the pruned list must list
+    it (``max(R + d_i/2, hypot(R, s/2))``), so that the forces over the
+    candidates are those over every grain."""
+    scene = NL_SCENES["walls"].replace({"digger.diameter": 40.0, "digger.recess": 19.5,
+                                        "container.length": 60.0, "container.width": 50.0,
+                                        "digger.start": [30.0, 25.0],
+                                        "numerics.neighbor_format": "half-pruned"})
+    model = compose.make_model(scene)
+    radius, s = 20.0, 19.5
+    model_half, evaluate = api._compiled(scene.replace({"numerics.neighbor_format": "half"}))
+    x0 = np.asarray(scene.digger_start)
+    e = np.asarray(scene.heading_vector)
+    side = np.array([-e[1], e[0]])
+    pos = np.array([x0 + (radius - 0.1) * e + (s / 2 - 0.2) * side, [2.0, 2.0], [57.0, 47.0]])
+    # beyond R + d/2 plus the whole margin: a disk-only rule would miss it
+    assert np.hypot(*(pos[0] - x0)) > radius + SMALL / 2 + compose.DIGGER_MARGIN * 0.3
+    diam = np.array([SMALL, SMALL, LARGE])
+    b = _bodies(pos, np.zeros_like(pos), diam, x0, (0.0, 0.0))
+    p = params_from_scene(scene)
+    nbrs = allocate_neighbors(model, b.pos, model.capacity, b.diam, b.dpos)
+    # (three grains are fewer than the list's slots, so it lists them all;
+    # the rule itself, into two slots:)
+    near, overflow = compose._near(model, b.pos, b.diam, b.dpos, 2)
+    assert near.tolist() == [0, 3] and not bool(overflow)
+    f_all = evaluate(b, nbrs.pairs, p)
+    f_near = evaluate(b, compose.PairIndex(nbrs.pairs, near), p)
+    assert abs(float(f_all.grain_force[0, 1])) > 0.1  # the side wall pushes it
+    for a, c in zip(f_near, f_all):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-14, atol=1e-15)
 
 
 def test_skin_check_sequenced_after_the_step_keeps_its_answer(nl_case):

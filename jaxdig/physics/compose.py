@@ -55,8 +55,10 @@ class Model(NamedTuple):
         (:class:`PrunedNeighbors`).
       prune_ratio: the pruned list's slots per slot of jax-md's list
         (:func:`prune_ratio`).
-      digger_reach: the pruned list's reach around the digger's centre,
-        ``R + 2 skin`` (plus each grain's radius; :func:`_near`).
+      digger_radius, digger_corner: the digger's radius R and the distance
+        from its centre to the recess mouth's corners, ``hypot(R, s/2)``
+        (R without a recess): what the pruned list's digger candidates are
+        listed by (:func:`_near`).
       digger_ratio: slots of the pruned list's digger candidates per slot
         of jax-md's list (:func:`digger_ratio`).
     """
@@ -71,7 +73,8 @@ class Model(NamedTuple):
     half: bool = False
     pruned: bool = False
     prune_ratio: float = 1.0
-    digger_reach: float = 0.0
+    digger_radius: float = 0.0
+    digger_corner: float = 0.0
     digger_ratio: float = 1.0
 
 
@@ -163,18 +166,25 @@ def prune_ratio(scene: Scene) -> float:
     return min(1.0, mean / r_list ** 2)
 
 
+#: the pruned list's digger candidates reach this many skins beyond the
+#: digger (:class:`PrunedNeighbors`)
+DIGGER_MARGIN = 2.5
+
+
 def digger_ratio(scene: Scene) -> float:
     """Slots of the digger's candidate list (:class:`PrunedNeighbors`) per
     slot of jax-md's half list, from the scene alone: the mean count of
-    centres in the ring a grain must be in to touch the digger before the
-    next rebuild, ``R <= r < R + d_L/2 + 2 skin``, plus the recess square
-    (``s^2``), at the scene's number density, times ``numerics.capacity``,
-    plus 8. For paper-0.762: 47 slots (its relaxed packing 0 has 31 grains
-    within 7.5 d_s of the digger's centre, the ring's outer radius is 7.27);
-    an overflow grows it with the pair slots."""
+    centres in the ring a grain must be in to be listed (:func:`_near`),
+    ``R <= r < max(R + d_L/2, hypot(R, s/2)) + DIGGER_MARGIN skin``, plus
+    the recess square (``s^2``), at the scene's number density, times
+    ``numerics.capacity``, plus 8. For paper-0.762: 52 slots (its relaxed
+    packing 0 has 31 grains within 7.5 d_s of the digger's centre, the
+    ring's outer radius is 7.42); an overflow grows it with the pair
+    slots."""
     d, g, skin = scene.digger, scene.grains, scene.numerics.skin
     radius = d.diameter / 2
-    outer = radius + 0.5 * max(1.0, g.size_ratio) + 2.0 * skin
+    outer = max(radius + 0.5 * max(1.0, g.size_ratio), math.hypot(radius, 0.5 * d.recess)) \
+        + DIGGER_MARGIN * skin
     density = g.phi / scene.mean_grain_area
     expected = density * (math.pi * (outer ** 2 - radius ** 2) + d.recess ** 2)
     return (math.ceil(scene.numerics.capacity * expected) + 8) / max(1, default_capacity(scene))
@@ -207,19 +217,25 @@ class PrunedNeighbors(NamedTuple):
     rounding (2.6e-16 relative, ``tests/test_engine.py``).
 
     The same rebuilds also list the grains that can touch the digger
-    (``near``): those whose centre is within ``R + d_i/2 + 2 skin`` of the
-    digger's (``Model.digger_reach``), where the digger was then
-    (``near_ref``). The list is rebuilt when jax-md's is, and when the
-    digger has moved more than one skin from ``near_ref``
-    (:func:`needs_rebuild`, :func:`update_neighbors`): since the last
-    rebuild every grain has moved at most one skin (skin/2 from jax-md's
-    reference twice over) and the digger at most one skin, so a grain left
-    out is still farther than ``R + d_i/2`` from the digger's centre and
-    touches neither the disk nor the recess. Its contact force would be an
-    exact zero; the digger's contacts are evaluated on ``near`` only (47 of
-    262 grains on paper-0.762, ~10% of the damped step on the CPU,
+    (``near``): those whose centre is within ``max(R + d_i/2, hypot(R,
+    s/2)) + 2.5 skin`` of the digger's (a grain touches the disk only with
+    its centre within ``R + d_i/2``, and the recess walls act only on
+    centres inside the square, whose mouth corners are ``hypot(R, s/2)``
+    from the centre), where the digger was then (``near_ref``). The list
+    is rebuilt when jax-md's is, and when the digger has moved more than
+    one skin from ``near_ref`` (:func:`needs_rebuild`,
+    :func:`update_neighbors`): between two listings every grain moves at
+    most one skin (skin/2 from jax-md's reference on either side of a
+    listing the digger triggered) and the digger at most one skin, so a
+    grain left out stays out of reach; the last half skin covers the one
+    step a force evaluation can run ahead of the staleness check (a step
+    moves a grain far less). Its contact force would be an exact zero; the
+    digger's contacts are evaluated on ``near`` only (52 slots for 262
+    grains on paper-0.762, ~10% of the damped step on the CPU,
     2026-12-20). A list allocated without the digger's position lists
     every grain (``near`` of N slots) and keeps no digger bookkeeping.
+    Both overflow flags are sticky: once set, only a new allocation (with
+    more slots) clears them.
 
     Attributes:
       inner: jax-md's half list (``OrderedSparse``), the candidates.
@@ -283,12 +299,13 @@ def digger_slots(model: Model, capacity: int, n: int) -> int:
 
 
 def _near(model: Model, pos: jax.Array, diam: jax.Array, dpos: jax.Array, slots: int):
-    """The grains within ``digger_reach + d_i/2`` of the digger's centre
-    ``dpos``, in index order, in [slots] (padded with N); and whether they
-    overflowed."""
+    """The grains within ``max(R + d_i/2, corner) + DIGGER_MARGIN skin`` of
+    the digger's centre ``dpos`` (:class:`PrunedNeighbors`), in index
+    order, in [slots] (padded with N); and whether they overflowed."""
     n = pos.shape[0]
     dr = jax.vmap(model.displacement, (0, None))(pos, dpos)
-    reach = 0.5 * diam + jnp.asarray(model.digger_reach, pos.dtype)
+    reach = jnp.maximum(model.digger_radius + 0.5 * diam, model.digger_corner) \
+        + DIGGER_MARGIN * model.skin
     keep = dr[:, 0] ** 2 + dr[:, 1] ** 2 < reach ** 2
     dest = jnp.where(keep, jnp.cumsum(keep) - 1, slots)
     out = jnp.full((slots,), n, jnp.int32).at[dest].set(jnp.arange(n, dtype=jnp.int32), mode="drop")
@@ -317,11 +334,11 @@ def _relist_near(model: Model, nbrs, pos, dpos, when):
         raise ValueError("the pruned neighbour list tracks the digger: pass its position (dpos)")
     if when is None:
         near, err = _near(model, pos, nbrs.diam, dpos, nbrs.near.shape[0])
-        return near, dpos, err
+        return near, dpos, nbrs.near_error | err
     near, err = jax.lax.cond(
         when, lambda: _near(model, pos, nbrs.diam, dpos, nbrs.near.shape[0]),
         lambda: (nbrs.near, nbrs.near_error))
-    return near, jnp.where(when, dpos, nbrs.near_ref), err
+    return near, jnp.where(when, dpos, nbrs.near_ref), nbrs.near_error | err
 
 
 #: the terms whose force is per pair slot of the neighbour list (a
@@ -458,7 +475,8 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
     return Model(forces, dcontacts, displacement, neighbor_fn, to_cells,
                  default_capacity(scene), tuple(n for n, _ in active), scene.numerics.skin, half,
                  pruned, prune_ratio(scene) if pruned else 1.0,
-                 scene.digger.diameter / 2 + 2.0 * scene.numerics.skin,
+                 scene.digger.diameter / 2,
+                 math.hypot(scene.digger.diameter / 2, 0.5 * scene.digger.recess),
                  digger_ratio(scene) if pruned else 1.0)
 
 
@@ -492,7 +510,7 @@ def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None, d
         k = n if dpos is None else digger_slots(model, capacity, n)
         template = PrunedNeighbors(template, jnp.full((2, slots), n, template.idx.dtype),
                                    jnp.asarray(diam, pos.dtype), jnp.asarray(False),
-                                   jnp.arange(n, dtype=jnp.int32)[:k] if k == n
+                                   jnp.arange(n, dtype=jnp.int32) if k == n
                                    else jnp.full((k,), n, jnp.int32),
                                    jnp.zeros(2, pos.dtype), jnp.asarray(False))
     return rebuild_neighbors(model, template, pos, dpos)
@@ -527,7 +545,8 @@ def rebuild_neighbors(model: Model, nbrs, pos: jax.Array, dpos=None):
         inner = model.neighbor_fn.update(cells, nbrs.inner.set(reference_position=moved))
         pairs, error = _prune(model, inner.idx, pos, nbrs.diam, nbrs.pairs.shape[1])
         near, near_ref, near_error = _relist_near(model, nbrs, pos, dpos, None)
-        return nbrs._replace(inner=inner, pairs=pairs, error=error, near=near, near_ref=near_ref,
+        return nbrs._replace(inner=inner, pairs=pairs, error=nbrs.error | error, near=near,
+                             near_ref=near_ref,
                              near_error=near_error)
     return model.neighbor_fn.update(cells, nbrs.set(reference_position=moved))
 
@@ -545,7 +564,8 @@ def update_neighbors(model: Model, nbrs, pos: jax.Array, dpos=None):
             lambda: (nbrs.pairs, nbrs.error))
         near, near_ref, near_error = _relist_near(
             model, nbrs, pos, dpos, rebuilt | _digger_moved(model, nbrs, dpos))
-        return nbrs._replace(inner=inner, pairs=pairs, error=error, near=near, near_ref=near_ref,
+        return nbrs._replace(inner=inner, pairs=pairs, error=nbrs.error | error, near=near,
+                             near_ref=near_ref,
                              near_error=near_error)
     return model.neighbor_fn.update(model.to_cells(pos), nbrs)
 
