@@ -102,8 +102,11 @@ def relax_batch(scene, pos, vel, diam, dpos, dvel, *, capacity_factor=1.5):
     take = lambda a: np.concatenate([a, np.repeat(a[:1], pad, axis=0)]) if pad else a
     pos, vel, diam, dpos, dvel = (take(np.asarray(a)) for a in (pos, vel, diam, dpos, dvel))
     cap = int(default_capacity(scene) * capacity_factor)
-    nbrs = [allocate_neighbors(model, jnp.asarray(x, dtype), cap, jnp.asarray(d, dtype))
-            for x, d in zip(pos, diam)]
+    # with the digger's position: its contacts over the grains in reach, as
+    # in the engine (the pruned list's candidates)
+    nbrs = [allocate_neighbors(model, jnp.asarray(x, dtype), cap, jnp.asarray(d, dtype),
+                               jnp.asarray(X, dtype))
+            for x, d, X in zip(pos, diam, dpos)]
     nbrs = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *nbrs)
     b = Bodies(*(jnp.asarray(a, dtype) for a in (pos, vel, diam, dpos, dvel)))
     p = lane_params(scene, len(pos))
