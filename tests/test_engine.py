@@ -311,6 +311,35 @@ def test_pruned_neighbour_list_gives_the_ensemble(ensemble):
     np.testing.assert_allclose(ensemble.pe.values, half.pe.values, rtol=1e-9, atol=0)
 
 
+def test_an_overflow_of_the_digger_candidates_grows_the_lists(ensemble):
+    """Lanes whose digger-candidate list is cut to fewer slots than there
+    are grains in reach (and flagged so, as ``_near`` does) overflow; the
+    engine grows every list by half, repeats the chunk from its start, and
+    the run is the ensemble's: every count, kind and step exactly, the rest
+    to rounding (the sums over the candidates run over other slot counts)."""
+    from jaxdig.physics.compose import grow_capacity, overflowed
+
+    scene = TINY.replace({"stop.max_bumps": BUMPS})
+    engine = Engine(scene, [0, 1, 2, 3], seed=0)
+    state = engine.initial_state()
+    nbrs = state.lanes.nbrs
+    n = TINY.n_grains
+    in_reach = int(np.max(np.sum(np.asarray(nbrs.near) < n, axis=1)))
+    assert nbrs.tracks_digger and in_reach > 4
+    cut = nbrs._replace(near=nbrs.near[:, :4], near_error=jnp.ones_like(nbrs.near_error))
+    assert bool(np.all(jax.vmap(overflowed)(cut)))
+    state = state._replace(lanes=state.lanes._replace(nbrs=cut))
+    while engine.running(state):
+        state = engine.advance(state)
+    assert state.capacity == grow_capacity(engine.capacity)
+    assert state.lanes.nbrs.near.shape[1] > nbrs.near.shape[1]
+    ds = results.to_dataset(engine.record(state), scene, seed=0)
+    assert_same_datasets(ds, ensemble, names=DISCRETE)
+    for name in ("digger_position", "final_positions", "resistance_force"):
+        np.testing.assert_allclose(ds[name].values, ensemble[name].values, rtol=0, atol=1e-12,
+                                   err_msg=name)
+
+
 @pytest.mark.slow  # ~3 min on the paper scene; the tiny check above runs by default
 def test_pruned_neighbour_list_over_a_long_paper_run():
     """The pruned list on paper-0.762 over 4 x 150 bumps (588,206 steps on
