@@ -340,19 +340,36 @@ def test_an_overflow_of_the_digger_candidates_grows_the_lists(ensemble):
                                    err_msg=name)
 
 
-@pytest.mark.slow  # ~3 min on the paper scene; the tiny check above runs by default
+@pytest.mark.slow  # ~1.5 min on the paper scene; the tiny check above runs by default
 def test_pruned_neighbour_list_over_a_long_paper_run():
-    """The pruned list on paper-0.762 over 4 x 150 bumps (588,206 steps on
-    2026-12-16, many list rebuilds, captures and ejections among them):
-    every member and record that of the half list as built, bit for bit;
-    the potential energy to rounding (measured 6.2e-16 relative)."""
+    """The pruned list on paper-0.762 over 4 x 150 bumps (~585,000 steps,
+    many list rebuilds, digger relistings, captures and an ejection among
+    them) against the half list as built. The digger's contacts run over
+    its candidates only, so its reaction sums over fewer grains and the
+    forces differ at rounding; relaxations that stop at a tolerance turn a
+    rounding difference into a stop a few steps earlier or later, and from
+    there the runs differ at the relaxer's accuracy (measured on
+    2026-12-20: the first step count differs at bump 47-90, relax_steps by
+    up to 13% in one bump, total steps by 0.06%, digger 4.5e-4 d_s apart at
+    most). What must hold is the physics: every event the same (kinds,
+    pushes, ejections and which grain), the positions within the default
+    relaxer's one-bump accuracy bound (1e-3 d_s, issue 4), the energies
+    within the stopping tolerance, the step totals within 1%."""
     scene = jaxdig.preset("paper-0.762")
     assert scene.numerics.neighbor_format == "half-pruned"
     pruned = run(scene, 4, seed=3, max_bumps=150)
     half = run(scene.replace({"numerics.neighbor_format": "half"}), 4, seed=3, max_bumps=150)
     assert np.all(pruned.n_bumps.values == 150)
-    np.testing.assert_allclose(pruned.pe.values, half.pe.values, rtol=1e-13, atol=0)
-    assert_same_datasets(pruned, half, skip=("wall_time", "pe"))
+    events = [n for n in DISCRETE if n not in ("relax_steps", "total_steps")]
+    assert_same_datasets(pruned, half, names=events)
+    assert int((half.bump_kind.values == results.BUMP_EJECTION).sum()) >= 1  # the case is covered
+    d_s = 1.0  # lengths are in units of the small grain diameter
+    for name in ("digger_position", "final_positions"):
+        np.testing.assert_allclose(pruned[name].values, half[name].values, rtol=0, atol=1e-3 * d_s,
+                                   err_msg=name)
+    tol = scene.relax.tol_pe
+    assert np.nanmax(np.abs(pruned.pe.values - half.pe.values)) <= tol
+    np.testing.assert_allclose(pruned.total_steps.values, half.total_steps.values, rtol=0.01)
 
 
 def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path, capsys):
