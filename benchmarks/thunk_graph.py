@@ -68,6 +68,10 @@ def dump_engine(scene: str, method: str, out: Path) -> Path:
     env = dict(os.environ, XLA_FLAGS=" ".join([
         os.environ.get("XLA_FLAGS", ""), f"--xla_dump_to={out}", "--xla_dump_hlo_as_text",
         "--xla_dump_hlo_module_re=lane_chunk"]).strip())
+    # a program loaded from a persistent compilation cache (the test suite's,
+    # or one a run left) is not compiled, so XLA would dump nothing
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    env["JAXDIG_COMPILE_CACHE"] = "0"
     subprocess.run([sys.executable, "-c", CHILD.format(scene=scene, method=method)],
                    env=env, check=True, stdout=subprocess.DEVNULL)
     return module_file(out)

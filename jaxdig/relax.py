@@ -480,6 +480,9 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
     if chebyshev:
         c_mu, c_nu, c_mut, gain = chebyshev_creep(creep_stages)
         c_adv = chebyshev_advance(creep_stages)
+        # Python floats, weakly typed: a NumPy float64 scalar would promote
+        # a float32 run's state to float64
+        gain, adv_max = float(gain), float(max(c_adv))
 
     def step(dyn: Dynamics, diam, nbr_idx, p: Params, phase: int | None = None) -> Dynamics:
         # phase None: read from the state; a phase code: fixed at trace time,
@@ -521,7 +524,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
                 # force fixed over the stage); the digger's advance
                 # is the stage's share (c_j - c_{j-1}) h
                 stage = dyn.stage
-                h_max = CHEBYSHEV_DIGGER_FRACTION * md0 / p.mu / max(c_adv)
+                h_max = CHEBYSHEV_DIGGER_FRACTION * md0 / p.mu / adv_max
                 h = jnp.minimum(gain * p.creep_dt, h_max)
                 adv = jnp.asarray(c_adv, dt.dtype)
                 tau = adv[stage] * h

@@ -833,3 +833,42 @@ def test_worked_case_bump0_reference_scheme():
 @pytest.mark.slow
 def test_worked_case_bump0_one_eval_scheme():
     _worked_bump0("one-eval")
+
+
+@pytest.mark.parametrize("relax", [
+    {"relax.method": "verlet", "relax.scheme": "one-eval"},
+    {"relax.method": "verlet", "relax.scheme": "reference"},
+    {"relax.method": "verlet", "relax.scheme": "exact-drag"},
+    {"relax.method": "fire"},
+    {"relax.method": "hybrid", "relax.creep_switch": 0.0},
+    {"relax.method": "hybrid", "relax.creep_stages": 1},
+    {"relax.method": "hybrid", "relax.creep_stages": 3},
+    {"relax.method": "hybrid", "relax.creep_stages": 3, "relax.scheme": "exact-drag"},
+])
+def test_a_float32_relaxer_step_stays_float32(relax):
+    """Every relaxer's init, step and phase steps keep a float32 state in
+    float32 under x64, on a scene with every force term (walls, drag,
+    damping) and the pruned list's digger candidates: a strongly typed
+    float64 constant in a step (a NumPy scalar, such as the Chebyshev
+    creep's gain once was) promotes the state, and the engine's loops then
+    fail to trace. Shapes only (``jax.eval_shape``), nothing compiles."""
+    from jaxdig.physics.compose import allocate_neighbors
+    from jaxdig.packing import make_packings
+    from jaxdig.relax import make_relaxer
+
+    scene = jaxdig.preset("tiny").replace({**relax, "numerics.dtype": "float32"})
+    f32 = jnp.float32
+    pk = make_packings(scene, 1)
+    model = make_model(scene)
+    relaxer = make_relaxer(scene, model, make_model(scene, conservative=True))
+    pos, diam = jnp.asarray(pk.positions[0], f32), jnp.asarray(pk.diameters[0], f32)
+    b = Bodies(pos, jnp.zeros_like(pos), diam, jnp.asarray(pk.digger_position[0], f32),
+               jnp.zeros(2, f32))
+    nbrs = allocate_neighbors(model, pos, model.capacity, diam, b.dpos)
+    p = params_from_scene(scene, f32)
+    dyn = jax.eval_shape(relaxer.init, b, nbrs.idx, p)
+    want = {k: v.dtype for k, v in dyn._asdict().items()}
+    assert want["pos"] == f32 and want["pe"] == f32 and want["dacc"] == f32
+    for step in (relaxer.step, *relaxer.phases):
+        out = jax.eval_shape(step, dyn, diam, nbrs.idx, p)
+        assert {k: v.dtype for k, v in out._asdict().items()} == want
