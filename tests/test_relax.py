@@ -844,14 +844,18 @@ def test_worked_case_bump0_one_eval_scheme():
     {"relax.method": "hybrid", "relax.creep_stages": 1},
     {"relax.method": "hybrid", "relax.creep_stages": 3},
     {"relax.method": "hybrid", "relax.creep_stages": 3, "relax.scheme": "exact-drag"},
+    {"relax.method": "verlet", "container.boundary": "periodic"},
+    {"relax.method": "hybrid", "relax.creep_stages": 3, "container.boundary": "periodic"},
 ])
 def test_a_float32_relaxer_step_stays_float32(relax):
     """Every relaxer's init, step and phase steps keep a float32 state in
     float32 under x64, on a scene with every force term (walls, drag,
-    damping) and the pruned list's digger candidates: a strongly typed
-    float64 constant in a step (a NumPy scalar, such as the Chebyshev
-    creep's gain once was) promotes the state, and the engine's loops then
-    fail to trace. Shapes only (``jax.eval_shape``), nothing compiles."""
+    damping) and the pruned list's digger candidates, and on a periodic
+    one: a strongly typed float64 constant in a step (a NumPy scalar, such
+    as the Chebyshev creep's gain once was, or the periodic box's side in
+    the displacement, as it once was) promotes the state, and the engine's
+    loops then fail to trace. Shapes only (``jax.eval_shape``), nothing
+    compiles."""
     from jaxdig.physics.compose import allocate_neighbors
     from jaxdig.packing import make_packings
     from jaxdig.relax import make_relaxer
