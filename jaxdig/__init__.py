@@ -36,6 +36,11 @@ _LAZY = {
     "run": "jaxdig.engine", "peek": "jaxdig.engine", "load": "jaxdig.results",
 }
 
+# Submodules reachable as attributes without an explicit import
+# (``jaxdig.results.save(ds, path)``, ``jaxdig.analysis.analyze(ds)``).
+_SUBMODULES = {"scene", "packing", "physics", "relax", "engine", "results", "analysis",
+               "plots", "status", "errors", "protocol", "cli", "worked_case"}
+
 try:
     from importlib.metadata import version as _version
     __version__ = _version("jaxdig")
@@ -48,8 +53,10 @@ def __getattr__(name: str):
         value = getattr(importlib.import_module(_LAZY[name]), name)
         globals()[name] = value
         return value
+    if name in _SUBMODULES:
+        return importlib.import_module(f"jaxdig.{name}")
     raise AttributeError(f"module 'jaxdig' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(__all__))
+    return sorted(set(globals()) | set(__all__) | _SUBMODULES)

@@ -499,3 +499,17 @@ def test_foreign_checkpoints(tmp_path):
     with pytest.raises(JaxdigError) as exc:
         results.load_checkpoint(tmp_path / "pickled.npz")
     _one_line(exc, "pickled.npz")
+
+
+def test_the_submodules_are_reachable_from_a_bare_import_jaxdig():
+    """The README's ``jaxdig.results.save(ds, path)`` works after a bare
+    ``import jaxdig`` (a fresh interpreter, so no other import has loaded the
+    submodule first), and an unknown attribute still raises AttributeError."""
+    code = ("import jaxdig, sys\n"
+            "assert 'jaxdig.results' not in sys.modules\n"
+            "assert callable(jaxdig.results.save) and callable(jaxdig.analysis.analyze)\n"
+            "assert 'results' in dir(jaxdig)\n"
+            "try:\n    jaxdig.nosuch\nexcept AttributeError as e:\n    print('AE', e)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "AE module 'jaxdig' has no attribute 'nosuch'" in p.stdout
