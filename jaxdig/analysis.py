@@ -647,6 +647,7 @@ def fit_power_laws(samples: np.ndarray, *, discrete: bool = False, n_boot: int =
     """
     _check("n_boot", n_boot, 0, integer=True)
     _check("level", level, 0.0, 1.0, lo_open=True, hi_open=True)
+    _check("seed", seed, 0, 2 ** 63 - 1, integer=True)
     packed, n = _compact(samples)
     if discrete and np.any(np.isfinite(packed) & (packed != np.round(packed))):
         raise JaxdigError("fit_power_laws: discrete samples must be integers")
@@ -842,6 +843,10 @@ def analyze(ds: xr.Dataset, *, bins_per_decade: float = 4.0, min_count: int = 1,
         _check("force_until_ejections", force_until_ejections, 1, integer=True)
     _check("n_boot", n_boot, 0, integer=True)
     _check("level", level, 0.0, 1.0, lo_open=True, hi_open=True)
+    _check("seed", seed, 0, 2 ** 63 - 1, integer=True)
+    if not isinstance(ds, xr.Dataset):
+        raise JaxdigError(f"ds: must be a jaxdig results dataset (jaxdig.run or jaxdig.load), "
+                          f"got {type(ds).__name__}")
     _require(ds, REQUIRED)
     facts = _scene_facts(ds)
     realisation = ds["realisation"].values

@@ -8,11 +8,17 @@ realisation's task that failed in a run with workers: the run stops at
 once and keeps what the other tasks computed.
 """
 
-__all__ = ["JaxdigError", "RealisationError"]
+__all__ = ["JaxdigError", "ArgumentError", "RealisationError"]
 
 
 class JaxdigError(Exception):
     """An error caused by the user's input, reported as one line."""
+
+
+class ArgumentError(JaxdigError, ValueError):
+    """A bad argument of a Python call (:func:`jaxdig.run`), found before
+    anything is computed: one line naming the argument and what it allows.
+    A ``ValueError`` too, as Python's own argument errors are."""
 
 
 class RealisationError(RuntimeError):

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from numbers import Integral, Real
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -50,11 +51,12 @@ class SceneError(ValueError):
 # --------------------------------------------------------------------------
 
 def _num(path: str, value: Any, *, integer: bool = False) -> float | int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    # numbers.Integral / Real: NumPy's integer and float scalars count too
+    if isinstance(value, bool) or not isinstance(value, (Integral, Real)):
         kind = "an integer" if integer else "a number"
         raise SceneError(f"{path} = {value!r}: must be {kind}, got {type(value).__name__}")
     if integer:
-        if isinstance(value, float):
+        if not isinstance(value, Integral):
             if not math.isfinite(value) or value != int(value):
                 raise SceneError(f"{path} = {value!r}: must be an integer")
             value = int(value)
@@ -701,7 +703,11 @@ def load_scene(path: str | Path) -> Scene:
         data = tomllib.loads(raw.decode("utf-8"))
     except ValueError as exc:
         raise SceneError(f"{p}: not a valid TOML file ({exc})") from None
-    return Scene.from_dict(data, source=str(p))
+    try:
+        return Scene.from_dict(data, source=str(p))
+    except SceneError as exc:
+        message = str(exc)
+        raise SceneError(message if message.startswith(f"{p}:") else f"{p}: {message}") from None
 
 
 # --------------------------------------------------------------------------
