@@ -1119,11 +1119,19 @@ def table(datasets: Sequence[xr.Dataset] | Mapping[str, xr.Dataset],
       with their intervals (``_low``, ``_high``); and the paper's values as
       ``paper_*`` (NaN for scenes that are not in Table I).
     """
+    if isinstance(datasets, xr.Dataset):
+        raise JaxdigError("datasets: must be a list (or a mapping) of datasets, one per scene, "
+                          "got one dataset")
     if isinstance(datasets, Mapping):
         labels = [str(k) for k in datasets]
         items = list(datasets.values())
     else:
         items = list(datasets)
+    for ds in items:
+        if not isinstance(ds, xr.Dataset):
+            raise JaxdigError(f"datasets: each must be a jaxdig results or analysis dataset, "
+                              f"got {type(ds).__name__}")
+    if not isinstance(datasets, Mapping):
         names = []
         for ds in items:
             names.append(ds.attrs.get("scene_name") or _scene_name(ds))
@@ -1254,6 +1262,9 @@ def render_table(tab: xr.Dataset, *, markdown: bool = True, paper: bool = True) 
     interval; the paper's m corresponds to -α) is followed, for the paper's
     four scenes, by the paper's row when ``paper`` is true.
     """
+    if not isinstance(tab, xr.Dataset) or tab.attrs.get("jaxdig_kind") != "table":
+        kind = tab.attrs.get("jaxdig_kind") if isinstance(tab, xr.Dataset) else type(tab).__name__
+        raise JaxdigError(f"tab: must be the dataset of analysis.table(...), got {kind!r}")
     rows = _table_rows(tab, paper)
     if markdown:
         lines = ["| " + " | ".join(_HEADERS) + " |",

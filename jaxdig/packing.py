@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
@@ -124,14 +125,25 @@ class PackingOptions:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be one of "
                                  f"{', '.join(allowed)}")
-        if self.growth_steps < 1:
-            raise ValueError(f"growth_steps = {self.growth_steps!r}: must be >= 1")
-        if not 0 < self.phi_start < 1:
-            raise ValueError(f"phi_start = {self.phi_start!r}: must be in (0, 1)")
-        if min(self.max_stage_steps, self.max_final_steps) < 1:
-            raise ValueError("max_stage_steps, max_final_steps: must be >= 1")
-        if self.capacity < 0:
-            raise ValueError(f"capacity = {self.capacity!r}: must be >= 0")
+        def number(name, lo, *, integer=False, lo_open=False, hi=None):
+            value = getattr(self, name)
+            ok_type = (isinstance(value, numbers.Integral) if integer
+                       else isinstance(value, numbers.Real)) and not isinstance(value, bool)
+            kind = "an integer" if integer else "a finite number"
+            bad = not ok_type or not math.isfinite(value) or (value <= lo if lo_open else value < lo) \
+                or (hi is not None and value >= hi)
+            if bad:
+                where = f"{'>' if lo_open else '>='} {lo:g}" + ("" if hi is None else f" and < {hi:g}")
+                raise ValueError(f"{name} = {value!r}: must be {kind} {where}")
+
+        number("growth_steps", 1, integer=True)
+        number("phi_start", 0.0, lo_open=True, hi=1.0)
+        number("stage_force_tol", 0.0, lo_open=True)
+        number("final_force_tol", 0.0, lo_open=True)
+        number("max_stage_steps", 1, integer=True)
+        number("max_final_steps", 1, integer=True)
+        number("dt_max", 0.0, lo_open=True)
+        number("capacity", 0, integer=True)
 
 
 class Packings(NamedTuple):

@@ -150,3 +150,15 @@ def test_analyze_refuses_a_bad_seed_before_any_work(seed, needle):
         analysis.fit_power_laws(np.array([[1.0, 2.0, 3.0]]), seed=seed)
     with pytest.raises(JaxdigError, match="ds: must be a jaxdig results dataset"):
         analysis.analyze(None)
+
+
+def test_table_and_render_table_name_what_they_were_given():
+    from jaxdig import analysis
+    import xarray as xr
+    one = xr.Dataset(attrs={"jaxdig_kind": "results"})
+    with pytest.raises(JaxdigError, match="datasets: must be a list .* got one dataset"):
+        analysis.table(one)
+    with pytest.raises(JaxdigError, match="datasets: each must be .* got NoneType"):
+        analysis.table([None])
+    with pytest.raises(JaxdigError, match="tab: must be the dataset of analysis.table.*'results'"):
+        analysis.render_table(one)

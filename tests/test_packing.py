@@ -247,6 +247,12 @@ def test_options_validated():
         PackingOptions(method="newton")
     with pytest.raises(ValueError, match="growth_steps"):
         PackingOptions(growth_steps=0)
+    for bad in [dict(growth_steps=1.5), dict(growth_steps="10"), dict(capacity=2.5),
+                dict(final_force_tol=-1.0), dict(stage_force_tol=math.inf),
+                dict(dt_max=math.nan), dict(phi_start=1.0), dict(max_final_steps=0)]:
+        [(name, value)] = bad.items()
+        with pytest.raises(ValueError, match=f"^{name} = .*: must be "):
+            PackingOptions(**bad)
     with pytest.raises(ValueError, match="n or indices"):
         make_packings(preset("tiny"))
 
