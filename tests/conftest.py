@@ -51,7 +51,7 @@ FILE_SECONDS = {
     "test_hard_cases.py": 230, "test_engine.py": 222, "test_relax.py": 117,
     "test_packing.py": 72, "test_faults.py": 65, "test_physics.py": 61,
     "test_cli_analysis.py": 36, "test_reference_case.py": 36, "test_cli_run.py": 27,
-    "test_plots.py": 15,
+    "test_plots.py": 15, "test_dask.py": 25,
 }
 
 
