@@ -559,6 +559,16 @@ def make_packings(scene: Scene, n: int | None = None, seed: int = 0, *,
                            f"{capacity} slots per grain")
 
     n_real = idx.size
+    stuck = idx[~np.asarray(grown["converged"])]
+    if stuck.size:
+        import warnings
+        warnings.warn(
+            f"make_packings: realisation(s) {', '.join(map(str, stuck[:8]))}"
+            f"{' ...' if stuck.size > 8 else ''} did not reach final_force_tol = "
+            f"{options.final_force_tol:g} within max_final_steps = {options.max_final_steps} "
+            f"(largest overlap {np.asarray(grown['max_overlap']).max():.2g} d_s; at "
+            f"grains.phi = {scene.grains.phi:g} the packing may be beyond jamming, ~0.84 for "
+            f"these disks); Packings.converged says which", RuntimeWarning, stacklevel=2)
     diam_base = np.broadcast_to(_base_diameters(scene), (n_real, scene.n_base_grains)).copy()
     stage_steps = np.asarray(grown["stage_steps"])
     result = dict(

@@ -312,3 +312,14 @@ def test_from_arrays_measures_the_largest_overlap():
     pk = P.Packings.from_arrays(pos[None], diam[None], x0[None], scene)
     assert pk.max_overlap[0] == pytest.approx(0.1)
     assert np.isnan(P.Packings.from_arrays(pos[None], diam[None], x0[None]).max_overlap[0])
+
+
+def test_an_unconverged_growth_warns_and_says_which(tiny):
+    """A growth stopped by its step cap before the force tolerance is still
+    returned (its overlaps in max_overlap), with a warning naming the
+    realisations and the option to raise, and converged False for them."""
+    opts = PackingOptions(max_final_steps=2, final_force_tol=1e-14)
+    with pytest.warns(RuntimeWarning, match=r"realisation\(s\) 0, 1 did not reach final_force_tol"
+                                            r" = 1e-14 within max_final_steps = 2"):
+        p = make_packings(tiny, 2, seed=0, options=opts)
+    assert not p.converged.any()
