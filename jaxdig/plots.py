@@ -68,7 +68,13 @@ def _figure(width: float, height: float, ncols: int = 1) -> tuple[Figure, list]:
 
 def _finish(fig: Figure, path: str | os.PathLike | None, dpi: int = 130) -> Figure:
     if path is not None:
-        fig.savefig(path, dpi=dpi)
+        try:
+            fig.savefig(path, dpi=dpi)
+        except OSError as exc:
+            raise JaxdigError(f"path = {str(path)!r}: cannot write the figure "
+                              f"({exc.strerror or exc})") from None
+        except ValueError as exc:   # matplotlib: an unknown file format
+            raise JaxdigError(f"path = {str(path)!r}: {' '.join(str(exc).split())}") from None
     return fig
 
 

@@ -588,8 +588,13 @@ class Scene:
         ``scene.replace({"relax.dt": 0.02, "stop.max_bumps": 50})`` or
         ``scene.replace(name="x", relax=Relax(dt=0.02))``.
         """
+        if changes is not None and not isinstance(changes, Mapping):
+            raise SceneError(f"changes = {changes!r}: must be a mapping of 'section.field' "
+                             f"to values, e.g. {{'relax.dt': 0.02}}")
         data = self.to_dict()
         for key, value in {**(changes or {}), **kwargs}.items():
+            if not isinstance(key, str):
+                raise SceneError(f"{key!r}: a scene field is named by a string 'section.field'")
             if "." in key:
                 sec, name = key.split(".", 1)
                 if sec not in SECTIONS or name not in _field_names(SECTIONS[sec]):

@@ -162,3 +162,10 @@ def test_table_and_render_table_name_what_they_were_given():
         analysis.table([None])
     with pytest.raises(JaxdigError, match="tab: must be the dataset of analysis.table.*'results'"):
         analysis.render_table(one)
+
+
+def test_scene_replace_names_a_bad_change():
+    with pytest.raises(SceneError, match=r"changes = 'relax.dt=0.1': must be a mapping"):
+        TINY.replace("relax.dt=0.1")
+    with pytest.raises(SceneError, match=r"1: a scene field is named by a string"):
+        TINY.replace({1: 2})

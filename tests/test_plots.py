@@ -141,3 +141,14 @@ def test_a_run_without_ejections_still_plots(tmp_path):
 def test_unknown_realisation_is_refused(run):
     with pytest.raises(JaxdigError, match="realisation = 7: not in the dataset"):
         plots.configuration(run, 7)
+
+
+def test_an_unwritable_or_unknown_figure_path_is_one_line(run, tmp_path):
+    for path, needle in [(tmp_path / "no" / "c.png", "cannot write the figure"),
+                         (tmp_path / "c.badext", "badext")]:
+        with pytest.raises(JaxdigError) as info:
+            plots.configuration(run, 0, path=path)
+        message = str(info.value)
+        assert message.startswith(f"path = {str(path)!r}: ") and needle in message
+        assert "\n" not in message
+    assert list(tmp_path.iterdir()) == []
