@@ -1122,16 +1122,14 @@ def table(datasets: Sequence[xr.Dataset] | Mapping[str, xr.Dataset],
     if isinstance(datasets, xr.Dataset):
         raise JaxdigError("datasets: must be a list (or a mapping) of datasets, one per scene, "
                           "got one dataset")
-    if isinstance(datasets, Mapping):
-        labels = [str(k) for k in datasets]
-        items = list(datasets.values())
-    else:
-        items = list(datasets)
+    items = list(datasets.values() if isinstance(datasets, Mapping) else datasets)
     for ds in items:
         if not isinstance(ds, xr.Dataset):
             raise JaxdigError(f"datasets: each must be a jaxdig results or analysis dataset, "
                               f"got {type(ds).__name__}")
-    if not isinstance(datasets, Mapping):
+    if isinstance(datasets, Mapping):
+        labels = [str(k) for k in datasets]
+    else:
         names = []
         for ds in items:
             names.append(ds.attrs.get("scene_name") or _scene_name(ds))

@@ -107,25 +107,21 @@ def _check_run_numbers(args: argparse.Namespace) -> None:
     if not every >= 0 or every == float("inf"):
         raise JaxdigError(f"--checkpoint-every = {every!r}: must be a finite number of "
                           f"seconds >= 0")
-    if args.seed >= 2 ** 63:
+    from jaxdig.groups import INDEX_LIMIT, SEED_LIMIT
+
+    if args.seed >= SEED_LIMIT:
         raise JaxdigError(f"--seed = {args.seed}: must be below 2**63")
-    if args.realisations >= 2 ** 31:
+    if args.realisations >= INDEX_LIMIT:
         raise JaxdigError(f"--realisations = {args.realisations}: must be below 2**31")
 
 
 def _probe_writable(out: Path, directory: Path) -> None:
-    """Create and remove a file in ``directory``: ``os.access`` says yes to
-    root even where nothing can be written (a read-only mount, /sys), and the
-    run would otherwise find out only at its first checkpoint."""
-    import tempfile
+    """Refuse an output directory the run could not write (:func:`jaxdig.groups.unwritable`)."""
+    from jaxdig.groups import unwritable
 
-    try:
-        fd, probe = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".probe", dir=directory)
-    except OSError as exc:
-        raise JaxdigError(f"{out}: directory {directory} is not writable "
-                          f"({exc.strerror or exc})") from None
-    os.close(fd)
-    os.unlink(probe)
+    reason = unwritable(directory, out.name)
+    if reason is not None:
+        raise JaxdigError(f"{out}: directory {directory} is not writable ({reason})")
 
 
 def _check_checkpoint(ckpt: Path, scene: Scene, args: argparse.Namespace, indices: list) -> None:

@@ -41,7 +41,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdig.groups import checkpoint_files, checkpoints_of, realisation_checkpoint
+from jaxdig.groups import (INDEX_LIMIT, SEED_LIMIT, checkpoint_files, checkpoints_of,
+                           realisation_checkpoint, unwritable)
 from jaxdig.packing import Packings, make_packings
 from jaxdig.physics import api as physics_api
 from jaxdig.physics.compose import (Model, allocate_neighbors, grow_capacity, make_model,
@@ -722,12 +723,6 @@ def assemble_record(engine: Engine, state: RunState) -> dict[str, np.ndarray]:
     }
 
 
-#: the largest realisation index and ensemble size (the push streams are
-#: keyed by a 32-bit index) and the seed's bound (a 64-bit key), as the CLI's
-INDEX_LIMIT = 2 ** 31
-SEED_LIMIT = 2 ** 63
-
-
 def _is_int(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
@@ -812,14 +807,10 @@ def _check_run_arguments(scene, seed, strategy, push_table, packings, n_lanes, c
         if not directory.is_dir():
             raise ArgumentError(f"checkpoint = {str(path)!r}: directory {str(directory)!r} "
                                 f"does not exist")
-        import tempfile
-        try:   # (os.access says yes to root even on a read-only mount)
-            fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=directory)
-        except OSError as exc:
+        reason = unwritable(directory, path.name)
+        if reason is not None:
             raise ArgumentError(f"checkpoint = {str(path)!r}: directory {str(directory)!r} is not "
-                                f"writable ({exc.strerror or exc})") from None
-        os.close(fd)
-        os.unlink(probe)
+                                f"writable ({reason})")
 
 
 def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,

@@ -10,6 +10,29 @@ import os
 import re
 from pathlib import Path
 
+#: the largest realisation index and ensemble size (the push streams are
+#: keyed by a 32-bit index) and the seed's bound (a 64-bit key): the command
+#: line and :func:`jaxdig.run` both refuse what lies beyond
+INDEX_LIMIT = 2 ** 31
+SEED_LIMIT = 2 ** 63
+
+
+def unwritable(directory: str | os.PathLike, name: str) -> str | None:
+    """Why no file can be created in ``directory`` (None if one can), found
+    by creating and removing a probe file named after ``name``: ``os.access``
+    says yes to root even where nothing can be written (a read-only mount,
+    /sys), and a run would otherwise find out only at its first checkpoint,
+    after the work it was to keep."""
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{name}.", suffix=".probe", dir=directory)
+    except OSError as exc:
+        return str(exc.strerror or exc)
+    os.close(fd)
+    os.unlink(probe)
+    return None
+
 
 def checkpoint_files(checkpoint: str | os.PathLike, realisations: int,
                      workers: int) -> list[tuple[Path, list[int]]]:
