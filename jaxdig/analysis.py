@@ -282,7 +282,7 @@ def log_binned_density(x: np.ndarray, *, bins_per_decade: float = 4.0,
     """Densities of values in (0, 1] on logarithmic bins anchored at 1.
 
     Bin j holds ``10**(-(j+1)/b) <= x < 10**(-j/b)`` (``b`` =
-    ``bins_per_decade``; x = 1 goes in bin 0). All rows share the bins, so
+    ``bins_per_decade``; x = 1 goes in bin 0; a value above 1 is refused). All rows share the bins, so
     the last bin reaches the smallest value of any row.
 
     Args:
@@ -298,7 +298,15 @@ def log_binned_density(x: np.ndarray, *, bins_per_decade: float = 4.0,
     _check("bins_per_decade", bins_per_decade, 0.0, lo_open=True)
     _check("min_count", min_count, 1, integer=True)
     x = np.atleast_2d(np.asarray(x, float))
+    if x.ndim != 2:
+        raise JaxdigError(f"x has shape {x.shape}: must be [groups, values]")
     ok = np.isfinite(x) & (x > 0)
+    # (values are normalised by their largest: one above 1 is a caller's bug,
+    # which bin 0 would otherwise hide)
+    above = ok & (x > 1.0 + 1e-12)
+    if above.any():
+        raise JaxdigError(f"x holds {int(above.sum())} values above 1 (largest "
+                          f"{x[above].max():.6g}): must lie in (0, 1]; divide by the largest first")
     with np.errstate(divide="ignore", invalid="ignore"):
         j = np.floor(-bins_per_decade * np.log10(np.where(ok, x, 1.0)) + 1e-12)
     j = np.where(ok, np.maximum(j, 0), -1).astype(np.int64)

@@ -62,3 +62,22 @@ def _rebuild_realisation_error(message, index, finished, records, headline, part
                            headline=headline)
     err.partial = partial
     return err
+
+
+def checked_array(name: str, value, shape: tuple, label: str):
+    """``value`` as a finite float64 NumPy array of ``shape`` (an entry None
+    takes any size; an int fixes it), else an ArgumentError naming ``name``
+    and ``label``, the shape in words (``"[N, 2]"``)."""
+    import numpy as np
+
+    try:
+        array = np.asarray(value, np.float64)
+    except (TypeError, ValueError):
+        raise ArgumentError(f"{name}: must be a numeric array of shape {label}") from None
+    if array.ndim != len(shape) or any(want is not None and got != want
+                                       for got, want in zip(array.shape, shape)):
+        raise ArgumentError(f"{name} has shape {list(array.shape)}: must be {label}")
+    if not np.isfinite(array).all():
+        raise ArgumentError(f"{name}: must be finite ({int((~np.isfinite(array)).sum())} "
+                            f"values are not)")
+    return array

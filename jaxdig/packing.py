@@ -186,11 +186,20 @@ class Packings(NamedTuple):
         """Wrap given configurations ([n, N, 2], [n, N], [n, 2]) as packings
         (hand-made or external starting states); phi is computed when a
         scene is given, otherwise NaN; so is the largest overlap (grain
-        pairs, the full digger disk, the walls), otherwise NaN."""
-        positions = np.asarray(positions, np.float64)
-        diameters = np.asarray(diameters, np.float64)
-        digger_position = np.asarray(digger_position, np.float64)
-        n = positions.shape[0]
+        pairs, the full digger disk, the walls), otherwise NaN. A wrong
+        shape or a non-finite value is one ArgumentError naming the array."""
+        from jaxdig.errors import ArgumentError, checked_array
+
+        positions = checked_array("positions", positions, (None, None, 2), "[n, N, 2]")
+        n, grains = positions.shape[:2]
+        diameters = checked_array("diameters", diameters, (n, grains),
+                                  f"[n, N] = [{n}, {grains}], as positions")
+        digger_position = checked_array("digger_position", digger_position, (n, 2),
+                                        f"[n, 2] = [{n}, 2], as positions")
+        if indices is not None:
+            indices = np.asarray(indices)
+            if indices.shape != (n,) or not np.issubdtype(indices.dtype, np.integer):
+                raise ArgumentError(f"indices: must be {n} integers, one per configuration")
         phi = phi_2d(scene, diameters) if scene is not None else np.full(n, np.nan)
         overlap = (np.array([_overlap_np(scene, x, d, X) for x, d, X in
                              zip(positions, diameters, digger_position)])

@@ -216,6 +216,16 @@ def test_log_bins_count_and_normalise():
     assert np.isfinite(d2["density"][0, 0]) and np.isnan(d2["density"][0, 1:]).all()
 
 
+def test_log_bins_refuse_values_above_one():
+    """Bin 0 would hide a value above 1 (values not divided by their largest)."""
+    with pytest.raises(JaxdigError, match=r"x holds 1 values above 1 \(largest 1.5\)"):
+        analysis.log_binned_density(np.array([[1.5, 0.5, 0.2]]))
+    with pytest.raises(JaxdigError, match="must be \\[groups, values\\]"):
+        analysis.log_binned_density(np.ones((2, 2, 2)))
+    # (rounding in x / x.max() stays in bin 0)
+    assert analysis.log_binned_density(np.array([[1.0 + 1e-15, 0.5]]))["count"].sum() == 2
+
+
 def test_log_binned_slope_of_a_power_law_sample():
     """The paper's fit recovers the density exponent of a large sample."""
     rng = np.random.default_rng(7)

@@ -4,7 +4,6 @@ refusals, one-line errors, and SIGKILL followed by --resume."""
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,15 +21,18 @@ def _cli(*args, cwd, env=None):
 def test_cli_run_on_tiny(tmp_path):
     """A run, then refusals that leave its file as it was.
 
-    The run uses the persistent compilation cache it is pointed to by
-    ``JAXDIG_COMPILE_CACHE`` (JAX's own setting taken away): the suite's
-    folder (tests/conftest.py; the key holds the folder's path, so a copy
-    would serve nothing), or a fresh one. The bound the run sets makes JAX
-    stamp every entry it loads or stores: the run's stamps must appear."""
+    The run uses the bounded persistent compilation cache it is pointed to by
+    ``JAXDIG_COMPILE_CACHE`` (JAX's own setting taken away), a fresh folder of
+    its own: the suite's folder is unbounded (tests/conftest.py), and JAX's
+    eviction fails on every write ("Error writing persistent compilation cache
+    entry ... -atime") when the other xdist worker adds an entry without an
+    access stamp while the run is going (seen once in a `-n 2` run). The
+    bound makes JAX stamp every entry it stores: the run's stamps must
+    appear, and no cache warning."""
     import time
 
     out = tmp_path / "tiny.nc"
-    cache = Path(os.environ.get("JAX_COMPILATION_CACHE_DIR") or tmp_path / "xla-cache")
+    cache = tmp_path / "xla-cache"
     env = {k: v for k, v in os.environ.items()
            if not k.startswith(("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE"))}
     env["JAXDIG_COMPILE_CACHE"] = str(cache)

@@ -323,3 +323,27 @@ def test_an_unconverged_growth_warns_and_says_which(tiny):
                                             r" = 1e-14 within max_final_steps = 2"):
         p = make_packings(tiny, 2, seed=0, options=opts)
     assert not p.converged.any()
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"positions": np.zeros((1, 3))}, r"positions has shape \[1, 3\]: must be \[n, N, 2\]"),
+    ({"diameters": np.ones((1, 3))}, r"diameters has shape \[1, 3\]: must be \[n, N\] = \[1, 4\]"),
+    ({"digger_position": np.zeros(2)}, r"digger_position has shape \[2\]: must be \[n, 2\]"),
+    ({"diameters": [[1.0, np.nan, 1.0, 1.0]]}, r"diameters: must be finite \(1 values"),
+    ({"positions": "grains"}, r"positions: must be a numeric array of shape \[n, N, 2\]"),
+    ({"indices": [0.5]}, r"indices: must be 1 integers"),
+])
+def test_from_arrays_names_a_bad_array(change, message):
+    """A hand-made packing with a wrong shape or a non-finite value is one
+    line naming the array (was numpy's broadcast error, or a NaN packing)."""
+    from jaxdig.errors import ArgumentError
+
+    args = {"positions": np.zeros((1, 4, 2)), "diameters": np.ones((1, 4)),
+            "digger_position": np.zeros((1, 2)), "indices": None}
+    args.update(change)
+    with pytest.raises(ArgumentError, match=message):
+        P.Packings.from_arrays(args["positions"], args["diameters"], args["digger_position"],
+                               indices=args["indices"])
+    ok = P.Packings.from_arrays(np.zeros((1, 4, 2)), np.ones((1, 4)), np.zeros((1, 2)),
+                                indices=[7])
+    assert ok.indices.tolist() == [7] and ok.positions.shape == (1, 4, 2)

@@ -946,3 +946,25 @@ def test_params_are_traced_not_baked_in(pbc_config):
     for eps in (0.5, 3.0):
         evaluate(b._replace(pos=b.pos * 1.01), idx, p._replace(eps=jnp.asarray(eps, jnp.float64)))
     assert len(traces) == 1 and evaluate._cache_size() == 1
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"pos": np.zeros((3,))}, r"positions has shape \[3\]: must be \[N, 2\]"),
+    ({"diam": np.ones(2)}, r"diameters has shape \[2\]: must be \[N\] = \[3\], as positions"),
+    ({"vel": np.zeros((3, 3))}, r"velocities has shape \[3, 3\]: must be \[N, 2\] = \[3, 2\]"),
+    ({"dpos": np.zeros((1, 2))}, r"digger_position has shape \[1, 2\]: must be \[2\]"),
+    ({"dvel": [np.inf, 0.0]}, r"digger_velocity: must be finite"),
+    ({"scene": "tiny"}, r"scene: must be a jaxdig Scene, not str"),
+])
+def test_evaluate_forces_names_a_bad_argument(change, message):
+    """A wrong shape (was numpy's broadcast error or a silent reshape) or a
+    non-finite value (NaN forces) is one ArgumentError naming the argument,
+    before anything is compiled."""
+    from jaxdig.errors import ArgumentError
+
+    args = {"scene": ELASTIC, "pos": np.array([[1.0, 1.0], [3.0, 1.0], [5.0, 1.0]]),
+            "vel": None, "diam": np.ones(3), "dpos": X0, "dvel": None}
+    args.update(change)
+    with pytest.raises(ArgumentError, match=message):
+        jaxdig.evaluate_forces(args["scene"], args["pos"], args["vel"], args["diam"],
+                               args["dpos"], args["dvel"])

@@ -6,8 +6,10 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxdig import _backend
+from jaxdig.errors import ArgumentError, checked_array
 from jaxdig.physics.compose import make_model, params_from_scene
 from jaxdig.physics.terms import Bodies, Params
 from jaxdig.scene import Scene
@@ -25,13 +27,20 @@ def _compiled(scene: Scene):
 
 
 def _bodies(scene, positions, velocities, diameters, digger_position, digger_velocity):
-    dtype = _backend.real_dtype(scene)
-    pos = jnp.asarray(positions, dtype)
+    """The arrays as Bodies in the scene's dtype; a wrong shape or a
+    non-finite value is one ArgumentError naming the argument."""
+    if not isinstance(scene, Scene):
+        raise ArgumentError(f"scene: must be a jaxdig Scene, not {type(scene).__name__}")
+    pos = checked_array("positions", positions, (None, 2), "[N, 2]")
     n = pos.shape[0]
-    vel = jnp.zeros_like(pos) if velocities is None else jnp.asarray(velocities, dtype)
-    dvel = jnp.zeros(2, dtype) if digger_velocity is None else jnp.asarray(digger_velocity, dtype)
-    return Bodies(pos, vel, jnp.asarray(diameters, dtype).reshape(n),
-                  jnp.asarray(digger_position, dtype).reshape(2), dvel.reshape(2))
+    diam = checked_array("diameters", diameters, (n,), f"[N] = [{n}], as positions")
+    vel = (np.zeros_like(pos) if velocities is None else
+           checked_array("velocities", velocities, (n, 2), f"[N, 2] = [{n}, 2], as positions"))
+    dpos = checked_array("digger_position", digger_position, (2,), "[2]")
+    dvel = (np.zeros(2) if digger_velocity is None else
+            checked_array("digger_velocity", digger_velocity, (2,), "[2]"))
+    dtype = _backend.real_dtype(scene)
+    return Bodies(*(jnp.asarray(a, dtype) for a in (pos, vel, diam, dpos, dvel)))
 
 
 def _evaluate(scene, bodies):
@@ -51,6 +60,9 @@ def evaluate_forces(scene: Scene, positions, velocities, diameters, digger_posit
       diameters: grain diameters [N] in d_s.
       digger_position: digger centre [2].
       digger_velocity: digger velocity [2] (None for zero).
+
+    A wrong shape, or a value that is not finite, is one
+    :class:`jaxdig.errors.ArgumentError` naming the argument.
 
     Returns:
       ``(grain_forces [N, 2], digger_force [2])`` in eps/d_s.
