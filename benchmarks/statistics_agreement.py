@@ -219,6 +219,9 @@ def main():
                          "checkpoints by jaxdig.peek, the run undisturbed): every realisation's "
                          "first B bumps, B the fewest any has; the other settings run to B bumps "
                          "(not kept in --run-dir); the table's name ends in _partial")
+    ap.add_argument("--name", default=None,
+                    help="the results' file name (results/NAME.{json,md}) instead of the one "
+                         "made from --scene, --baseline and --partial")
     args = ap.parse_args()
     if args.partial and (args.run_dir is None or args.baseline != "spec"):
         raise SystemExit("--partial: needs --run-dir (where the SPEC run checkpoints) and the "
@@ -343,6 +346,8 @@ def main():
         name += "_partial"
         partial = {"partial": f"the first {bumps} bumps of each realisation of a {args.bumps}-bump "
                               f"SPEC run still running"}
+    if args.name:
+        name = args.name
     write_tables(name, rows, {"scene": args.scene, "tol": args.tol, "realisations": args.realisations,
                               "bumps": bumps, **partial, **machine_info(),
                               "command": "python benchmarks/statistics_agreement.py " + " ".join(sys.argv[1:])})
