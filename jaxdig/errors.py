@@ -5,7 +5,9 @@ missing or incompatible file); the command line prints its message as one
 line, without a traceback. Scene validation raises
 :class:`jaxdig.scene.SceneError` instead. :class:`RealisationError` is a
 realisation's task that failed in a run with workers: the run stops at
-once and keeps what the other tasks computed.
+once and keeps what the other tasks computed. :func:`checked_array` is the
+one check of an array argument's shape and finiteness
+(:func:`jaxdig.evaluate_forces`, :meth:`jaxdig.Packings.from_arrays`).
 """
 
 __all__ = ["JaxdigError", "ArgumentError", "RealisationError"]
