@@ -305,7 +305,7 @@ def log_binned_density(x: np.ndarray, *, bins_per_decade: float = 4.0,
     # which bin 0 would otherwise hide)
     above = ok & (x > 1.0 + 1e-12)
     if above.any():
-        raise JaxdigError(f"x holds {int(above.sum())} values above 1 (largest "
+        raise JaxdigError(f"x holds {int(above.sum())} value(s) above 1 (largest "
                           f"{x[above].max():.6g}): must lie in (0, 1]; divide by the largest first")
     with np.errstate(divide="ignore", invalid="ignore"):
         j = np.floor(-bins_per_decade * np.log10(np.where(ok, x, 1.0)) + 1e-12)

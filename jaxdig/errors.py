@@ -69,9 +69,18 @@ def _rebuild_realisation_error(message, index, finished, records, headline, part
 def checked_array(name: str, value, shape: tuple, label: str):
     """``value`` as a finite float64 NumPy array of ``shape`` (an entry None
     takes any size; an int fixes it), else an ArgumentError naming ``name``
-    and ``label``, the shape in words (``"[N, 2]"``)."""
+    and ``label``, the shape in words (``"[N, 2]"``). A JAX tracer (the
+    argument of a function under ``jax.grad`` or ``jit``) is returned as it
+    is once its shape is checked."""
     import numpy as np
 
+    if _is_tracer(value):
+        # (under jax.grad or jit: the shape is known, the values are not;
+        # the tracer goes on untouched, so the derivative survives)
+        if len(value.shape) != len(shape) or any(want is not None and got != want
+                                                 for got, want in zip(value.shape, shape)):
+            raise ArgumentError(f"{name} has shape {list(value.shape)}: must be {label}")
+        return value
     try:
         array = np.asarray(value, np.float64)
     except (TypeError, ValueError):
@@ -80,6 +89,15 @@ def checked_array(name: str, value, shape: tuple, label: str):
                                        for got, want in zip(array.shape, shape)):
         raise ArgumentError(f"{name} has shape {list(array.shape)}: must be {label}")
     if not np.isfinite(array).all():
-        raise ArgumentError(f"{name}: must be finite ({int((~np.isfinite(array)).sum())} "
-                            f"values are not)")
+        bad = int((~np.isfinite(array)).sum())
+        raise ArgumentError(f"{name}: must be finite ({bad} value{'s are' if bad > 1 else ' is'} "
+                            f"not)")
     return array
+
+
+def _is_tracer(value) -> bool:
+    """Whether ``value`` is a JAX tracer (without importing JAX)."""
+    import sys
+
+    jax = sys.modules.get("jax")
+    return jax is not None and isinstance(value, jax.core.Tracer)

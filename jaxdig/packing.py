@@ -198,7 +198,7 @@ class Packings(NamedTuple):
                                         f"[n, 2] = [{n}, 2], as positions")
         if indices is not None:
             indices = np.asarray(indices)
-            if indices.shape != (n,) or not np.issubdtype(indices.dtype, np.integer):
+            if indices.shape != (n,) or (n and not np.issubdtype(indices.dtype, np.integer)):
                 raise ArgumentError(f"indices: must be {n} integers, one per configuration")
         phi = phi_2d(scene, diameters) if scene is not None else np.full(n, np.nan)
         overlap = (np.array([_overlap_np(scene, x, d, X) for x, d, X in

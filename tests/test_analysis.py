@@ -218,7 +218,7 @@ def test_log_bins_count_and_normalise():
 
 def test_log_bins_refuse_values_above_one():
     """Bin 0 would hide a value above 1 (values not divided by their largest)."""
-    with pytest.raises(JaxdigError, match=r"x holds 1 values above 1 \(largest 1.5\)"):
+    with pytest.raises(JaxdigError, match=r"x holds 1 value\(s\) above 1 \(largest 1.5\)"):
         analysis.log_binned_density(np.array([[1.5, 0.5, 0.2]]))
     with pytest.raises(JaxdigError, match="must be \\[groups, values\\]"):
         analysis.log_binned_density(np.ones((2, 2, 2)))

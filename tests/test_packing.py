@@ -329,7 +329,7 @@ def test_an_unconverged_growth_warns_and_says_which(tiny):
     ({"positions": np.zeros((1, 3))}, r"positions has shape \[1, 3\]: must be \[n, N, 2\]"),
     ({"diameters": np.ones((1, 3))}, r"diameters has shape \[1, 3\]: must be \[n, N\] = \[1, 4\]"),
     ({"digger_position": np.zeros(2)}, r"digger_position has shape \[2\]: must be \[n, 2\]"),
-    ({"diameters": [[1.0, np.nan, 1.0, 1.0]]}, r"diameters: must be finite \(1 values"),
+    ({"diameters": [[1.0, np.nan, 1.0, 1.0]]}, r"diameters: must be finite \(1 value is not\)"),
     ({"positions": "grains"}, r"positions: must be a numeric array of shape \[n, N, 2\]"),
     ({"indices": [0.5]}, r"indices: must be 1 integers"),
 ])

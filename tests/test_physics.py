@@ -968,3 +968,27 @@ def test_evaluate_forces_names_a_bad_argument(change, message):
     with pytest.raises(ArgumentError, match=message):
         jaxdig.evaluate_forces(args["scene"], args["pos"], args["vel"], args["diam"],
                                args["dpos"], args["dvel"])
+
+
+def test_forces_against_the_gradient_of_the_energy_through_the_public_api():
+    """jax.grad goes through potential_energy (its array checks pass a
+    tracer on). On the elastic scene (no damping, no friction): a grain's
+    force from other grains and the digger's disk is minus the gradient of
+    the energy; from mirror-image walls (here the recess's) it is half of it,
+    as SPEC 3 gives the wall law (force eps (d - 2h)/d^2, energy
+    eps/2 (1 - 2h/d)^2; README, "Deviations and choices"). So the digger's
+    gradient counts the recess walls' reaction twice: -F_d + F_0."""
+    pos = np.array([[X0[0] + R - S + 0.4, X0[1] + S / 2 - 0.4],  # in the recess's corner
+                    [X0[0] - R - 0.3, X0[1] + 0.1],        # on the disk's back
+                    [X0[0] - R - 1.1, X0[1] + 0.3],        # touching the grain before it
+                    [5.0, 5.0]])                            # alone
+    diam = np.ones(4)
+    energy = lambda p, X: jaxdig.potential_energy(ELASTIC, p, None, diam, X)
+    g_pos, g_dig = (np.asarray(g) for g in
+                    jax.grad(energy, argnums=(0, 1))(jnp.asarray(pos), jnp.asarray(X0)))
+    gf, df = (np.asarray(f) for f in jaxdig.evaluate_forces(ELASTIC, pos, None, diam, X0, None))
+    # (every grain but the lone one is pushed)
+    assert np.all(np.linalg.norm(gf[:3], axis=1) > 0.1) and np.all(gf[3] == 0.0)
+    np.testing.assert_allclose(g_pos[1:], -gf[1:], **TIGHT)
+    np.testing.assert_allclose(g_pos[0], -2.0 * gf[0], **TIGHT)
+    np.testing.assert_allclose(g_dig, -df + gf[0], **TIGHT)

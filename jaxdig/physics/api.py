@@ -6,7 +6,6 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxdig import _backend
 from jaxdig.errors import ArgumentError, checked_array
@@ -34,10 +33,10 @@ def _bodies(scene, positions, velocities, diameters, digger_position, digger_vel
     pos = checked_array("positions", positions, (None, 2), "[N, 2]")
     n = pos.shape[0]
     diam = checked_array("diameters", diameters, (n,), f"[N] = [{n}], as positions")
-    vel = (np.zeros_like(pos) if velocities is None else
+    vel = (jnp.zeros(pos.shape) if velocities is None else
            checked_array("velocities", velocities, (n, 2), f"[N, 2] = [{n}, 2], as positions"))
     dpos = checked_array("digger_position", digger_position, (2,), "[2]")
-    dvel = (np.zeros(2) if digger_velocity is None else
+    dvel = (jnp.zeros(2) if digger_velocity is None else
             checked_array("digger_velocity", digger_velocity, (2,), "[2]"))
     dtype = _backend.real_dtype(scene)
     return Bodies(*(jnp.asarray(a, dtype) for a in (pos, vel, diam, dpos, dvel)))
