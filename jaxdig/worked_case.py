@@ -20,7 +20,14 @@ from jaxdig.scene import Container, Digger, Grains, Numerics, Relax, Scene, Stop
 #: expected-result keys in the file, by ``relax.scheme``
 SCHEMES = {"reference": "reference_scheme", "one-eval": "one_evaluation_scheme"}
 
-DEFAULT_PATH = Path(__file__).resolve().parents[2] / "shared" / "reference" / "small_walled_case.json"
+#: the project's reference file, beside the repository (``../shared``)
+SHARED_PATH = Path(__file__).resolve().parents[2] / "shared" / "reference" / "small_walled_case.json"
+#: the copy shipped with the package (a clone or an install without
+#: ``../shared``); tests/test_reference_case.py checks it equals the shared one
+#: wherever both exist
+PACKAGED_PATH = Path(__file__).resolve().parent / "data" / "small_walled_case.json"
+#: the shared file where it exists, else the packaged copy
+DEFAULT_PATH = SHARED_PATH if SHARED_PATH.exists() else PACKAGED_PATH
 
 
 class WorkedCase(NamedTuple):

@@ -12,7 +12,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,12 +24,11 @@ import jax.numpy as jnp
 
 from jaxdig.physics import (Bodies, allocate_neighbors, make_model, overflowed,
                             params_from_scene)
+from jaxdig import worked_case
 from jaxdig.physics import api, compose
 from jaxdig.scene import Contact, Container, Digger, Grains, Scene
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "small_walled_case.json"
-if not REFERENCE.exists():
-    REFERENCE = Path("/work/shared/reference/small_walled_case.json")
+REFERENCE = worked_case.DEFAULT_PATH   # ../shared's file, or the packaged copy
 
 SMALL, LARGE = 1.0, 1.6667
 TIGHT = dict(rtol=0, atol=1e-12)

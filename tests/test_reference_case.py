@@ -21,6 +21,15 @@ def case():
     return worked_case.load()
 
 
+def test_the_packaged_copy_is_the_shared_file():
+    """The copy in jaxdig/data serves a clone without ../shared; where the
+    project's file exists it must be that file, byte for byte."""
+    if not worked_case.SHARED_PATH.exists():
+        pytest.skip(f"{worked_case.SHARED_PATH} not available to compare with")
+    assert worked_case.PACKAGED_PATH.read_bytes() == worked_case.SHARED_PATH.read_bytes()
+    assert worked_case.DEFAULT_PATH == worked_case.SHARED_PATH
+
+
 def test_first_bumps_at_a_loose_tolerance(case):
     bumps, scheme = 2, "one-eval"
     ds = case.run(scheme, tol=1e-10, bumps=bumps)
