@@ -74,21 +74,19 @@ def checked_array(name: str, value, shape: tuple, label: str):
     is once its shape is checked."""
     import numpy as np
 
-    if _is_tracer(value):
-        # (under jax.grad or jit: the shape is known, the values are not;
-        # the tracer goes on untouched, so the derivative survives)
-        if len(value.shape) != len(shape) or any(want is not None and got != want
-                                                 for got, want in zip(value.shape, shape)):
-            raise ArgumentError(f"{name} has shape {list(value.shape)}: must be {label}")
-        return value
-    try:
-        array = np.asarray(value, np.float64)
-    except (TypeError, ValueError):
-        raise ArgumentError(f"{name}: must be a numeric array of shape {label}") from None
-    if array.ndim != len(shape) or any(want is not None and got != want
-                                       for got, want in zip(array.shape, shape)):
+    # (a tracer, under jax.grad or jit, has a shape but no values: it goes on
+    # untouched, so the derivative survives)
+    tracer = _is_tracer(value)
+    array = value
+    if not tracer:
+        try:
+            array = np.asarray(value, np.float64)
+        except (TypeError, ValueError):
+            raise ArgumentError(f"{name}: must be a numeric array of shape {label}") from None
+    if len(array.shape) != len(shape) or any(want is not None and got != want
+                                             for got, want in zip(array.shape, shape)):
         raise ArgumentError(f"{name} has shape {list(array.shape)}: must be {label}")
-    if not np.isfinite(array).all():
+    if not tracer and not np.isfinite(array).all():
         bad = int((~np.isfinite(array)).sum())
         raise ArgumentError(f"{name}: must be finite ({bad} value{'s are' if bad > 1 else ' is'} "
                             f"not)")
