@@ -105,7 +105,33 @@ SETTINGS = [
     ("verlet dt=0.2 tol=1e-6 float32",
      {"relax.method": "verlet", "relax.dt": 0.2, "relax.tol_pe": 1e-6, "relax.tol_ke": 1e-6,
       "numerics.dtype": "float32", "relax.max_steps": 50_000}, 1.0),
+] + [
+    # low drag (the paper's mu ~ 5 d_s / L, SPEC 3): the dynamics is underdamped,
+    # so the candidates are damped Verlet at larger steps and the damped phase
+    # handing over to FIRE without the overdamped creep
+    (f"verlet dt={dt} tol=1e-12", {"relax.method": "verlet", "relax.dt": dt}, 1.0)
+    for dt in (0.4, 0.5)
+] + [
+    (f"hybrid dt={dt} switch={sw:.0e} no-creep",
+     {"relax.method": "hybrid", "relax.dt": dt, "relax.switch": sw, "relax.creep_switch": 0.0}, 1.0)
+    for dt in (0.3, 0.4) for sw in (1e-7, 1e-8, 1e-9, 1e-10)
 ]
+
+
+def _parse_sets(items):
+    """``["contact.mu=0.16667", ...]`` as scene changes (numbers, true/false
+    or strings)."""
+    import tomllib
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set {item!r}: must be FIELD=VALUE")
+        try:
+            out[key] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = text
+    return out
 
 
 def reference_trajectory(scene, ref, realisations, bumps, seed, cache: Path | None):
@@ -163,9 +189,13 @@ def main(argv=None):
     ap.add_argument("--rows", type=Path, default=None,
                     help="JSON-lines file: each finished row is appended, and rows already in it "
                          "are reused (an interrupted benchmark continues)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="change a scene field of every setting and the reference "
+                         "(e.g. --set contact.mu=0.16667); repeatable")
+    ap.add_argument("--name", default=None, help="results/accuracy_cost_NAME.{json,md,png}")
     args = ap.parse_args(argv)
 
-    scene = jaxdig.preset(args.scene)
+    scene = jaxdig.preset(args.scene).replace(_parse_sets(args.set))
     if args.reference == "tight":
         ref = scene.replace({"relax.method": "verlet", "relax.dt": args.ref_dt, "relax.tol_pe": args.ref_tol,
                              "relax.tol_ke": args.ref_tol, "relax.max_steps": 10_000_000})
@@ -232,12 +262,14 @@ def main(argv=None):
     meta = machine_info() | {
         "scene": args.scene, "realisations": args.realisations, "bumps": args.bumps,
         "pairs": n_all, "captures": int(np.sum(data["captured"])),
-        "reference": ref_text,
+        "reference": ref_text, "changes": _parse_sets(args.set),
         "reference_steps_mean": float(np.mean(data["ref_steps"])),
         "reference_seconds": ref_seconds,
         "command": "python benchmarks/accuracy_cost.py " + " ".join(argv or sys.argv[1:]),
     }
     name = "accuracy_cost" if args.scene == "paper-0.762" else f"accuracy_cost_{args.scene}"
+    if args.name:
+        name = f"accuracy_cost_{args.name}"
     if args.reference != "tight":
         name += "_vs_" + args.reference.replace("-", "_")
     write_tables(name, rows, meta)

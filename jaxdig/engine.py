@@ -249,7 +249,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
     def finish(lane: Lane, flag, relax_status, p: Params, table) -> Lane:
         """Record the relaxed bump; stop the lane or start its next bump."""
         lane_rec = lane._replace(rec=record(lane, relax_status), rec_count=lane.rec_count + 1)
-        moved = travel(lane.dyn.dpos, lane.start, p)
+        moved = travel(lane.dyn.dpos, lane.start, p, scene.stop.travel)
         stop = stop_status(lane.n_eject, moved, lane.bump + 1, p)
         status = jnp.where(relax_status != Status.RUNNING, relax_status, stop)
         going = next_bump(lane_rec, p, table)

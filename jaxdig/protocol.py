@@ -68,8 +68,13 @@ def push_digger(dpos: jax.Array, draw: jax.Array, p: Params) -> jax.Array:
     return dpos + draw[0] * p.heading + draw[1] * _perp(p.heading)
 
 
-def travel(dpos: jax.Array, start: jax.Array, p: Params) -> jax.Array:
-    """Distance moved along the heading since the start (unwrapped)."""
+def travel(dpos: jax.Array, start: jax.Array, p: Params, measure: str = "heading") -> jax.Array:
+    """How far the digger has moved since the start (unwrapped), as the stop
+    rule measures it (``stop.travel``): ``heading`` (SPEC 5), along the
+    heading; ``distance``, the straight-line distance."""
+    if measure == "distance":
+        d = dpos - start
+        return jnp.sqrt(d[0] * d[0] + d[1] * d[1])
     return (dpos - start) @ p.heading
 
 

@@ -85,7 +85,8 @@ class Dynamics(NamedTuple):
       pos, vel: grains [N, 2]; dpos, dvel: digger [2].
       acc, dacc: accelerations of the last force evaluation (the one-eval
         scheme's cached ``a``; the digger's in ``dacc``).
-      pe, ke: mean potential and kinetic energy per body (eps).
+      pe, ke: the potential and kinetic energy the stopping rule measures
+        (``relax.stop_rule``; SPEC 5: the means per body, eps).
       fire_dt, fire_alpha, fire_npos: FIRE's adaptive step, mixing and count of
         steps with positive power (unused by Verlet).
       phase: the hybrid relaxer's phase, 0 damped dynamics, 2 overdamped
@@ -137,11 +138,18 @@ def _masses(diam, p: Params):
     return diam ** 2, p.digger_mass
 
 
-def kinetic_energy(vel, dvel, diam, p: Params):
-    """Mean kinetic energy per body, digger included."""
+def kinetic_energy(vel, dvel, diam, p: Params, rule: str = "mean"):
+    """The kinetic energy the stopping rule measures (``relax.stop_rule``):
+    ``mean`` (SPEC 5), the mean per body, digger included; ``authors``, the
+    grains' mean per grain plus the digger's own."""
     m, md = _masses(diam, p)
+    if rule == "authors":
+        n = diam.shape[0]
+        return 0.5 * jnp.sum(m[:, None] * vel ** 2) / n + 0.5 * md * jnp.sum(dvel ** 2)
     total = 0.5 * jnp.sum(m[:, None] * vel ** 2) + 0.5 * md * jnp.sum(dvel ** 2)
     return total / (diam.shape[0] + 1)
+
+
 
 
 def _bodies(dyn: Dynamics, diam) -> Bodies:
@@ -151,7 +159,7 @@ def _bodies(dyn: Dynamics, diam) -> Bodies:
 def _accelerations(model: Model, b: Bodies, nbr_idx, p: Params):
     f = model.forces(b, nbr_idx, p)
     m, md = _masses(b.diam, p)
-    return f.grain_force / m[:, None], f.digger_force / md, f.energy / (b.diam.shape[0] + 1)
+    return f.grain_force / m[:, None], f.digger_force / md, f.stop_energy
 
 
 def _init(model: Model):
@@ -162,7 +170,7 @@ def _init(model: Model):
         zero = jnp.zeros_like(p.dt)
         izero = jnp.zeros_like(p.max_steps)
         return Dynamics(b.pos, b.vel, b.dpos, b.dvel, acc, dacc, pe,
-                        kinetic_energy(b.vel, b.dvel, b.diam, p),
+                        kinetic_energy(b.vel, b.dvel, b.diam, p, model.stop_rule),
                         p.dt, zero + FIRE_ALPHA_START, izero, izero, izero, b.pos, dacc)
     return init
 
@@ -225,7 +233,7 @@ def damped_verlet(model: Model, scheme: str = "one-eval") -> Relaxer:
             vel = c * (half + 0.5 * acc2 * dt)
             dvel = cd * (dhalf + 0.5 * dacc2 * dt)
         return dyn._replace(pos=pos, vel=vel, dpos=dpos, dvel=dvel, acc=acc2, dacc=dacc2,
-                            pe=pe, ke=kinetic_energy(vel, dvel, diam, p))
+                            pe=pe, ke=kinetic_energy(vel, dvel, diam, p, model.stop_rule))
 
     return Relaxer(_init_exact_drag(model) if scheme == "exact-drag" else _init(model), step)
 
@@ -288,7 +296,7 @@ def fire(model: Model) -> Relaxer:
         vel, dvel, new_dt, alpha, npos, _ = _fire_mix(
             dyn, dt, FIRE_DT_MAX_FACTOR * p.dt, vel, dvel, acc2 * m[:, None], dacc2 * md)
         return dyn._replace(pos=pos, vel=vel, dpos=dpos, dvel=dvel, acc=acc2, dacc=dacc2,
-                            pe=pe, ke=kinetic_energy(vel, dvel, diam, p),
+                            pe=pe, ke=kinetic_energy(vel, dvel, diam, p, model.stop_rule),
                             fire_dt=new_dt.astype(dt.dtype), fire_alpha=alpha.astype(dt.dtype),
                             fire_npos=npos.astype(jnp.int32))
 
@@ -560,7 +568,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
             pos = jnp.where(creep_on, cm * dyn.pos + cn * dyn.prev_pos + ch * half, pos)
         f = model.forces(Bodies(pos, half, diam, dpos, dhalf), nbr_idx, q)
         acc, dacc = f.grain_force / m[:, None], f.digger_force / md
-        pe = f.energy / n_bodies
+        pe = f.stop_energy
         vel = c * (half + 0.5 * acc * dt)
         dvel = cd * (dhalf + 0.5 * dacc * dt)
         if creep:
@@ -575,10 +583,17 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
         dt_max = jnp.minimum(FIRE_DT_MAX_FACTOR * p.dt, HYBRID_FIRE_DT_MAX / jnp.sqrt(p.eps))
         mixed, dmixed, new_dt, alpha, npos, mixed_sq = _fire_mix(dyn, dt, dt_max, vel, dvel, acc, dacc,
                                                                  sums[:3])
-        ke_damped = 0.5 * (sums[3] + p.digger_mass * _dot(dvel, dvel)) / n_bodies
+        if model.stop_rule == "authors":
+            n = diam.shape[0]
+            ke_damped = 0.5 * sums[3] / n + 0.5 * p.digger_mass * _dot(dvel, dvel)
+            ke_fire = (0.5 * jnp.maximum(mixed_sq - _dot(dmixed, dmixed), 0.0) / n
+                       + 0.5 * _dot(dmixed, dmixed))
+        else:
+            ke_damped = 0.5 * (sums[3] + p.digger_mass * _dot(dvel, dvel)) / n_bodies
+            ke_fire = 0.5 * mixed_sq / n_bodies
         vel = jnp.where(fire_on, mixed, vel)
         dvel = jnp.where(fire_on, dmixed, dvel)
-        ke = jnp.where(fire_on, 0.5 * mixed_sq / n_bodies, ke_damped)
+        ke = jnp.where(fire_on, ke_fire, ke_damped)
 
         # hand over once the damped dynamics has become slow creep
         switch = ~fire_on & (pe < p.switch) & (ke < p.switch)
@@ -628,7 +643,9 @@ def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -
 
 
 def converged(dyn: Dynamics, p: Params) -> jax.Array:
-    """SPEC 5 stopping rule: mean PE and mean KE per body both below tolerance."""
+    """The stopping rule: the potential and kinetic measures of
+    ``relax.stop_rule`` (SPEC 5: mean PE and mean KE per body) both below
+    their tolerances."""
     return (dyn.pe < p.tol_pe) & (dyn.ke < p.tol_ke)
 
 

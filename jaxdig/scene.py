@@ -171,17 +171,29 @@ class Digger:
         _set(self, "mass", _range("digger.mass", self.mass, 0.0, 1e12))
 
 
+#: the wall laws of :class:`Contact` (``jaxdig.physics.terms.wall_law``)
+WALL_LAWS = ("mirror", "radius")
+
+
 @dataclass(frozen=True)
 class Contact:
     """The contact law (SPEC 3): stiffness ``eps``, grain-grain normal and
     tangential damping ``b_n``, ``b_t`` (sqrt(m_s eps)/d_s), base-plate drag
     ``mu`` (on every body), and ``digger_damping`` to put the grain-grain
-    damping on grain-digger contacts too (off in the reference program)."""
+    damping on grain-digger contacts too (off in the reference program).
+
+    ``wall_law``, for the container walls and the recess walls: ``mirror``
+    (SPEC 3, the default) is the disk against its mirror image, force
+    ``eps (d - 2h) / d^2``; ``radius`` (not SPEC) reads the paper's
+    ``eps^W = 2 eps`` with ``d_ij`` the disk's own radius against its
+    overlap with the wall, a wall four times stiffer, ``4 eps (d - 2h) /
+    d^2`` (``jaxdig.physics.terms.wall_law``)."""
     eps: float = 1.0
     b_n: float = 0.2
     b_t: float = 0.2
     mu: float = 5.0
     digger_damping: bool = False
+    wall_law: str = "mirror"
 
     def __post_init__(self):
         _set(self, "eps", _range("contact.eps", self.eps, 0, 1e6, lo_open=True))
@@ -189,6 +201,7 @@ class Contact:
         _set(self, "b_t", _range("contact.b_t", self.b_t, 0.0, 1e6))
         _set(self, "mu", _range("contact.mu", self.mu, 0.0, 1e6))
         _set(self, "digger_damping", _bool("contact.digger_damping", self.digger_damping))
+        _set(self, "wall_law", _choice("contact.wall_law", self.wall_law, WALL_LAWS))
 
 
 #: where the bump protocol looks for grains in the recess (:class:`Protocol`)
@@ -226,6 +239,7 @@ class Protocol:
 
 RELAX_METHODS = ("verlet", "fire", "hybrid")
 VERLET_SCHEMES = ("one-eval", "reference", "exact-drag")
+STOP_RULES = ("mean", "authors")
 
 
 @dataclass(frozen=True)
@@ -272,7 +286,16 @@ class Relax:
     1e-7, with a one-bump digger error of 1.7e-4 d_s mean and 6.5e-4 max
     against the tight reference (100 paper-0.762 pushes; from 1e-7: 8.0e-5
     and 4.6e-4).
-    ``method = "verlet"``, ``dt = 0.05`` is SPEC 5's relaxation exactly."""
+    ``method = "verlet"``, ``dt = 0.05`` is SPEC 5's relaxation exactly.
+
+    ``stop_rule``: what ``tol_pe`` and ``tol_ke`` are compared with.
+    ``mean`` (SPEC 5, the default): the mean potential and kinetic energy
+    per body, every contact and the digger included. ``authors`` (not
+    SPEC; the authors' program): the grain-grain elastic energy summed
+    over pairs plus the container- and recess-wall energies divided by the
+    grain count, the digger's disk contacts left out; and the grains' mean
+    kinetic energy per grain plus the digger's own. The hybrid's switches
+    read the same measures."""
     method: str = "hybrid"
     scheme: str = "one-eval"
     dt: float = 0.2
@@ -283,6 +306,7 @@ class Relax:
     creep_switch: float = 1e-6
     creep_dt: float = 1.5
     creep_stages: int = 3
+    stop_rule: str = "mean"
 
     def __post_init__(self):
         _set(self, "method", _choice("relax.method", self.method, RELAX_METHODS))
@@ -295,21 +319,32 @@ class Relax:
         _set(self, "creep_switch", _range("relax.creep_switch", self.creep_switch, 0.0, 1.0))
         _set(self, "creep_dt", _range("relax.creep_dt", self.creep_dt, 0.0, 100.0, lo_open=True))
         _set(self, "creep_stages", _range("relax.creep_stages", self.creep_stages, 1, 64, integer=True))
+        _set(self, "stop_rule", _choice("relax.stop_rule", self.stop_rule, STOP_RULES))
+
+
+TRAVEL_MEASURES = ("heading", "distance")
 
 
 @dataclass(frozen=True)
 class Stop:
     """When a realisation ends (SPEC 5): at ``max_ejections`` grains ejected,
-    after ``max_travel`` (in units of D_d) along the heading from the start, or
-    after ``max_bumps`` bumps (bump 0, the initial relaxation, included)."""
+    after ``max_travel`` (in units of D_d) from the start, or after
+    ``max_bumps`` bumps (bump 0, the initial relaxation, included).
+
+    ``travel``: how ``max_travel`` is measured: ``heading`` (SPEC 5, the
+    default), the displacement along the heading; ``distance`` (not SPEC),
+    the straight-line distance from the start. (The results' ``travel`` is
+    along the heading either way.)"""
     max_ejections: int = 50
     max_travel: float = 1.0
     max_bumps: int = 100_000
+    travel: str = "heading"
 
     def __post_init__(self):
         _set(self, "max_ejections", _range("stop.max_ejections", self.max_ejections, 1, 10**7, integer=True))
         _set(self, "max_travel", _range("stop.max_travel", self.max_travel, 0.0, 1e4, lo_open=True))
         _set(self, "max_bumps", _range("stop.max_bumps", self.max_bumps, 1, 10**8, integer=True))
+        _set(self, "travel", _choice("stop.travel", self.travel, TRAVEL_MEASURES))
 
 
 @dataclass(frozen=True)

@@ -29,10 +29,15 @@ CELL_LIST_MIN_GRAINS = 2000
 
 
 class Forces(NamedTuple):
-    """Total forces and energy: grains [N, 2], digger [2], potential energy."""
+    """Total forces and energy: grains [N, 2], digger [2], potential energy.
+
+    ``stop_energy``: the potential energy the stopping rule
+    (``relax.stop_rule``) measures: SPEC 5's mean per body, ``energy / (N +
+    1)``, or the authors' program's sum (:func:`authors_stop_energy`)."""
     grain_force: jax.Array
     digger_force: jax.Array
     energy: jax.Array
+    stop_energy: jax.Array
 
 
 class Model(NamedTuple):
@@ -61,6 +66,8 @@ class Model(NamedTuple):
         listed by (:func:`_near`).
       digger_ratio: slots of the pruned list's digger candidates per slot
         of jax-md's list (:func:`digger_ratio`).
+      stop_rule: ``relax.stop_rule``, what the relaxation's stopping test
+        measures (:mod:`jaxdig.relax`).
     """
     forces: Callable
     digger_contacts: Callable
@@ -76,6 +83,7 @@ class Model(NamedTuple):
     digger_radius: float = 0.0
     digger_corner: float = 0.0
     digger_ratio: float = 1.0
+    stop_rule: str = "mean"
 
 
 def params_from_scene(scene: Scene, dtype=None) -> Params:
@@ -374,7 +382,8 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
     fx = scene.effects()
     displacement, to_cells, cell_box = make_space(scene)
     dgeom = T.digger_geometry(displacement, recess=fx.recess)
-    dcontacts = T.digger_contact_forces(dgeom, recess=fx.recess)
+    law = scene.contact.wall_law
+    dcontacts = T.digger_contact_forces(dgeom, recess=fx.recess, wall_law=law)
 
     active: list[tuple[str, T.Term]] = [("grain_elastic", T.grain_elastic())]
     if conservative:
@@ -388,7 +397,7 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
         active.append(("digger_damping", T.digger_damping(
             dgeom, normal=scene.contact.b_n > 0, tangential=scene.contact.b_t > 0)))
     if fx.walls:
-        active.append(("container_walls", T.container_walls(scene.box)))
+        active.append(("container_walls", T.container_walls(scene.box, law)))
     if fx.drag:
         active.append(("base_drag", T.base_drag()))
 
@@ -407,6 +416,9 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
     pairs = T.pair_geometry(scene.box, scene.periodic, velocities=damped, half=half)
 
     pair_terms = [(n, t) for n, t in active if n in PAIR_TERMS]
+    stop_rule = scene.relax.stop_rule
+    stop_energy_fn = (authors_stop_energy(dgeom, recess=fx.recess, wall_law=law)
+                      if stop_rule == "authors" else None)
 
     def forces(b: Bodies, nbr_idx, p: Params) -> Forces:
         # a pruned list's PairIndex: the pairs, and the digger's candidates
@@ -468,7 +480,14 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
                 energy = energy + sums[0]
             if reaction is not None:
                 df = df + sums[-2:]
-        return Forces(gf, df, energy)
+        if stop_energy_fn is None:
+            return Forces(gf, df, energy, energy / (b.pos.shape[0] + 1))
+        walls = parts.get("container_walls")
+        with jax.named_scope("authors_stop_energy"):
+            pairs_total = pair_energy if se is None else pair_energy + jnp.sum(se)
+            stop = stop_energy_fn(late, pairs_total,
+                                  None if walls is None else (walls.grain_energy, walls.energy), p)
+        return Forces(gf, df, energy, stop)
 
     r_cut = max(1.0, scene.grains.size_ratio)
     neighbor_fn = partition.neighbor_list(
@@ -482,7 +501,30 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
                  pruned, prune_ratio(scene) if pruned else 1.0,
                  scene.digger.diameter / 2,
                  math.hypot(scene.digger.diameter / 2, 0.5 * scene.digger.recess),
-                 digger_ratio(scene) if pruned else 1.0)
+                 digger_ratio(scene) if pruned else 1.0, stop_rule)
+
+
+def authors_stop_energy(geometry, *, recess: bool, wall_law: str = "mirror"):
+    """The potential energy the authors' program stops on
+    (``relax.stop_rule = "authors"``; not SPEC 5's mean per body).
+
+    ``E = sum_pairs eps/2 (1 - r_ij/d_ij)^2 + (E_walls + E_recess) / N``: the
+    grain-grain elastic energy summed over pairs, plus the container-wall
+    energy of every body and the recess-wall energy of the grains, each
+    divided by the grain count N; the grain-digger disk contacts are left
+    out. Returns ``fn(bodies, pair_energy, walls, params) -> []`` where
+    ``walls`` is ``(grain wall energies [N], digger wall energy [])`` or
+    None (periodic)."""
+    def fn(b: Bodies, pair_energy, walls, p: Params):
+        n = b.pos.shape[0]
+        per_grain = jnp.zeros((), b.pos.dtype)
+        if walls is not None:
+            per_grain = per_grain + jnp.sum(walls[0]) + walls[1]
+        if recess:
+            _, e_recess = T.recess_walls(geometry(b, p), b, p, wall_law)
+            per_grain = per_grain + jnp.sum(e_recess)
+        return pair_energy + per_grain / n
+    return fn
 
 
 def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None, dpos=None):

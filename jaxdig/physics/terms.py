@@ -395,15 +395,67 @@ def digger_geometry(displacement, *, recess: bool):
     return geometry
 
 
-def digger_contact_forces(geometry, *, recess: bool):
+#: the wall laws (``contact.wall_law``): the factors on SPEC 3's mirror-image
+#: force ``eps (d - 2h) / d^2`` and energy ``eps/2 (1 - 2h/d)^2``
+WALL_LAWS = {"mirror": (1.0, 1.0), "radius": (4.0, 2.0)}
+
+
+def wall_law(name: str) -> tuple[float, float]:
+    """``(force factor, energy factor)`` of a wall law, on SPEC 3's mirror image.
+
+    ``mirror`` (SPEC 3): the disk meets its mirror image behind the wall,
+    force ``eps (d - 2h) / d^2`` while ``2h < d``, energy ``eps/2 (1 -
+    2h/d)^2``. ``radius`` (not SPEC): the paper's wall law read with its
+    ``eps^W = 2 eps`` and ``d_ij`` taken as the disk's own radius ``r =
+    d/2`` against the overlap with the wall itself, ``delta = r - h``: force
+    ``2 eps (r - h) / r^2 = 4 eps (d - 2h) / d^2`` (four times stiffer),
+    energy ``eps (1 - h/r)^2 = eps (1 - 2h/d)^2`` (twice), whose gradient
+    is the force."""
+    if name not in WALL_LAWS:
+        raise ValueError(f"contact.wall_law = {name!r}: must be one of {', '.join(WALL_LAWS)}")
+    return WALL_LAWS[name]
+
+
+def _scaled(x, factor: float):
+    """``factor * x``, with no multiplication in the program for SPEC's 1."""
+    return x if factor == 1.0 else factor * x
+
+
+def recess_walls(g: "DiggerGeometry", b: Bodies, p: Params, law: str = "mirror", energy=None):
+    """The recess's three walls on the grains inside its square (SPEC 4): the
+    bottom at ``x' = R - s`` and the sides at ``y' = +-s/2``, each with the
+    wall law (:func:`wall_law`). Returns the force rows ``[3][N, 2]`` on the
+    grains and their energy [N], added wall by wall onto ``energy`` where
+    one is given."""
+    fs, es = wall_law(law)
+    e = p.heading
+    e_perp = _perp(e)
+    walls = (
+        (g.x - (p.radius - p.recess), e),
+        (0.5 * p.recess - g.y, -e_perp),
+        (g.y + 0.5 * p.recess, e_perp),
+    )
+    rows = []
+    for h, normal in walls:
+        gap = b.diam - 2.0 * h
+        touch = g.in_square & (gap > 0)
+        gap = jnp.where(touch, gap, 0.0)
+        rows.append((_scaled(p.eps, fs) * gap / b.diam ** 2)[:, None] * normal)
+        one = 0.5 * _scaled(p.eps, es) * (gap / b.diam) ** 2
+        energy = one if energy is None else energy + one
+    return rows, energy
+
+
+def digger_contact_forces(geometry, *, recess: bool, wall_law: str = "mirror"):
     """Per-contact elastic forces on the grains from the digger (SPEC 4).
 
     Returns ``fn(bodies, params) -> (forces [C, N, 2], energy [N])`` with one row
     per contact kind: the disk surface, then (with a recess) its bottom at
     ``x' = R - s`` and its sides at ``y' = +-s/2``. The recess walls act on
     grains whose centre is inside the square, with the wall law
-    ``eps (d_i - 2h) / d_i^2`` along the wall normal while ``2h < d_i``
-    (energy ``eps/2 (1 - 2h/d_i)^2``). The digger feels the reaction.
+    (:func:`recess_walls`; SPEC's ``eps (d_i - 2h) / d_i^2`` along the wall
+    normal while ``2h < d_i``, energy ``eps/2 (1 - 2h/d_i)^2``). The digger
+    feels the reaction.
     """
     def forces(b: Bodies, p: Params):
         g = geometry(b, p)
@@ -411,19 +463,8 @@ def digger_contact_forces(geometry, *, recess: bool):
         energy = 0.5 * p.eps * (g.overlap / g.d_contact) ** 2
         rows = [disk]
         if recess:
-            e = p.heading
-            e_perp = _perp(e)
-            walls = (
-                (g.x - (p.radius - p.recess), e),
-                (0.5 * p.recess - g.y, -e_perp),
-                (g.y + 0.5 * p.recess, e_perp),
-            )
-            for h, normal in walls:
-                gap = b.diam - 2.0 * h
-                touch = g.in_square & (gap > 0)
-                gap = jnp.where(touch, gap, 0.0)
-                rows.append((p.eps * gap / b.diam ** 2)[:, None] * normal)
-                energy = energy + 0.5 * p.eps * (gap / b.diam) ** 2
+            walls, energy = recess_walls(g, b, p, wall_law, energy)
+            rows += walls
         return jnp.stack(rows), energy
     return forces
 
@@ -475,31 +516,34 @@ def digger_damping(geometry, *, normal: bool, tangential: bool) -> Term:
     return term
 
 
-def _wall_push(pos, diam, box, eps):
-    """Mirror-image walls at x = 0, L and y = 0, W for disks of diameter
-    ``diam`` centred at ``pos``: force ``eps (d - 2h) / d^2`` along the inward
-    normal while ``2h < d``, energy ``eps/2 (1 - 2h/d)^2`` (SPEC 3). As in
-    SPEC, the force is half the gradient of that energy (the paper's image
-    picture); the energy serves the stopping rule only. Returns the force
-    ``[..., 2]`` and the energy per body ``[...]``."""
+def _wall_push(pos, diam, box, eps, law: str = "mirror"):
+    """Walls at x = 0, L and y = 0, W on disks of diameter ``diam`` centred
+    at ``pos``, with the wall law (:func:`wall_law`): SPEC 3's mirror image,
+    force ``eps (d - 2h) / d^2`` along the inward normal while ``2h < d``,
+    energy ``eps/2 (1 - 2h/d)^2``. As in SPEC, the mirror force is half the
+    gradient of that energy (the paper's image picture); the energy serves
+    the stopping rule only. Returns the force ``[..., 2]`` and the energy
+    per body ``[...]``."""
+    fs, es = wall_law(law)
     lo = diam[..., None] - 2.0 * pos
     hi = diam[..., None] - 2.0 * (box - pos)
     lo = jnp.maximum(lo, 0.0)
     hi = jnp.maximum(hi, 0.0)
-    force = eps * (lo - hi) / (diam ** 2)[..., None]
+    force = _scaled(eps, fs) * (lo - hi) / (diam ** 2)[..., None]
     e2 = lo ** 2 + hi ** 2
-    energy = 0.5 * eps * (e2[..., 0] + e2[..., 1]) / diam ** 2
+    energy = 0.5 * _scaled(eps, es) * (e2[..., 0] + e2[..., 1]) / diam ** 2
     return force, energy
 
 
-def container_walls(box) -> Term:
+def container_walls(box, law: str = "mirror") -> Term:
     """The container's side walls on every grain and on the digger (SPEC 3;
-    the digger-wall force is a SPEC [choice])."""
+    the digger-wall force is a SPEC [choice]), with the wall law
+    ``contact.wall_law`` (:func:`wall_law`)."""
     box = jnp.asarray(box)
 
     def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
-        fg, eg = _wall_push(b.pos, b.diam, box.astype(b.pos.dtype), p.eps)
-        fd, ed = _wall_push(b.dpos, 2.0 * p.radius, box.astype(b.pos.dtype), p.eps)
+        fg, eg = _wall_push(b.pos, b.diam, box.astype(b.pos.dtype), p.eps, law)
+        fd, ed = _wall_push(b.dpos, 2.0 * p.radius, box.astype(b.pos.dtype), p.eps, law)
         return Contribution(fg, fd, ed, grain_energy=eg)
     return term
 
