@@ -295,7 +295,13 @@ class Relax:
     over pairs plus the container- and recess-wall energies divided by the
     grain count, the digger's disk contacts left out; and the grains' mean
     kinetic energy per grain plus the digger's own. The hybrid's switches
-    read the same measures."""
+    read the same measures.
+
+    ``coast`` (``verlet`` only; off by default): where the digger flies free
+    of every contact with the grains at rest, its flight under base drag
+    is taken in one step, by its exact solution, instead of thousands of
+    steps (``jaxdig.relax.coasting``; at low drag most of a relaxation).
+    Without base drag (``contact.mu = 0``) there is no such flight to take."""
     method: str = "hybrid"
     scheme: str = "one-eval"
     dt: float = 0.2
@@ -307,6 +313,7 @@ class Relax:
     creep_dt: float = 1.5
     creep_stages: int = 3
     stop_rule: str = "mean"
+    coast: bool = False
 
     def __post_init__(self):
         _set(self, "method", _choice("relax.method", self.method, RELAX_METHODS))
@@ -320,6 +327,10 @@ class Relax:
         _set(self, "creep_dt", _range("relax.creep_dt", self.creep_dt, 0.0, 100.0, lo_open=True))
         _set(self, "creep_stages", _range("relax.creep_stages", self.creep_stages, 1, 64, integer=True))
         _set(self, "stop_rule", _choice("relax.stop_rule", self.stop_rule, STOP_RULES))
+        _set(self, "coast", _bool("relax.coast", self.coast))
+        if self.coast and self.method != "verlet":
+            raise SceneError(f"relax.coast = true: takes the damped dynamics' free flights, "
+                             f"needs relax.method = \"verlet\", got {self.method!r}")
 
 
 TRAVEL_MEASURES = ("heading", "distance")
