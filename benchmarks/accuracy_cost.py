@@ -190,7 +190,8 @@ def main(argv=None):
                          "(writes accuracy_cost_vs_euler_creep)")
     ap.add_argument("--cache", type=Path, default=None,
                     help="npz file to keep (or reuse) the reference trajectory")
-    ap.add_argument("--only", default=None, help="run only settings whose label contains this")
+    ap.add_argument("--only", action="append", default=None,
+                    help="run only settings whose label contains this (repeatable: any of them)")
     ap.add_argument("--rows", type=Path, default=None,
                     help="JSON-lines file: each finished row is appended, and rows already in it "
                          "are reused (an interrupted benchmark continues)")
@@ -219,7 +220,7 @@ def main(argv=None):
         done = {r["setting"]: r for r in map(json.loads, args.rows.read_text().splitlines()) if r}
     baseline_steps = None
     for label, change, frac in SETTINGS:
-        if args.only and args.only not in label:
+        if args.only and not any(o in label for o in args.only):
             continue
         if label in done:
             rows.append(done[label])

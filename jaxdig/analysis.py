@@ -118,6 +118,7 @@ from jaxdig.scene import SceneError
 
 __all__ = [
     "ANALYSIS_FORMAT", "PAPER_TABLE_I", "analyze", "table", "render_table",
+    "paper_comparison", "render_comparison",
     "log_binned_density", "line_fit", "pooled_extreme_fit", "fit_power_law",
     "fit_power_laws", "events", "save", "load", "open_dataset",
 ]
@@ -1281,4 +1282,87 @@ def render_table(tab: xr.Dataset, *, markdown: bool = True, paper: bool = True) 
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
     lines = [fmt.format(*_HEADERS).rstrip(), fmt.format(*("-" * w for w in widths)).rstrip()]
     lines += [fmt.format(*row).rstrip() for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+#: Table I's columns that have error bars, in order, with their headers
+COMPARED = (("n_eject_total", "N_eject^tot"), ("n_push_total", "N_push^tot"),
+            ("delta_L_max", "ΔL^max (D_d)"), ("delta_N_max", "ΔN_push^max"),
+            ("m_delta_L", "m_ΔL"), ("m_delta_N", "m_ΔN"))
+
+
+def paper_comparison(tab: xr.Dataset) -> xr.Dataset:
+    """Each scene of a :func:`table` against the paper's Table I, column by
+    column.
+
+    For every column of :data:`COMPARED`: the difference of the means in
+    units of the combined standard error of the two means, ``z = (m_ours -
+    m_paper) / sqrt(sd_ours^2 / R_ours + sd_paper^2 / R_paper)`` (the paper
+    has ``R_paper`` = 10 realisations; a column without a paper sd, such as
+    the walled 0.762 row's N_eject^tot of exactly 50, uses ours alone), and
+    whether our mean lies within the paper's error bar, ``|m_ours - m_paper|
+    <= sd_paper`` (without a paper sd: equal to its value). The pooled
+    slopes have no error bars; both values are kept. Scenes not in Table I
+    are NaN.
+
+    Returns:
+      A dataset over ``(scene, column)``: ``ours_mean``, ``ours_sd``,
+      ``paper_mean``, ``paper_sd``, ``z``, ``within``; over ``scene``:
+      ``within_count`` (columns within the paper's error bars) and
+      ``m_delta_L_pooled``, ``m_delta_N_pooled``, ``paper_m_delta_L_pooled``,
+      ``paper_m_delta_N_pooled``.
+    """
+    if not isinstance(tab, xr.Dataset) or tab.attrs.get("jaxdig_kind") != "table":
+        kind = tab.attrs.get("jaxdig_kind") if isinstance(tab, xr.Dataset) else type(tab).__name__
+        raise JaxdigError(f"tab: must be the dataset of analysis.table(...), got {kind!r}")
+    cols = [c for c, _ in COMPARED]
+    get = lambda pre, suf: np.stack([tab[f"{pre}{c}_{suf}"].values.astype(float) for c in cols], 1)
+    om, osd = get("", "mean"), get("", "sd")
+    pm, psd = get("paper_", "mean"), get("paper_", "sd")
+    r_ours = tab["realisations"].values.astype(float)[:, None]
+    var = np.where(np.isfinite(osd), osd ** 2, 0.0) / r_ours \
+        + np.where(np.isfinite(psd), psd ** 2, 0.0) / PAPER_REALISATIONS
+    diff = om - pm
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.where(var > 0, diff / np.sqrt(var), np.where(diff == 0, 0.0, np.sign(diff) * np.inf))
+    z = np.where(np.isfinite(pm) & np.isfinite(om), z, np.nan)
+    within = np.where(np.isfinite(psd), np.abs(diff) <= psd, diff == 0) & np.isfinite(pm)
+    dims = ("scene", "column")
+    out = xr.Dataset(
+        {"ours_mean": (dims, om), "ours_sd": (dims, osd), "paper_mean": (dims, pm),
+         "paper_sd": (dims, psd), "z": (dims, z), "within": (dims, within),
+         "within_count": (("scene",), within.sum(axis=1).astype(int))},
+        coords={"scene": tab["scene"].values, "column": cols})
+    for key in ("L", "N"):
+        out[f"m_delta_{key}_pooled"] = (("scene",), tab[f"m_delta_{key}_pooled"].values)
+        out[f"paper_m_delta_{key}_pooled"] = (("scene",), tab[f"paper_m_delta_{key}_pooled"].values)
+    out.attrs = {"jaxdig_kind": "paper_comparison", "paper_realisations": PAPER_REALISATIONS,
+                 "z": "(ours - paper) / sqrt(sd_ours^2 / R_ours + sd_paper^2 / R_paper)",
+                 "within": "|ours - paper| <= the paper's sd (its value, where it has none)"}
+    return out
+
+
+def render_comparison(cmp: xr.Dataset) -> str:
+    """:func:`paper_comparison` as a Markdown table: per scene and column,
+    ours, the paper's, and z (bold within the paper's error bar), then the
+    count of columns within the error bars and the pooled slopes."""
+    if not isinstance(cmp, xr.Dataset) or cmp.attrs.get("jaxdig_kind") != "paper_comparison":
+        raise JaxdigError("cmp: must be the dataset of analysis.paper_comparison(...)")
+    heads = ["scene"] + [h for _, h in COMPARED] + ["within", "pooled m_ΔL, m_ΔN (ours / paper)"]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    for i, label in enumerate(cmp["scene"].values):
+        cells = [str(label)]
+        for j, (col, _) in enumerate(COMPARED):
+            digits = 2 if col.startswith(("m_", "delta_L")) else 0 if col == "n_push_total" else 1
+            z = float(cmp.z.values[i, j])
+            ours = _pm(cmp.ours_mean.values[i, j], cmp.ours_sd.values[i, j], digits)
+            paper = _pm(cmp.paper_mean.values[i, j], cmp.paper_sd.values[i, j], digits)
+            zt = "-" if not np.isfinite(z) and np.isnan(z) else f"{z:+.1f}"
+            zt = f"**{zt}**" if bool(cmp.within.values[i, j]) else zt
+            cells.append(f"{ours} / {paper} (z {zt})")
+        cells.append(f"{int(cmp.within_count.values[i])} of {len(COMPARED)}")
+        pooled = lambda k: (f"{float(cmp[f'm_delta_{k}_pooled'].values[i]):.2f} / "
+                            f"{float(cmp[f'paper_m_delta_{k}_pooled'].values[i]):.2f}")
+        cells.append(f"{pooled('L')}; {pooled('N')}")
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

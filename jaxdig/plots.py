@@ -259,12 +259,15 @@ def trajectory(ds: xr.Dataset, realisation: int | None = None, *,
     return _finish(fig, path)
 
 
-def caging(datasets: xr.Dataset | Sequence[xr.Dataset], *,
-           path: str | os.PathLike | None = None) -> Figure:
-    """x - x_0 (in D_d) against N_push / N_push^tot for the realisations that
-    end nearest to (squares, dashed) and furthest from (triangles, solid)
-    their start, one colour per scene (paper Fig. 9c). Markers sit at the
-    ejection events; the line runs through every relaxed position."""
+def caging(datasets: xr.Dataset | Sequence[xr.Dataset], *, normalise: bool = True,
+           paper: bool = False, path: str | os.PathLike | None = None) -> Figure:
+    """x - x_0 (in D_d) against N_push / N_push^tot (``normalise``, paper
+    Fig. 8c) or against N_push itself for the realisations that end nearest
+    to (squares, dashed) and furthest from (triangles, solid) their start,
+    one colour per scene. Markers sit at the ejection events; the line runs
+    through every relaxed position. ``paper``: with N_push itself, a dotted
+    vertical line at each scene's N_push^tot of the paper's Table I (scenes
+    named as its presets)."""
     fig, (ax,) = _figure(6.4, 4.4)
     for i, ds in enumerate(_list(datasets)):
         label = _scene_label(ds)
@@ -280,13 +283,18 @@ def caging(datasets: xr.Dataset | Sequence[xr.Dataset], *,
         for name, r, marker, style in picks:
             ok = valid[r]
             x = (pos[r, ok, 0] - pos[r, 0, 0]) / d_d
-            frac = ds["n_push"].values[r, ok] / max(float(ds["n_push_total"].values[r]), 1.0)
+            n_push = ds["n_push"].values[r, ok].astype(float)
+            frac = n_push / max(float(ds["n_push_total"].values[r]), 1.0) if normalise else n_push
             event = ds["bump_kind"].values[r, ok] == results.BUMP_EJECTION
             ax.plot(frac, x, style, color=colour, linewidth=1,
                     label=f"{label} {name} (r={int(ds['realisation'].values[r])})")
             ax.plot(frac[event], x[event], marker, color=colour, markersize=4,
                     markerfacecolor="none")
-    ax.set_xlabel("N_push / N_push^tot")
+        row = analysis.PAPER_TABLE_I.get(label)
+        if paper and not normalise and row is not None:
+            ax.axvline(row["n_push_total"][0], color=colour, linestyle=":", linewidth=1.2,
+                       label=f"{label}: the paper's N_push^tot")
+    ax.set_xlabel("N_push / N_push^tot" if normalise else "N_push")
     ax.set_ylabel("(x - x_0) / D_d")
     _legend(ax, 7)
     return _finish(fig, path)

@@ -69,7 +69,7 @@ from jaxdig.status import STOP_REASONS, Status
 
 __all__ = [
     "FORMAT_VERSION", "BUMP_PUSH", "BUMP_EJECTION", "BUMP_INITIAL", "BUMP_KINDS",
-    "VARIABLES", "to_dataset", "save", "load", "scene_of", "valid_bumps",
+    "VARIABLES", "to_dataset", "save", "load", "scene_of", "valid_bumps", "compact",
     "save_checkpoint", "load_checkpoint",
 ]
 
@@ -359,6 +359,36 @@ def _netcdf_attr(value: Any) -> Any:
             return array[0] if array.size == 1 else array
         return json.dumps(items, default=str)
     return str(value)
+
+
+#: per-bump variables :func:`compact` leaves out: the relaxation's own
+#: diagnostics, which no analysis or figure reads
+COMPACT_DROPS = ("relax_steps", "pe", "ke", "push_displacement", "relax_status")
+
+
+def compact(ds: xr.Dataset) -> xr.Dataset:
+    """The results dataset to archive: what :mod:`jaxdig.analysis` and
+    :mod:`jaxdig.plots` read, in small types.
+
+    The per-bump relaxation diagnostics (:data:`COMPACT_DROPS`) are left
+    out; per-bump floats (the digger track, the resistance forces) are
+    stored as float32 (positions to ~1e-6 d_s) and the per-bump codes and
+    grain indices as the smallest integers that hold them. A paper-0.762
+    row of 10 realisations to the stop rule takes a few MB instead of ~10.
+    The global attribute ``compact`` says so; :func:`load` reads it like any
+    results file.
+    """
+    out = ds.drop_vars([v for v in COMPACT_DROPS if v in ds])
+    small = {"digger_position": np.float32, "resistance_force": np.float32,
+             "resistance_abs": np.float32, "bump_kind": np.int8, "n_ejected": np.int16,
+             "ejected_grains": np.int16 if ds.sizes.get("grain", 0) < 2 ** 15 else np.int32}
+    for name, dtype in small.items():
+        if name in out:
+            out[name] = out[name].astype(dtype)
+            if "_FillValue" in out[name].attrs:
+                out[name].attrs["_FillValue"] = dtype(out[name].attrs["_FillValue"])
+    out.attrs = {**ds.attrs, "compact": 1}
+    return out
 
 
 def valid_bumps(ds: xr.Dataset) -> xr.DataArray:

@@ -519,3 +519,54 @@ def test_a_dataset_without_the_needed_variables_is_refused():
     ds = make_results([k], [p]).drop_vars("bump_kind")
     with pytest.raises(JaxdigError, match="lacks bump_kind"):
         analysis.analyze(ds)
+
+
+def test_paper_comparison_z_scores_and_error_bars():
+    """z = (ours - paper) / sqrt(sd_o^2 / R_o + sd_p^2 / 10), by hand for
+    N_push^tot of the walled 0.762 row; N_eject^tot there has no paper sd
+    (exactly 50): z from ours alone, 'within' only if ours is 50 too."""
+    runs = _two_scene_runs()
+    tab = analysis.table(runs, n_boot=0)
+    cmp = analysis.paper_comparison(tab)
+    row = tab.sel(scene="paper-0.762")
+    c = cmp.sel(scene="paper-0.762")
+    om, osd = float(row.n_push_total_mean), float(row.n_push_total_sd)
+    z = (om - 15674.2) / math.sqrt(osd ** 2 / 3 + 5450.0 ** 2 / 10)
+    assert float(c.z.sel(column="n_push_total")) == pytest.approx(z, rel=1e-12)
+    assert bool(c.within.sel(column="n_push_total")) == (abs(om - 15674.2) <= 5450.0)
+    # every hand-made realisation ejects 41 grains: no spread on either side,
+    # so the difference is infinitely many standard errors
+    ej, ej_sd = float(row.n_eject_total_mean), float(row.n_eject_total_sd)
+    assert ej == 41 and ej_sd == 0
+    assert float(c.z.sel(column="n_eject_total")) == -math.inf
+    assert not bool(c.within.sel(column="n_eject_total"))
+    assert int(c.within_count) == int(c.within.sum())
+    assert float(c.paper_m_delta_L_pooled) == -0.77
+    assert np.all(np.isnan(cmp.sel(scene="tiny").z.values))
+    assert int(cmp.sel(scene="tiny").within_count) == 0
+    md = analysis.render_comparison(cmp)
+    assert md.splitlines()[0].startswith("| scene | N_eject^tot | N_push^tot")
+    assert f"{int(c.within_count)} of 6" in md
+    with pytest.raises(JaxdigError, match="analysis.table"):
+        analysis.paper_comparison(runs[0])
+
+
+def test_a_compact_results_file_gives_the_same_analysis(tmp_path):
+    """results.compact keeps what the analysis reads, in float32 and small
+    integers: the statistics agree to float32 rounding, the counts exactly,
+    and the file is smaller."""
+    runs = _two_scene_runs()
+    full = runs[0]
+    small = results.compact(full)
+    assert small.digger_position.dtype == np.float32 and small.bump_kind.dtype == np.int8
+    assert not set(results.COMPACT_DROPS) & set(small.data_vars)
+    results.save(full, tmp_path / "full.nc")
+    results.save(small, tmp_path / "small.nc")
+    back = results.load(tmp_path / "small.nc")
+    assert (tmp_path / "small.nc").stat().st_size < (tmp_path / "full.nc").stat().st_size
+    assert int(back.attrs["compact"]) == 1 and results.scene_of(back) == results.scene_of(full)
+    a, b = analysis.analyze(full, n_boot=0), analysis.analyze(back, n_boot=0)
+    for name in ("n_push_total", "n_eject_total", "delta_N_max", "n_events"):
+        np.testing.assert_array_equal(a[name].values, b[name].values)
+    for name in ("delta_L_max", "slope_delta_L", "slope_delta_N"):
+        np.testing.assert_allclose(a[name].values, b[name].values, rtol=1e-5)

@@ -152,3 +152,27 @@ def test_an_unwritable_or_unknown_figure_path_is_one_line(run, tmp_path):
         assert message.startswith(f"path = {str(path)!r}: ") and needle in message
         assert "\n" not in message
     assert list(tmp_path.iterdir()) == []
+
+
+def test_caging_against_pushes_marks_the_papers_totals(tmp_path):
+    """normalise=False: x against N_push itself; paper=True marks the
+    paper's N_push^tot of a paper scene with a vertical line."""
+    from jaxdig.scene import preset
+
+    rng = np.random.default_rng(3)
+    kinds, positions = [], []
+    for _ in range(2):
+        k, p = track(sample_power_law(rng, 0.8, 10, 0.05, 1.0),
+                     sample_discrete_power_law(rng, 0.8, 10, 1, 50))
+        kinds.append(k)
+        positions.append(p)
+    ds = make_results(kinds, positions, scene=preset("paper-0.762"))
+    fig = _saved(plots.caging([ds], normalise=False, paper=True, path=tmp_path / "c.png"),
+                 tmp_path / "c.png")
+    (ax,) = fig.axes
+    assert ax.get_xlabel() == "N_push"
+    marks = [line for line in ax.lines if "the paper's N_push^tot" in line.get_label()]
+    assert len(marks) == 1 and marks[0].get_xdata()[0] == 15674.2
+    last = ds.n_bumps.values[1] - 1
+    pushed = [line for line in ax.lines if line.get_label().startswith("paper-0.762 furthest")]
+    assert pushed[0].get_xdata()[-1] == ds.n_push.values[1, last]

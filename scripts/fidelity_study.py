@@ -1,0 +1,300 @@
+"""The fidelity study: the model's open choices against the paper's Table I.
+
+Each *variant* is a paper preset with some scene fields changed (the base
+drag mu first, then the digger's room, the recess, where the capture check
+looks, the authors' stopping rule, the wall law, the stop rule's travel),
+run to SPEC 5's stop rule with R realisations. ``run`` runs variants (each
+resumable from its checkpoints: run it again after an interruption);
+``table`` summarises every finished variant into
+``benchmarks/results/fidelity_study.{md,json}``: N_eject^tot, N_push^tot,
+travel at stop, pushes per ejection, where along the box the digger
+slows, Table I's other columns, steps per bump and wall time, beside the
+paper's row.
+
+    python scripts/fidelity_study.py list
+    python scripts/fidelity_study.py run walls-mu0.167 pbc-mu0.167 --workers 2
+    python scripts/fidelity_study.py table
+
+Runs are kept in ``--runs`` (default ``benchmarks/runs/fidelity``, not in
+git: one results file per variant, a few MB each); the table is made from
+them and committed.
+
+At low drag (mu below 1) the dynamics is underdamped and the default
+hybrid's overdamped creep does not describe it, so those variants relax
+with damped velocity Verlet (``relax.method = "verlet"``) at dt 0.4 with
+the digger's free flights taken exactly (``relax.coast``); from the same
+pre-bump states it lands the digger as close to a tight damped-Verlet
+reference as SPEC's own dt 0.05 does
+(``benchmarks/results/accuracy_cost_lowdrag.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / "benchmarks" / "runs" / "fidelity"
+RESULTS = ROOT / "benchmarks" / "results"
+
+#: the paper's drag read in its program's box units: mu = 5 d_s / L for a box
+#: of side L (SPEC 3)
+MU_BOX = 5.0 / 30.0
+#: the low-drag relaxer of the study (module docstring)
+LOW_DRAG_RELAX = {"relax.method": "verlet", "relax.dt": 0.4, "relax.coast": True}
+
+
+def _low(mu: float) -> dict:
+    return {"contact.mu": mu, **LOW_DRAG_RELAX}
+
+
+def _variants() -> dict[str, dict]:
+    """name -> {base, changes, realisations, what}."""
+    v: dict[str, dict] = {}
+
+    def add(name, base, changes, realisations, what):
+        v[name] = {"base": base, "changes": changes, "realisations": realisations, "what": what}
+
+    for boundary, base in (("walls", "paper-0.762"), ("pbc", "paper-0.762-pbc")):
+        add(f"{boundary}-mu5", base, {}, 10, "SPEC's mu = 5, the default hybrid relaxer")
+        for mu in (1.0, 0.5, 0.24):
+            add(f"{boundary}-mu{mu:.3g}", base, _low(mu), 4,
+                f"mu = {mu:.3g}, damped Verlet dt 0.4 with coasting")
+        add(f"{boundary}-mu0.167", base, _low(MU_BOX), 10,
+            "mu = 5/30, damped Verlet dt 0.4 with coasting")
+    for tag, base in (("t686", "paper-0.686"), ("t610", "paper-0.610")):
+        add(f"{tag}-mu5", base, {}, 10, "SPEC's mu = 5, the default hybrid relaxer")
+        add(f"{tag}-mu0.167", base, _low(MU_BOX), 10,
+            "mu = 5/30, damped Verlet dt 0.4 with coasting")
+    low = _low(MU_BOX)
+    for start in (0.25, 0.5):
+        add(f"walls-start{start}", "paper-0.762",
+            {**low, "digger.start": [start * 30.0, 20.556 / 2]}, 4,
+            f"mu = 5/30, digger start at {start} L_c")
+    for side in (30.0, 20.556):
+        add(f"walls-square{side:g}", "paper-0.762",
+            {**_low(5.0 / side), "container.length": side, "container.width": side}, 4,
+            f"square box of side {side:g} at phi 0.762, mu = 5/{side:g}")
+    for s in (1.5, 2.5, 3.0):
+        add(f"walls-recess{s:g}", "paper-0.762", {**low, "digger.recess": s}, 4,
+            f"mu = 5/30, recess side {s:g} d_s")
+    add("walls-pushed", "paper-0.762", {**low, "protocol.capture_check": "pushed"}, 4,
+        "mu = 5/30, capture check right after the push")
+    add("walls-authors-stop", "paper-0.762", {**low, "relax.stop_rule": "authors"}, 4,
+        "mu = 5/30, the authors' stopping measures at SPEC's tolerances")
+    add("walls-radius-wall", "paper-0.762", {**low, "contact.wall_law": "radius"}, 4,
+        "mu = 5/30, walls four times stiffer (the paper's eps^W read on the radius)")
+    add("walls-distance", "paper-0.762", {**low, "stop.travel": "distance"}, 4,
+        "mu = 5/30, travel measured as the straight-line distance")
+    return v
+
+
+VARIANTS = _variants()
+
+
+def scene_of(name: str):
+    import jaxdig
+
+    v = VARIANTS[name]
+    return jaxdig.preset(v["base"]).replace({"name": v["base"], **v["changes"]})
+
+
+def run_variant(name: str, runs: Path, workers: int, realisations: int | None, seed: int) -> Path:
+    """Run one variant to the stop rule (resuming its checkpoints); return
+    its results file."""
+    import jaxdig
+    from jaxdig import results
+
+    v = VARIANTS[name]
+    r = realisations or v["realisations"]
+    runs.mkdir(parents=True, exist_ok=True)
+    out = runs / f"{name}.nc"
+    if out.exists():
+        ds = jaxdig.load(out)
+        if ds.sizes["realisation"] >= r:
+            print(f"{name}: done already ({out})")
+            return out
+    scene = scene_of(name)
+    t0 = time.perf_counter()
+    ds = jaxdig.run(scene, r, seed, workers=workers, strategy="map", progress=True,
+                    checkpoint=runs / f"{name}.nc.ckpt", resume=True, checkpoint_every=60.0)
+    ds.attrs["fidelity_variant"] = name
+    ds.attrs["fidelity_wall_s"] = time.perf_counter() - t0
+    ds.attrs["fidelity_command"] = "python scripts/fidelity_study.py run " + name
+    results.save(ds, out)
+    print(f"{name}: {time.perf_counter() - t0:.0f} s -> {out}")
+    return out
+
+
+def pace(ds, step_d: float = 0.1):
+    """Where along its way the digger slows: per realisation, the pushes it
+    took to pass each ``step_d`` D_d of travel along the heading (first
+    passage), and the travel (D_d) at which the pushes per step first
+    exceed twice their mean over the first three steps (NaN: never)."""
+    import numpy as np
+
+    from jaxdig import results
+
+    scene = results.scene_of(ds)
+    d_d = scene.digger.diameter
+    e = np.asarray(scene.heading_vector)
+    start = ds.initial_digger_position.values
+    out_steps, slow_at = [], []
+    for r in range(ds.sizes["realisation"]):
+        n = int(ds.n_bumps.values[r])
+        x = (ds.digger_position.values[r, :n] - start[r]) @ e / d_d
+        pushes = ds.n_push.values[r, :n]
+        marks = np.arange(1, int(math.floor(max(x.max(), 0) / step_d)) + 1) * step_d
+        passed = [int(pushes[np.argmax(x >= m - 1e-12)]) for m in marks]
+        per = np.diff([0] + passed)
+        out_steps.append(per.tolist())
+        slow = math.nan
+        if len(per) > 3:
+            base = per[:3].mean()
+            late = np.flatnonzero(per[3:] > 2 * base)
+            if late.size:
+                slow = float(marks[3 + late[0]])
+        slow_at.append(slow)
+    return out_steps, slow_at
+
+
+def summarise(name: str, path: Path) -> dict:
+    import numpy as np
+
+    import jaxdig
+    from jaxdig import analysis, results
+
+    ds = jaxdig.load(path)
+    scene = results.scene_of(ds)
+    a = analysis.analyze(ds, n_boot=0)
+    tab = analysis.table([a])
+    d_d = scene.digger.diameter
+    n_push = ds.n_push_total.values.astype(float)
+    n_ej = ds.n_eject_total.values.astype(float)
+    travel = ds.travel.values / d_d
+    steps = float(ds.total_steps.sum()) / max(1, int(ds.n_bumps.sum()))
+    per, slow_at = pace(ds)
+    ms = lambda x: (float(np.mean(x)), float(np.std(x, ddof=1)) if len(x) > 1 else math.nan)
+    reasons = {str(k): int(np.sum(ds.stop_reason.values == k)) for k in np.unique(ds.stop_reason.values)}
+    first3 = [np.mean(p[:3]) for p in per if len(p) >= 3]
+    last3 = [np.mean(p[-3:]) for p in per if len(p) >= 6]
+    row = {
+        "variant": name, "what": VARIANTS[name]["what"] if name in VARIANTS else "",
+        "scene": ds.attrs.get("scene_name", scene.name), "mu": scene.contact.mu,
+        "realisations": int(ds.sizes["realisation"]),
+        "n_eject_total": ms(n_ej), "n_push_total": ms(n_push), "travel_D_d": ms(travel),
+        "pushes_per_ejection": ms(n_push / np.maximum(n_ej, 1)),
+        "delta_L_max_D_d": (float(tab.delta_L_max_mean[0]), float(tab.delta_L_max_sd[0])),
+        "delta_N_max": (float(tab.delta_N_max_mean[0]), float(tab.delta_N_max_sd[0])),
+        "m_delta_L": (float(tab.m_delta_L_mean[0]), float(tab.m_delta_L_sd[0]),
+                      float(tab.m_delta_L_pooled[0])),
+        "m_delta_N": (float(tab.m_delta_N_mean[0]), float(tab.m_delta_N_sd[0]),
+                      float(tab.m_delta_N_pooled[0])),
+        "pushes_per_0.1D_d_first3": float(np.mean(first3)) if first3 else math.nan,
+        "pushes_per_0.1D_d_last3": float(np.mean(last3)) if last3 else math.nan,
+        "slows_at_D_d": [None if math.isnan(s) else s for s in slow_at],
+        "stop_reasons": reasons, "steps_per_bump": steps,
+        "wall_s": float(ds.attrs.get("fidelity_wall_s", math.nan)),
+        "command": ds.attrs.get("fidelity_command", ""),
+    }
+    return row
+
+
+def _cell(v, digits=1):
+    if v is None:
+        return "-"
+    if isinstance(v, (list, tuple)):
+        if len(v) == 3:
+            return f"{v[0]:.2f} ± {v[1]:.2f} ({v[2]:.2f})"
+        mean, sd = v
+        if math.isnan(sd):
+            return f"{mean:.{digits}f}"
+        return f"{mean:.{digits}f} ± {sd:.{digits}f}"
+    if isinstance(v, float):
+        return "-" if math.isnan(v) else f"{v:.{digits}f}"
+    return str(v)
+
+
+def write_table(runs: Path, names=None) -> None:
+    from jaxdig.analysis import PAPER_TABLE_I
+
+    rows = []
+    for name in names or VARIANTS:
+        path = runs / f"{name}.nc"
+        if path.exists():
+            rows.append(summarise(name, path))
+            print(f"{name}: summarised", flush=True)
+    if not rows:
+        raise SystemExit(f"no finished variant in {runs}")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "fidelity_study.json").write_text(json.dumps({"rows": rows}, indent=2))
+    head = ("| variant | R | N_eject^tot | N_push^tot | travel (D_d) | pushes / ejection | "
+            "Delta L^max (D_d) | Delta N^max | m_DeltaL | m_DeltaN | pushes per 0.1 D_d, "
+            "first 0.3 / last 0.3 | slows at (D_d) | steps / bump | wall (s) |")
+    lines = ["# The fidelity study", "",
+             "Each variant: a paper preset with the fields of its description changed, run to "
+             "SPEC 5's stop rule; made by `python scripts/fidelity_study.py table` from the runs "
+             "of `python scripts/fidelity_study.py run VARIANT`. Mean ± sample sd over the "
+             "realisations; slopes: mean ± sd (pooled). 'slows at': per realisation, the travel "
+             "at which its pushes per 0.1 D_d first exceed twice those of its first 0.3 D_d.", "",
+             head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        slows = [s for s in r["slows_at_D_d"] if s is not None]
+        slow_txt = (f"{len(slows)}/{r['realisations']}: " + ", ".join(f"{s:.1f}" for s in slows)
+                    if slows else f"0/{r['realisations']}")
+        lines.append(" | ".join([
+            f"| {r['variant']}", str(r["realisations"]), _cell(r["n_eject_total"]),
+            _cell(r["n_push_total"], 0), _cell(r["travel_D_d"], 2), _cell(r["pushes_per_ejection"], 0),
+            _cell(r["delta_L_max_D_d"], 2), _cell(r["delta_N_max"], 0), _cell(r["m_delta_L"]),
+            _cell(r["m_delta_N"]),
+            f"{_cell(r['pushes_per_0.1D_d_first3'], 0)} / {_cell(r['pushes_per_0.1D_d_last3'], 0)}",
+            slow_txt, _cell(r["steps_per_bump"], 0), _cell(r["wall_s"], 0)]) + " |")
+    lines += ["", "The paper's Table I, for comparison:", "",
+              "| scene | N_eject^tot | N_push^tot | Delta L^max (D_d) | Delta N^max | m_DeltaL | m_DeltaN |",
+              "|---|---|---|---|---|---|---|"]
+    for key, p in PAPER_TABLE_I.items():
+        f = lambda v, d=1: f"{v[0]:.{d}f}" + ("" if v[1] is None else f" ± {v[1]:.{d}f}")
+        lines.append(f"| {p['label']} | {f(p['n_eject_total'])} | {f(p['n_push_total'])} | "
+                     f"{f(p['delta_L_max'], 2)} | {f(p['delta_N_max'])} | "
+                     f"{p['m_delta_L'][0]:.2f} ± {p['m_delta_L'][1]:.2f} ({p['m_delta_L'][2]:.2f}) | "
+                     f"{p['m_delta_N'][0]:.2f} ± {p['m_delta_N'][1]:.2f} ({p['m_delta_N'][2]:.2f}) |")
+    (RESULTS / "fidelity_study.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {RESULTS / 'fidelity_study.md'} and .json")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("list", help="the variants")
+    pr = sub.add_parser("run", help="run variants to the stop rule (resumable)")
+    pr.add_argument("variants", nargs="+", metavar="VARIANT")
+    pr.add_argument("--workers", type=int, default=2)
+    pr.add_argument("--realisations", type=int, default=None,
+                    help="override the variant's realisations")
+    pr.add_argument("--seed", type=int, default=0)
+    pr.add_argument("--runs", type=Path, default=RUNS)
+    pt = sub.add_parser("table", help="summarise the finished variants")
+    pt.add_argument("--runs", type=Path, default=RUNS)
+    pt.add_argument("variants", nargs="*", metavar="VARIANT")
+    args = p.parse_args(argv)
+    if args.cmd == "list":
+        for name, v in VARIANTS.items():
+            print(f"{name:24s} {v['base']:16s} R={v['realisations']}  {v['what']}")
+        return
+    if args.cmd == "run":
+        unknown = [n for n in args.variants if n not in VARIANTS]
+        if unknown:
+            raise SystemExit(f"unknown variant {unknown[0]!r}; see 'list'")
+        for name in args.variants:
+            run_variant(name, args.runs, args.workers, args.realisations, args.seed)
+        return
+    write_table(args.runs, args.variants or None)
+
+
+if __name__ == "__main__":
+    main()
