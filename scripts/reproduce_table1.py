@@ -4,20 +4,32 @@ Runs the four paper scenes (paper-0.762, paper-0.762-pbc, paper-0.686,
 paper-0.610) with R realisations each, analyses them with
 :func:`jaxdig.analysis.analyze` and writes, into ``--out``:
 
-- ``<scene>.nc`` (results) and ``<scene>.analysis.nc`` for every scene;
+- ``<scene>.nc`` (results, in the archive form of
+  :func:`jaxdig.results.compact`: the per-bump digger tracks and what the
+  analysis reads, a few MB a row) and ``<scene>.analysis.nc`` for every
+  scene;
 - ``table1.md``: Table I, each scene's row beside the paper's, with the
-  command that made it;
-- ``figures/``: the scene comparisons (caging curves, the Delta L and
-  Delta N densities, Delta L vs Delta N, the f_R densities) and, per scene,
-  ``figures/<scene>/`` with all of :func:`jaxdig.plots.plot_all`.
+  command that made it, and the fidelity table
+  (:func:`jaxdig.analysis.paper_comparison`: every column against the
+  paper's in combined standard errors, which lie within its error bars)
+  with each row's wall time;
+- ``figures/``: the scene comparisons (caging curves against N_push /
+  N_push^tot and against N_push with the paper's N_push^tot marked, the
+  Delta L and Delta N densities, Delta L vs Delta N, the f_R densities)
+  and, per scene, ``figures/<scene>/`` with all of
+  :func:`jaxdig.plots.plot_all` (the trajectory figure is the paper's
+  Fig. 8a, b: the relaxed positions after every push and the trajectory
+  after each ejection).
 
 A results file already in ``--out`` for a scene is reused when it holds the
 same scene, realisations and bump limit (pass ``--rerun`` to run it again), so
-an interrupted job continues where it stopped and the table can be remade
-from saved runs. The paper's full job (10 realisations, up to 50 ejections) is
-days of CPU time; ``--realisations 2 --max-bumps 200`` gives a short real run.
+an interrupted job continues where it stopped (each run checkpoints beside
+its results file) and the table is remade from saved runs: the committed
+rows in ``benchmarks/runs/table1`` rebuild it with
+``python scripts/reproduce_table1.py --out benchmarks/runs/table1``.
+``--realisations 2 --max-bumps 200`` gives a short real run.
 
-    python scripts/reproduce_table1.py --realisations 10 --out table1
+    python scripts/reproduce_table1.py --realisations 10 --workers 2 --out table1
     python scripts/reproduce_table1.py --realisations 2 --max-bumps 200 --out short
 """
 
@@ -65,6 +77,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="logarithmic bins per decade of the densities (default: %(default)s)")
     p.add_argument("--strategy", default="auto", choices=("vmap", "map", "cores", "auto"),
                    help="how realisations share the device (default: %(default)s)")
+    p.add_argument("--workers", type=_integer(1), default=1, metavar="W",
+                   help="processes running realisations at once (default: %(default)s)")
     p.add_argument("--rerun", action="store_true", help="run scenes even if results exist")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
@@ -91,11 +105,23 @@ def _results_for(name: str, args, out: Path):
         print(f"{name}: {path} holds another run; running again", file=sys.stderr)
     start = time.perf_counter()
     ds = jaxdig.run(scene, realisations=args.realisations, seed=args.seed,
-                    strategy=args.strategy, progress=not args.quiet)
+                    strategy=args.strategy, progress=not args.quiet, workers=args.workers,
+                    checkpoint=out / f"{name}.nc.ckpt", resume=True, checkpoint_every=60.0)
+    ds.attrs["row_wall_s"] = time.perf_counter() - start
+    ds = results.compact(ds)
     results.save(ds, path)
     print(f"{name}: {args.realisations} realisations in {time.perf_counter() - start:.0f} s "
           f"-> {path}", file=sys.stderr)
     return ds
+
+
+def _wall_times(runs) -> str:
+    lines = ["| scene | realisations | bumps | wall time |", "|---|---|---|---|"]
+    for name, ds in runs.items():
+        wall = ds.attrs.get("row_wall_s", ds.attrs.get("fidelity_wall_s"))
+        text = "-" if wall is None else f"{float(wall) / 60:.1f} min"
+        lines.append(f"| {name} | {ds.sizes['realisation']} | {int(ds.n_bumps.sum())} | {text} |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
@@ -128,6 +154,17 @@ def main(argv=None) -> int:
         "(the paper's m corresponds to -α).",
         "",
         analysis.render_table(tab),
+        "",
+        "## Fidelity: each column against the paper's",
+        "",
+        "Ours / the paper's (mean ± sd over realisations), and z, the difference in units of "
+        "the combined standard error of the two means (bold: our mean lies within the "
+        "paper's error bar); the pooled slopes, which have no error bars, as both values. "
+        "Wall time: the row's run, from the call to its results (packings and compiles "
+        "included), where the results file records it.",
+        "",
+        analysis.render_comparison(analysis.paper_comparison(tab)),
+        _wall_times(runs),
     ])
     (out / "table1.md").write_text(text)
     tab.to_netcdf(out / "table1.nc")
@@ -136,6 +173,8 @@ def main(argv=None) -> int:
     figures.mkdir(exist_ok=True)
     scenes = list(analysed.values())
     plots.caging(list(runs.values()), path=figures / "caging.png")
+    plots.caging(list(runs.values()), normalise=False, paper=True,
+                 path=figures / "caging_pushes.png")
     plots.densities(scenes, path=figures / "densities.png")
     plots.delta_scatter(scenes, path=figures / "delta_L_vs_delta_N.png")
     plots.force_densities(scenes, path=figures / "force_densities.png")

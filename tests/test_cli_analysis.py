@@ -166,6 +166,10 @@ def test_reproduce_table1_script_reuses_saved_runs(run_file, tmp_path):
     ds = results.load(run_file)
     assert f"{ds.n_push_total.values.mean():.1f} ±" in table
     assert analysis.load(out / "tiny.analysis.nc").attrs["n_boot"] == 20
-    for name in ("caging.png", "densities.png", "delta_L_vs_delta_N.png", "force_densities.png"):
+    assert "## Fidelity: each column against the paper's" in table
+    assert "| tiny | - | - |" not in table and "of 6 |" in table
+    assert "| tiny | 2 | " in table   # the wall-time table
+    for name in ("caging.png", "caging_pushes.png", "densities.png", "delta_L_vs_delta_N.png",
+                 "force_densities.png"):
         assert (out / "figures" / name).read_bytes().startswith(b"\x89PNG")
     assert sorted(p.name for p in (out / "figures" / "tiny").iterdir()) == sorted(plots.FIGURES)
