@@ -152,15 +152,18 @@ def make_program(scene: Scene, *, with_table: bool = False) -> Program:
 def static_part(scene: Scene) -> Scene:
     """``scene`` with every traced value (see :class:`Params`) set to a
     canonical one: what decides the shape of the compiled program. The
-    coefficients whose zero-ness switches a term keep it (1 or 0)."""
+    coefficients whose zero-ness switches a term keep it (1 or 0); the drag
+    also keeps, for the hybrid, whether it overdamps the grains
+    (``Scene.creep_applies``: its creep phase exists only then)."""
     c = scene.contact
     on = lambda v: 1.0 if v > 0 else 0.0
+    mu = 5.0 if scene.creep_applies else on(c.mu)
     return scene.replace({
         "name": "static", "contact.eps": 1.0, "contact.b_n": on(c.b_n), "contact.b_t": on(c.b_t),
-        "contact.mu": on(c.mu), "protocol.alpha_x": 1.0, "protocol.alpha_y": 1.0,
+        "contact.mu": mu, "protocol.alpha_x": 1.0, "protocol.alpha_y": 1.0,
         "protocol.sigma": 0.01, "protocol.eject_offset": 0.0, "relax.dt": 0.01,
         "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12, "relax.max_steps": 1, "relax.switch": 1e-8,
-        "relax.creep_switch": 1e-8 if scene.relax.creep_switch > 0 else 0.0, "relax.creep_dt": 1.0,
+        "relax.creep_switch": 1e-8 if scene.creep_applies else 0.0, "relax.creep_dt": 1.0,
         "stop.max_ejections": 1, "stop.max_travel": 1.0, "stop.max_bumps": 1,
         "digger.heading": 0.0, "digger.mass": 1.0, "numerics.chunk_steps": 1,
     })

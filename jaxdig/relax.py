@@ -771,7 +771,7 @@ def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -
     if scene.relax.method == "hybrid":
         # the hybrid's damped phase is one-eval unless exact-drag is asked for
         return hybrid(model, "exact-drag" if scene.relax.scheme == "exact-drag" else "one-eval",
-                      creep=scene.relax.creep_switch > 0 and scene.contact.mu > 0,
+                      creep=scene.creep_applies,
                       creep_stages=scene.relax.creep_stages)
     if scene.relax.method == "fire":
         if conservative_model is None:

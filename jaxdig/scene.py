@@ -583,6 +583,27 @@ class Scene:
             drag=c.mu > 0,
         )
 
+    @property
+    def creep_applies(self) -> bool:
+        """Whether the hybrid relaxer has its overdamped creep phase
+        (``relax.creep_switch``): only where the grains are overdamped, so
+        that the slow tail of a relaxation is the creep ``mu dx/dt = F`` it
+        integrates: the base drag at least the critical damping of a small
+        grain on one contact of stiffness ``eps / d_s^2``, ``mu >= 2
+        sqrt(eps m_s) / d_s`` (2 in the model's units; the paper presets'
+        5 qualifies). Below it (the underdamped regime of a low drag) the
+        creep's premise ``v = F / mu`` fails and its explicit step, stable
+        only below ``~2 mu / k``, would blow up: the hybrid then goes from
+        the damped dynamics straight to FIRE."""
+        return self.relax.method == "hybrid" and self.relax.creep_switch > 0 and self.overdamped
+
+    @property
+    def overdamped(self) -> bool:
+        """The base drag is at least the critical damping of a small grain
+        on one contact, ``mu >= 2 sqrt(eps m_s) / d_s`` (see
+        :attr:`creep_applies`)."""
+        return self.contact.mu >= 2.0 * math.sqrt(self.contact.eps)
+
     def float32_pe_floor(self) -> float:
         """About the lowest mean potential energy per body (eps) a float32
         relaxation of this scene can reach.

@@ -45,11 +45,27 @@ def _relax(scene, pos, diam, dpos, vel=None, dvel=None):
     return res
 
 
-def test_coast_needs_damped_verlet():
+def test_coast_needs_damped_verlet_and_a_bool():
     with pytest.raises(SceneError) as info:
         FLIGHT.replace({"relax.method": "hybrid", "relax.coast": True})
     text = str(info.value)
     assert "\n" not in text and text.startswith("relax.coast") and "verlet" in text
+    with pytest.raises(SceneError) as info:
+        FLIGHT.replace({"relax.coast": "yes"})
+    assert str(info.value).startswith("relax.coast") and "true or false" in str(info.value)
+    assert Scene().relax.coast is False
+
+
+def test_without_coast_or_drag_the_relaxer_is_plain_damped_verlet():
+    """relax.coast off (the default), or on without base drag (no flight
+    under drag to take): the relaxer's step is damped Verlet's own."""
+    from jaxdig.relax import make_relaxer
+
+    for scene in (FLIGHT, COAST.replace({"contact.mu": 0.0})):
+        model = make_model(scene)
+        step = make_relaxer(scene, model).step
+        assert step.__qualname__ == damped_verlet(model).step.__qualname__
+    assert make_relaxer(COAST, make_model(COAST)).step.__qualname__.startswith("coasting")
 
 
 def test_a_free_flight_lands_where_the_drag_solution_says():

@@ -876,3 +876,34 @@ def test_a_float32_relaxer_step_stays_float32(relax):
     for step in (relaxer.step, *relaxer.phases):
         out = jax.eval_shape(step, dyn, diam, nbrs.idx, p)
         assert {k: v.dtype for k, v in out._asdict().items()} == want
+
+
+def test_the_hybrid_leaves_out_its_creep_where_the_grains_are_underdamped():
+    """The creep phase integrates the overdamped limit v = F / mu; below the
+    critical drag of a small grain on one contact (mu < 2 sqrt(eps)) that
+    premise fails and its explicit step would blow up, so the hybrid goes
+    from the damped dynamics straight to FIRE; the paper presets' mu = 5
+    keeps it. Changing mu across the edge changes the program's shape (its
+    static part), not within one side of it."""
+    from jaxdig.engine import static_part
+    from jaxdig.relax import make_relaxer
+
+    paper = jaxdig.preset("paper-0.762")
+    low = paper.replace({"contact.mu": 1 / 6})
+    assert paper.creep_applies and not low.creep_applies
+    assert not paper.replace({"relax.method": "verlet"}).creep_applies
+    assert len(make_relaxer(static_part(paper), make_model(static_part(paper))).phases) == 3
+    assert len(make_relaxer(static_part(low), make_model(static_part(low))).phases) == 2
+    assert static_part(low) != static_part(paper)
+    assert static_part(paper.replace({"contact.mu": 3.0})) == static_part(paper)
+    assert static_part(low) == static_part(paper.replace({"contact.mu": 1.0}))
+    # and a low-drag hybrid relaxation converges (with the creep phase at
+    # mu = 1/6 this state blows up: status diverged after ~400 steps)
+    tiny = jaxdig.preset("tiny").replace({"relax.method": "hybrid", "contact.mu": 1 / 6,
+                                          "relax.creep_switch": 1e-6, "relax.dt": 0.2,
+                                          "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12})
+    pk = jaxdig.make_packings(tiny, 1, seed=0)
+    shaken = pk.positions[0] + np.random.default_rng(0).normal(0, 0.1, pk.positions[0].shape)
+    res = relax(tiny, shaken, pk.diameters[0], pk.digger_position[0] + [0.4, 0.0])
+    assert int(res.status) == 0 and int(res.steps) > 1000
+    assert np.all(np.isfinite(np.asarray(res.dyn.pos)))
