@@ -118,7 +118,7 @@ from jaxdig.scene import SceneError
 
 __all__ = [
     "ANALYSIS_FORMAT", "PAPER_TABLE_I", "analyze", "table", "render_table",
-    "paper_comparison", "render_comparison",
+    "paper_comparison", "render_comparison", "pace",
     "log_binned_density", "line_fit", "pooled_extreme_fit", "fit_power_law",
     "fit_power_laws", "events", "save", "load", "open_dataset",
 ]
@@ -1366,3 +1366,44 @@ def render_comparison(cmp: xr.Dataset) -> str:
         cells.append(f"{pooled('L')}; {pooled('N')}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def pace(ds: xr.Dataset, step: float = 0.1, *, slow_factor: float = 2.0,
+         lead_steps: int = 3) -> tuple[list[np.ndarray], np.ndarray]:
+    """Where along its way the digger slows (the paper's Fig. 8c: the walled
+    digger slows as it nears the far wall).
+
+    Per realisation, the pushes it took to pass each ``step`` D_d of travel
+    along the heading (first passage of the relaxed position), and the
+    travel (D_d) at the end of the first step whose pushes exceed
+    ``slow_factor`` times their mean over the first ``lead_steps`` steps
+    (NaN: it never slowed so, or travelled too little to tell).
+
+    Returns:
+      ``(pushes per step [one array per realisation], slows_at [R])``.
+    """
+    _check("step", step, 0.0, math.inf, lo_open=True)
+    _check("slow_factor", slow_factor, 1.0)
+    _check("lead_steps", lead_steps, 1, integer=True)
+    _require(ds, ("n_bumps", "digger_position", "n_push", "initial_digger_position"))
+    scene = results.scene_of(ds)
+    d_d = scene.digger.diameter
+    e = np.asarray(scene.heading_vector)
+    start = ds["initial_digger_position"].values
+    per_step, slows = [], []
+    for r in range(ds.sizes["realisation"]):
+        n = int(ds["n_bumps"].values[r])
+        x = (ds["digger_position"].values[r, :n] - start[r]) @ e / d_d
+        pushes = ds["n_push"].values[r, :n]
+        marks = np.arange(1, int(math.floor(max(float(np.max(x)), 0.0) / step + 1e-9)) + 1) * step
+        passed = np.array([int(pushes[np.argmax(x >= m - 1e-9)]) for m in marks], dtype=np.int64)
+        per = np.diff(np.concatenate([[0], passed]))
+        per_step.append(per)
+        slow = math.nan
+        if per.size > lead_steps:
+            base = per[:lead_steps].mean()
+            late = np.flatnonzero(per[lead_steps:] > slow_factor * base)
+            if late.size:
+                slow = float(marks[lead_steps + late[0]])
+        slows.append(slow)
+    return per_step, np.array(slows)

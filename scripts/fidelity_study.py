@@ -14,6 +14,7 @@ paper's row.
     python scripts/fidelity_study.py list
     python scripts/fidelity_study.py run walls-mu0.167 pbc-mu0.167 --workers 2
     python scripts/fidelity_study.py table
+    python scripts/fidelity_study.py promote walls-mu5=paper-0.762   # a Table I row, kept
 
 Runs are kept in ``--runs`` (default ``benchmarks/runs/fidelity``, not in
 git: one results file per variant, a few MB each); the table is made from
@@ -131,38 +132,6 @@ def run_variant(name: str, runs: Path, workers: int, realisations: int | None, s
     return out
 
 
-def pace(ds, step_d: float = 0.1):
-    """Where along its way the digger slows: per realisation, the pushes it
-    took to pass each ``step_d`` D_d of travel along the heading (first
-    passage), and the travel (D_d) at which the pushes per step first
-    exceed twice their mean over the first three steps (NaN: never)."""
-    import numpy as np
-
-    from jaxdig import results
-
-    scene = results.scene_of(ds)
-    d_d = scene.digger.diameter
-    e = np.asarray(scene.heading_vector)
-    start = ds.initial_digger_position.values
-    out_steps, slow_at = [], []
-    for r in range(ds.sizes["realisation"]):
-        n = int(ds.n_bumps.values[r])
-        x = (ds.digger_position.values[r, :n] - start[r]) @ e / d_d
-        pushes = ds.n_push.values[r, :n]
-        marks = np.arange(1, int(math.floor(max(x.max(), 0) / step_d)) + 1) * step_d
-        passed = [int(pushes[np.argmax(x >= m - 1e-12)]) for m in marks]
-        per = np.diff([0] + passed)
-        out_steps.append(per.tolist())
-        slow = math.nan
-        if len(per) > 3:
-            base = per[:3].mean()
-            late = np.flatnonzero(per[3:] > 2 * base)
-            if late.size:
-                slow = float(marks[3 + late[0]])
-        slow_at.append(slow)
-    return out_steps, slow_at
-
-
 def summarise(name: str, path: Path) -> dict:
     import numpy as np
 
@@ -178,7 +147,8 @@ def summarise(name: str, path: Path) -> dict:
     n_ej = ds.n_eject_total.values.astype(float)
     travel = ds.travel.values / d_d
     steps = float(ds.total_steps.sum()) / max(1, int(ds.n_bumps.sum()))
-    per, slow_at = pace(ds)
+    per, slow_at = analysis.pace(ds)
+    per = [p.tolist() for p in per]
     ms = lambda x: (float(np.mean(x)), float(np.std(x, ddof=1)) if len(x) > 1 else math.nan)
     reasons = {str(k): int(np.sum(ds.stop_reason.values == k)) for k in np.unique(ds.stop_reason.values)}
     first3 = [np.mean(p[:3]) for p in per if len(p) >= 3]
@@ -197,7 +167,7 @@ def summarise(name: str, path: Path) -> dict:
                       float(tab.m_delta_N_pooled[0])),
         "pushes_per_0.1D_d_first3": float(np.mean(first3)) if first3 else math.nan,
         "pushes_per_0.1D_d_last3": float(np.mean(last3)) if last3 else math.nan,
-        "slows_at_D_d": [None if math.isnan(s) else s for s in slow_at],
+        "slows_at_D_d": [None if math.isnan(s) else float(s) for s in slow_at],
         "stop_reasons": reasons, "steps_per_bump": steps,
         "wall_s": float(ds.attrs.get("fidelity_wall_s", math.nan)),
         "command": ds.attrs.get("fidelity_command", ""),
@@ -267,6 +237,25 @@ def write_table(runs: Path, names=None) -> None:
     print(f"wrote {RESULTS / 'fidelity_study.md'} and .json")
 
 
+def promote(name: str, preset_name: str, runs: Path, out: Path) -> Path:
+    """Keep a finished variant as a Table I row: its results in the compact
+    archive form at ``out/<preset>.nc``, where ``scripts/reproduce_table1.py
+    --out <out>`` reuses it. The variant must be the preset as it is now
+    (the same scene), with the seed the script uses."""
+    import jaxdig
+    from jaxdig import results
+
+    ds = jaxdig.load(runs / f"{name}.nc")
+    want = jaxdig.preset(preset_name)
+    if results.scene_of(ds) != want:
+        raise SystemExit(f"{name}: its scene is not the preset {preset_name!r} as it is now")
+    out.mkdir(parents=True, exist_ok=True)
+    ds.attrs["row_wall_s"] = ds.attrs.get("fidelity_wall_s", float("nan"))
+    path = results.save(results.compact(ds), out / f"{preset_name}.nc")
+    print(f"{name} -> {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return path
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -278,6 +267,10 @@ def main(argv=None):
                     help="override the variant's realisations")
     pr.add_argument("--seed", type=int, default=0)
     pr.add_argument("--runs", type=Path, default=RUNS)
+    pp = sub.add_parser("promote", help="keep finished variants as the Table I rows")
+    pp.add_argument("pairs", nargs="+", metavar="VARIANT=PRESET")
+    pp.add_argument("--runs", type=Path, default=RUNS)
+    pp.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "runs" / "table1")
     pt = sub.add_parser("table", help="summarise the finished variants")
     pt.add_argument("--runs", type=Path, default=RUNS)
     pt.add_argument("variants", nargs="*", metavar="VARIANT")
@@ -292,6 +285,11 @@ def main(argv=None):
             raise SystemExit(f"unknown variant {unknown[0]!r}; see 'list'")
         for name in args.variants:
             run_variant(name, args.runs, args.workers, args.realisations, args.seed)
+        return
+    if args.cmd == "promote":
+        for pair in args.pairs:
+            name, _, preset_name = pair.partition("=")
+            promote(name, preset_name, args.runs, args.out)
         return
     write_table(args.runs, args.variants or None)
 

@@ -570,3 +570,29 @@ def test_a_compact_results_file_gives_the_same_analysis(tmp_path):
         np.testing.assert_array_equal(a[name].values, b[name].values)
     for name in ("delta_L_max", "slope_delta_L", "slope_delta_N"):
         np.testing.assert_allclose(a[name].values, b[name].values, rtol=1e-5)
+
+
+def test_pace_finds_where_the_digger_slows():
+    """A digger that takes 10 pushes per 0.1 D_d for its first 0.5 D_d, then
+    40: it slows at the end of the sixth step (0.6 D_d); one that keeps its
+    pace never slows; a realisation that travels too little cannot tell."""
+    scene = preset("paper-0.762")
+    d_d = scene.digger.diameter
+    start = np.array([10.0, 10.0])
+
+    def walk(pushes_per_step):
+        kinds, pos, here = [INITIAL], [start.copy()], start.copy()
+        for k, n in enumerate(pushes_per_step):
+            for i in range(n):
+                kinds.append(PUSH)
+                here = start + [(k + (i + 1) / n) * 0.1 * d_d, 0.0]
+                pos.append(here.copy())
+        return np.array(kinds), np.array(pos)
+
+    tracks = [walk([10] * 5 + [40] * 3), walk([10] * 8), walk([10] * 2)]
+    ds = make_results([t[0] for t in tracks], [t[1] for t in tracks], scene=scene)
+    per, slows = analysis.pace(ds)
+    assert per[0].tolist() == [10] * 5 + [40] * 3 and per[1].tolist() == [10] * 8
+    assert slows[0] == pytest.approx(0.6) and np.isnan(slows[1]) and np.isnan(slows[2])
+    with pytest.raises(JaxdigError, match="step"):
+        analysis.pace(ds, 0.0)
