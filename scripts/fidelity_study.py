@@ -48,6 +48,11 @@ RESULTS = ROOT / "benchmarks" / "results"
 MU_BOX = 5.0 / 30.0
 #: the low-drag relaxer of the study (module docstring)
 LOW_DRAG_RELAX = {"relax.method": "verlet", "relax.dt": 0.4, "relax.coast": True}
+#: the bump limit of the screening variants: the paper's realisations end
+#: after 15,674 +- 5,450 pushes at most (walled 0.762), so a variant still
+#: going at 40,000 is far from it whatever it does next; such a row reads
+#: "40,000 (the cap)" and its N_push^tot is a lower bound
+SCREEN_BUMPS = 40_000
 
 
 def _low(mu: float) -> dict:
@@ -59,6 +64,9 @@ def _variants() -> dict[str, dict]:
     v: dict[str, dict] = {}
 
     def add(name, base, changes, realisations, what):
+        if realisations < 10:   # a screening variant (see SCREEN_BUMPS)
+            changes = {**changes, "stop.max_bumps": SCREEN_BUMPS}
+            what += f", at most {SCREEN_BUMPS:,} bumps"
         v[name] = {"base": base, "changes": changes, "realisations": realisations, "what": what}
 
     for boundary, base in (("walls", "paper-0.762"), ("pbc", "paper-0.762-pbc")):
@@ -84,6 +92,10 @@ def _variants() -> dict[str, dict]:
     for s in (1.5, 2.5, 3.0):
         add(f"walls-recess{s:g}", "paper-0.762", {**low, "digger.recess": s}, 4,
             f"mu = 5/30, recess side {s:g} d_s")
+    for offset in (1.0, 5.0):
+        add(f"walls-eject{offset:g}", "paper-0.762", {**low, "protocol.eject_offset": offset}, 4,
+            f"mu = 5/30, a captured grain moved back by D_d/2 + {offset:g} d_s (the authors' "
+            f"program reads it as an input)")
     add("walls-pushed", "paper-0.762", {**low, "protocol.capture_check": "pushed"}, 4,
         "mu = 5/30, capture check right after the push")
     add("walls-authors-stop", "paper-0.762", {**low, "relax.stop_rule": "authors"}, 4,
