@@ -16,7 +16,7 @@ from jaxdig import _backend  # noqa: F401  (x64 before JAX starts)
 import jax
 import jax.numpy as jnp
 
-from jaxdig import relax as relax_one
+from jaxdig.relax import relax as relax_one
 from jaxdig.physics import Bodies, make_model, params_from_scene
 from jaxdig.physics import compose
 from jaxdig.relax import COAST_MARGIN, coasting, damped_verlet

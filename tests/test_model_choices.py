@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from jaxdig.physics import Bodies, make_model, params_from_scene
 from jaxdig.physics import compose
 from jaxdig.protocol import travel
-from jaxdig import relax as relax_one
+from jaxdig.relax import relax as relax_one
 from jaxdig.scene import Contact, Container, Digger, Grains, Relax, Scene, SceneError, Stop, load_scene
 
 SMALL, LARGE = 1.0, 1.6667
