@@ -41,7 +41,8 @@ from jaxdig import _backend  # noqa: E402,F401  (x64)
 # The test files' measured cost (seconds of worker time, compiles included,
 # `pytest -n 2 --dist loadfile` on 2026-12-16 with the unbounded cache, test_engine and
 # test_cli_run plus their tests of 2026-12-17, test_cli_run again on 2026-12-20
-# (its tiny run now compiles into a cache folder of its own); runs
+# (its tiny run now compiles into a cache folder of its own), the model-choice,
+# coasting and low-drag relaxation tests alone on 2026-12-22; runs
 # of one tree differ by up to 1.6x per file on this machine).
 # The files run heaviest first (with `--no-loadscope-reorder`, pyproject's
 # addopts: xdist would otherwise order them by their number of tests), so
@@ -49,10 +50,10 @@ from jaxdig import _backend  # noqa: E402,F401  (x64)
 # last heavy file alone (754 s of wall time for 1,340 s of work, before).
 # A file not listed runs after these; the order changes no result.
 FILE_SECONDS = {
-    "test_hard_cases.py": 230, "test_engine.py": 222, "test_relax.py": 117,
+    "test_hard_cases.py": 230, "test_engine.py": 222, "test_relax.py": 157,
     "test_packing.py": 72, "test_faults.py": 65, "test_physics.py": 61,
     "test_cli_analysis.py": 36, "test_reference_case.py": 36, "test_cli_run.py": 60,
-    "test_plots.py": 15, "test_dask.py": 25,
+    "test_plots.py": 15, "test_dask.py": 25, "test_model_choices.py": 45, "test_coast.py": 35,
 }
 
 
