@@ -265,6 +265,9 @@ def main(argv=None):
         print(" | ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()),
               flush=True)
 
+    if baseline_steps:  # rows read back from --rows may predate the SPEC row
+        for r in rows:
+            r["step_ratio_vs_SPEC"] = baseline_steps / r["steps_mean"]
     meta = machine_info() | {
         "scene": args.scene, "realisations": args.realisations, "bumps": args.bumps,
         "pairs": n_all, "captures": int(np.sum(data["captured"])),
@@ -310,8 +313,10 @@ def pareto(rows, path: Path, meta, step_us: float = STEP_US) -> None:
     for r in ok:
         kind = r["setting"].split()[0]
         style = {"verlet": ("o", "C0"), "hybrid": ("s", "C1"), "fire": ("^", "C3")}[kind]
-        if "creep" in r["setting"]:
+        if "creep" in r["setting"] and "no-creep" not in r["setting"]:
             style = ("D", "C4")
+        if r["setting"].endswith(" coast"):
+            style = ("v", "C5")
         if "float32" in r["setting"]:
             style = (style[0], "C2")
         lo = r["digger_err_mean"]
@@ -344,6 +349,7 @@ def pareto(rows, path: Path, meta, step_us: float = STEP_US) -> None:
                    fontsize=8)
     for marker, color, name in (("o", "C0", "damped Verlet"), ("s", "C1", "hybrid"),
                                 ("D", "C4", "hybrid with creep"), ("^", "C3", "FIRE"),
+                                ("v", "C5", "damped Verlet with coasting"),
                                 ("o", "C2", "float32")):
         ax.plot([], [], marker, color=color, label=name)
     if old:

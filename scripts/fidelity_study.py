@@ -181,6 +181,7 @@ def summarise(name: str, path: Path) -> dict:
         "pushes_per_0.1D_d_last3": float(np.mean(last3)) if last3 else math.nan,
         "slows_at_D_d": [None if math.isnan(s) else float(s) for s in slow_at],
         "stop_reasons": reasons, "steps_per_bump": steps,
+        "realisation_steps": int(ds.total_steps.sum()), "bumps": int(ds.n_bumps.sum()),
         "wall_s": float(ds.attrs.get("fidelity_wall_s", math.nan)),
         "command": ds.attrs.get("fidelity_command", ""),
     }
@@ -217,13 +218,16 @@ def write_table(runs: Path, names=None) -> None:
     (RESULTS / "fidelity_study.json").write_text(json.dumps({"rows": rows}, indent=2))
     head = ("| variant | R | N_eject^tot | N_push^tot | travel (D_d) | pushes / ejection | "
             "Delta L^max (D_d) | Delta N^max | m_DeltaL | m_DeltaN | pushes per 0.1 D_d, "
-            "first 0.3 / last 0.3 | slows at (D_d) | steps / bump | wall (s) |")
+            "first 0.3 / last 0.3 | slows at (D_d) | stop reasons | steps / bump |")
     lines = ["# The fidelity study", "",
              "Each variant: a paper preset with the fields of its description changed, run to "
              "SPEC 5's stop rule; made by `python scripts/fidelity_study.py table` from the runs "
              "of `python scripts/fidelity_study.py run VARIANT`. Mean ± sample sd over the "
              "realisations; slopes: mean ± sd (pooled). 'slows at': per realisation, the travel "
-             "at which its pushes per 0.1 D_d first exceed twice those of its first 0.3 D_d.", "",
+             "at which its pushes per 0.1 D_d first exceed twice those of its first 0.3 D_d "
+             "(jaxdig.analysis.pace). A screening variant stops at 40,000 bumps (max_bumps): "
+             "its N_push^tot is then a lower bound. Each variant's realisation-steps and wall "
+             "time are in fidelity_study.json.", "",
              head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         slows = [s for s in r["slows_at_D_d"] if s is not None]
@@ -235,7 +239,8 @@ def write_table(runs: Path, names=None) -> None:
             _cell(r["delta_L_max_D_d"], 2), _cell(r["delta_N_max"], 0), _cell(r["m_delta_L"]),
             _cell(r["m_delta_N"]),
             f"{_cell(r['pushes_per_0.1D_d_first3'], 0)} / {_cell(r['pushes_per_0.1D_d_last3'], 0)}",
-            slow_txt, _cell(r["steps_per_bump"], 0), _cell(r["wall_s"], 0)]) + " |")
+            slow_txt, ", ".join(f"{k} {v}" for k, v in r["stop_reasons"].items()),
+            _cell(r["steps_per_bump"], 0)]) + " |")
     lines += ["", "The paper's Table I, for comparison:", "",
               "| scene | N_eject^tot | N_push^tot | Delta L^max (D_d) | Delta N^max | m_DeltaL | m_DeltaN |",
               "|---|---|---|---|---|---|---|"]
