@@ -18,7 +18,6 @@ import pytest
 import jaxdig
 from jaxdig import _backend  # noqa: F401  (x64 before JAX starts)
 import jax
-import jax.extend
 import jax.numpy as jnp
 
 from jaxdig.physics import Bodies, make_model, params_from_scene
@@ -26,6 +25,8 @@ from jaxdig.physics import compose
 from jaxdig.protocol import travel
 from jaxdig.relax import relax as relax_one
 from jaxdig.scene import Contact, Container, Digger, Grains, Relax, Scene, SceneError, Stop, load_scene
+
+from _scopes import scope_counts  # (tests/_scopes.py)
 
 SMALL, LARGE = 1.0, 1.6667
 EPS = 2.5
@@ -80,26 +81,8 @@ def test_default_is_specs_reading_and_bad_values_name_the_field(key, default, ch
 # only what the scene calls for is compiled
 # --------------------------------------------------------------------------
 
-def _scope_counts(scene, n=5):
-    model = make_model(scene)
-    b = Bodies(jnp.zeros((n, 2)), jnp.zeros((n, 2)), jnp.ones(n), jnp.zeros(2), jnp.zeros(2))
-    jaxpr = jax.make_jaxpr(model.forces)(b, compose.all_pairs(model, n), params_from_scene(scene))
-    counts: dict[str, int] = {}
-
-    def walk(jp, prefix):
-        for eqn in jp.eqns:
-            stack = "/".join(s for s in (prefix, str(eqn.source_info.name_stack)) if s)
-            top = stack.split("/")[0]
-            counts[top] = counts.get(top, 0) + 1
-            for v in eqn.params.values():
-                for sub in (v if isinstance(v, (list, tuple)) else [v]):
-                    if isinstance(sub, jax.extend.core.ClosedJaxpr):
-                        walk(sub.jaxpr, stack)
-                    elif isinstance(sub, jax.extend.core.Jaxpr):
-                        walk(sub, stack)
-
-    walk(jaxpr.jaxpr, "")
-    return counts
+def _scope_counts(scene):
+    return scope_counts(make_model(scene), scene)
 
 
 def test_spec_wall_law_carries_no_factor():

@@ -19,7 +19,6 @@ import pytest
 import jaxdig
 from jaxdig import _backend  # noqa: F401  (x64 before JAX starts)
 import jax
-import jax.extend
 import jax.numpy as jnp
 
 from jaxdig.physics import (Bodies, allocate_neighbors, make_model, overflowed,
@@ -27,6 +26,8 @@ from jaxdig.physics import (Bodies, allocate_neighbors, make_model, overflowed,
 from jaxdig import worked_case
 from jaxdig.physics import api, compose
 from jaxdig.scene import Contact, Container, Digger, Grains, Scene
+
+from _scopes import scope_counts  # (tests/_scopes.py)
 
 REFERENCE = worked_case.DEFAULT_PATH   # ../shared's file, or the packaged copy
 
@@ -839,25 +840,7 @@ def test_small_neighbour_list_reports_overflow(nl_case):
 def _scopes(scene, *, conservative=False):
     """Equation count per top-level named scope of the traced force function."""
     model = make_model(scene, conservative=conservative)
-    n = 5
-    b = Bodies(jnp.zeros((n, 2)), jnp.zeros((n, 2)), jnp.ones(n), jnp.zeros(2), jnp.zeros(2))
-    jaxpr = jax.make_jaxpr(model.forces)(b, all_pairs(n), params_from_scene(scene))
-    counts: dict[str, int] = {}
-
-    def walk(jp, prefix):
-        for eqn in jp.eqns:
-            stack = "/".join(s for s in (prefix, str(eqn.source_info.name_stack)) if s)
-            top = stack.split("/")[0]
-            counts[top] = counts.get(top, 0) + 1
-            for v in eqn.params.values():
-                for sub in (v if isinstance(v, (list, tuple)) else [v]):
-                    if isinstance(sub, jax.extend.core.ClosedJaxpr):
-                        walk(sub.jaxpr, stack)
-                    elif isinstance(sub, jax.extend.core.Jaxpr):
-                        walk(sub, stack)
-
-    walk(jaxpr.jaxpr, "")
-    return model, counts
+    return model, scope_counts(model, scene)
 
 
 def test_default_scene_traces_every_effect_but_digger_damping():
