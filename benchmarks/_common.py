@@ -40,3 +40,21 @@ def write_tables(name: str, rows: list[dict], meta: dict) -> None:
     lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in cols) + " |" for r in rows]
     (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {RESULTS / name}.json and .md")
+
+
+def parse_sets(items) -> dict:
+    """``--set`` options, ``["contact.mu=0.16666666666666666", ...]``, as
+    scene changes (TOML values: numbers, true/false, quoted strings; a bare
+    word is taken as a string)."""
+    import tomllib
+
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set {item!r}: must be FIELD=VALUE")
+        try:
+            out[key] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = text
+    return out

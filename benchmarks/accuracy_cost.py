@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _relaxbench as rb  # noqa: E402
-from _common import RESULTS, machine_info, write_tables  # noqa: E402
+from _common import RESULTS, machine_info, parse_sets, write_tables  # noqa: E402
 
 import jaxdig  # noqa: E402
 from jaxdig.packing import make_packings  # noqa: E402
@@ -123,22 +123,6 @@ SETTINGS = [
 ]
 
 
-def _parse_sets(items):
-    """``["contact.mu=0.16667", ...]`` as scene changes (numbers, true/false
-    or strings)."""
-    import tomllib
-    out = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--set {item!r}: must be FIELD=VALUE")
-        try:
-            out[key] = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key] = text
-    return out
-
-
 def reference_trajectory(scene, ref, realisations, bumps, seed, cache: Path | None):
     """Pre-bump states, bumped configurations and the reference's relaxed
     states, flattened over (bump, realisation)."""
@@ -201,7 +185,7 @@ def main(argv=None):
     ap.add_argument("--name", default=None, help="results/accuracy_cost_NAME.{json,md,png}")
     args = ap.parse_args(argv)
 
-    scene = jaxdig.preset(args.scene).replace(_parse_sets(args.set))
+    scene = jaxdig.preset(args.scene).replace(parse_sets(args.set))
     if args.reference == "tight":
         ref = scene.replace({"relax.method": "verlet", "relax.dt": args.ref_dt, "relax.tol_pe": args.ref_tol,
                              "relax.tol_ke": args.ref_tol, "relax.max_steps": 10_000_000})
@@ -271,7 +255,7 @@ def main(argv=None):
     meta = machine_info() | {
         "scene": args.scene, "realisations": args.realisations, "bumps": args.bumps,
         "pairs": n_all, "captures": int(np.sum(data["captured"])),
-        "reference": ref_text, "changes": _parse_sets(args.set),
+        "reference": ref_text, "changes": parse_sets(args.set),
         "reference_steps_mean": float(np.mean(data["ref_steps"])),
         "reference_seconds": ref_seconds,
         "command": "python benchmarks/accuracy_cost.py " + " ".join(argv or sys.argv[1:]),

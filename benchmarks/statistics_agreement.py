@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import machine_info, parse_sets, write_tables  # noqa: E402
 
 SETTINGS = {
     "hybrid dt=0.2 switch=1e-9": {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-9,
@@ -76,6 +76,8 @@ SETTINGS = {
         "relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-11, "relax.creep_switch": 1e-7,
         "relax.creep_dt": 1.0, "relax.creep_stages": 1},
     "verlet dt=0.2": {"relax.method": "verlet", "relax.dt": 0.2},
+    # low drag (--set contact.mu=...): the digger's free flights taken exactly
+    "verlet dt=0.4 coast": {"relax.method": "verlet", "relax.dt": 0.4, "relax.coast": True},
 }
 
 
@@ -183,6 +185,8 @@ def slug(label: str) -> str:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="tiny")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="change a scene field of every run (e.g. --set contact.mu=0.16666666666666666)")
     ap.add_argument("--realisations", type=int, default=10)
     ap.add_argument("--bumps", type=int, default=300)
     ap.add_argument("--tol", type=float, default=1e-12)
@@ -232,7 +236,7 @@ def main():
     import jaxdig
     from jaxdig.results import save
 
-    base = jaxdig.preset(args.scene).replace({
+    base = jaxdig.preset(args.scene).replace(parse_sets(args.set)).replace({
         "relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": args.tol, "relax.tol_ke": args.tol,
         "stop.max_ejections": 10 ** 6, "stop.max_travel": 100.0, "relax.max_steps": args.max_steps})
     if args.baseline_scene_out is not None:
@@ -243,7 +247,8 @@ def main():
         return
     packings = jaxdig.make_packings(base, args.realisations, seed=0)
     runs = {}
-    key = np.asarray([args.scene, args.realisations, args.bumps, args.tol, args.max_steps], str)
+    key = np.asarray([args.scene, args.realisations, args.bumps, args.tol, args.max_steps,
+                      repr(sorted(parse_sets(args.set).items()))], str)
     first = "SPEC damped Verlet dt=0.05" if args.baseline == "spec" else args.baseline
     if first != "SPEC damped Verlet dt=0.05" and first not in SETTINGS:
         raise SystemExit(f"--baseline {first!r}: must be spec or one of {sorted(SETTINGS)}")
@@ -348,7 +353,7 @@ def main():
                               f"SPEC run still running"}
     if args.name:
         name = args.name
-    write_tables(name, rows, {"scene": args.scene, "tol": args.tol, "realisations": args.realisations,
+    write_tables(name, rows, {"scene": args.scene, "changes": parse_sets(args.set), "tol": args.tol, "realisations": args.realisations,
                               "bumps": bumps, **partial, **machine_info(),
                               "command": "python benchmarks/statistics_agreement.py " + " ".join(sys.argv[1:])})
 

@@ -144,13 +144,15 @@ def run_variant(name: str, runs: Path, workers: int, realisations: int | None, s
     return out
 
 
-def summarise(name: str, path: Path) -> dict:
+def summarise(name: str, path: Path, *, partial: bool = False) -> dict:
+    """One row of the study's table from a finished run (``path``), or with
+    ``partial`` from the checkpoints of one still going (``peek``)."""
     import numpy as np
 
     import jaxdig
     from jaxdig import analysis, results
 
-    ds = jaxdig.load(path)
+    ds = jaxdig.peek(path) if partial else jaxdig.load(path)
     scene = results.scene_of(ds)
     a = analysis.analyze(ds, n_boot=0)
     tab = analysis.table([a])
@@ -183,7 +185,8 @@ def summarise(name: str, path: Path) -> dict:
         "stop_reasons": reasons, "steps_per_bump": steps,
         "realisation_steps": int(ds.total_steps.sum()), "bumps": int(ds.n_bumps.sum()),
         "wall_s": float(ds.attrs.get("fidelity_wall_s", math.nan)),
-        "command": ds.attrs.get("fidelity_command", ""),
+        "command": ds.attrs.get("fidelity_command", f"python scripts/fidelity_study.py run {name}"),
+        "partial": partial,
     }
     return row
 
@@ -203,7 +206,8 @@ def _cell(v, digits=1):
     return str(v)
 
 
-def write_table(runs: Path, names=None) -> None:
+def write_table(runs: Path, names=None, *, partial: bool = False) -> None:
+    from jaxdig import groups
     from jaxdig.analysis import PAPER_TABLE_I
 
     rows = []
@@ -212,6 +216,9 @@ def write_table(runs: Path, names=None) -> None:
         if path.exists():
             rows.append(summarise(name, path))
             print(f"{name}: summarised", flush=True)
+        elif partial and groups.checkpoints_of(runs / f"{name}.nc.ckpt"):
+            rows.append(summarise(name, runs / f"{name}.nc.ckpt", partial=True))
+            print(f"{name}: summarised from its checkpoints (still going)", flush=True)
     if not rows:
         raise SystemExit(f"no finished variant in {runs}")
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -226,15 +233,17 @@ def write_table(runs: Path, names=None) -> None:
              "realisations; slopes: mean ± sd (pooled). 'slows at': per realisation, the travel "
              "at which its pushes per 0.1 D_d first exceed twice those of its first 0.3 D_d "
              "(jaxdig.analysis.pace). A screening variant stops at 40,000 bumps (max_bumps): "
-             "its N_push^tot is then a lower bound. Each variant's realisation-steps and wall "
-             "time are in fidelity_study.json.", "",
+             "its N_push^tot is then a lower bound. A variant marked part-way is still running: "
+             "its realisations so far, read from their checkpoints (stop reason 'running'), "
+             "with `table --partial`. Each variant's realisation-steps and wall time are in "
+             "fidelity_study.json.", "",
              head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         slows = [s for s in r["slows_at_D_d"] if s is not None]
         slow_txt = (f"{len(slows)}/{r['realisations']}: " + ", ".join(f"{s:.1f}" for s in slows)
                     if slows else f"0/{r['realisations']}")
         lines.append(" | ".join([
-            f"| {r['variant']}", str(r["realisations"]), _cell(r["n_eject_total"]),
+            f"| {r['variant']}" + (" (part-way)" if r.get("partial") else ""), str(r["realisations"]), _cell(r["n_eject_total"]),
             _cell(r["n_push_total"], 0), _cell(r["travel_D_d"], 2), _cell(r["pushes_per_ejection"], 0),
             _cell(r["delta_L_max_D_d"], 2), _cell(r["delta_N_max"], 0), _cell(r["m_delta_L"]),
             _cell(r["m_delta_N"]),
@@ -291,6 +300,8 @@ def main(argv=None):
     pt = sub.add_parser("table", help="summarise the finished variants")
     pt.add_argument("--runs", type=Path, default=RUNS)
     pt.add_argument("variants", nargs="*", metavar="VARIANT")
+    pt.add_argument("--partial", action="store_true",
+                    help="also variants still running, from their checkpoints")
     args = p.parse_args(argv)
     if args.cmd == "list":
         for name, v in VARIANTS.items():
@@ -308,7 +319,7 @@ def main(argv=None):
             name, _, preset_name = pair.partition("=")
             promote(name, preset_name, args.runs, args.out)
         return
-    write_table(args.runs, args.variants or None)
+    write_table(args.runs, args.variants or None, partial=args.partial)
 
 
 if __name__ == "__main__":
