@@ -104,6 +104,12 @@ def _variants() -> dict[str, dict]:
         "mu = 5/30, walls four times stiffer (the paper's eps^W read on the radius)")
     add("walls-distance", "paper-0.762", {**low, "stop.travel": "distance"}, 4,
         "mu = 5/30, travel measured as the straight-line distance")
+    add("walls-mass13.6", "paper-0.762", {**low, "digger.mass": 13.6}, 4,
+        "mu = 5/30, a digger ten times lighter than the area rule's 136 (inertia at low drag)")
+    add("walls-authors-program", "paper-0.762",
+        {**low, "container.length": 30.0, "container.width": 30.0, "relax.stop_rule": "authors"}, 4,
+        "the authors' program as far as it is known: a square box of side 30 (mu = 5/30), "
+        "their stopping measures at SPEC's tolerances")
     return v
 
 

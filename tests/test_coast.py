@@ -205,3 +205,23 @@ def test_no_flight_passes_through_a_contact():
     taken = moved > 3 * 0.02 * COAST.relax.dt
     assert taken.sum() > 50 and np.median(moved[taken]) > 0.1
     assert np.all(np.asarray(touch)[taken] == 0.0)
+
+
+def test_a_periodic_flight_stops_short_of_a_grain_across_the_boundary():
+    """In a periodic box the first grain in the way may lie across the
+    boundary: the flight stops COAST_MARGIN short of where the disk would
+    meet its nearest image."""
+    box = (16.0, 14.0)
+    scene = COAST.replace({"container.boundary": "periodic", "container.length": box[0],
+                           "container.width": box[1], "digger.start": [4.0, 7.0]})
+    model, p = make_model(scene), params_from_scene(scene)
+    relaxer = coasting(damped_verlet(model), model, scheme="one-eval", walls=None)
+    dpos = np.array([4.0, 7.0])
+    side = S / 2 + 0.6                      # beside the strip: it meets the disk of radius R
+    image = dpos + np.array([-(1.0 + math.sqrt((R + 0.5) ** 2 - side ** 2)), side])
+    pos = [image + [box[0], 0.0], [10.0, 1.0], [10.0, 13.0]]   # stored across the boundary
+    idx = compose.all_pairs(model, 3)
+    b = Bodies(*(jnp.asarray(a, float) for a in (pos, np.zeros((3, 2)), [1.0] * 3, dpos, [-0.03, 0.0])))
+    dyn = relaxer.step(relaxer.init(b, idx, p), b.diam, idx, p)
+    touch_x = image[0] + math.sqrt((R + 0.5) ** 2 - side ** 2)
+    assert float(dyn.dpos[0]) - touch_x == pytest.approx(COAST_MARGIN, abs=1e-9)
