@@ -50,7 +50,7 @@ from jaxdig import _backend  # noqa: E402,F401  (x64)
 # last heavy file alone (754 s of wall time for 1,340 s of work, before).
 # A file not listed runs after these; the order changes no result.
 FILE_SECONDS = {
-    "test_hard_cases.py": 230, "test_engine.py": 222, "test_relax.py": 157,
+    "test_hard_cases.py": 290, "test_engine.py": 222, "test_relax.py": 157,
     "test_packing.py": 72, "test_faults.py": 65, "test_physics.py": 61,
     "test_cli_analysis.py": 36, "test_reference_case.py": 36, "test_cli_run.py": 60,
     "test_plots.py": 15, "test_dask.py": 25, "test_model_choices.py": 45, "test_coast.py": 35,

@@ -307,6 +307,45 @@ def test_digger_pushed_into_a_wall(base, where, heading):
 
 
 # --------------------------------------------------------------------------
+# the paper's drag read in its program's units: underdamped, coasting
+# --------------------------------------------------------------------------
+
+def test_hard_cases_at_the_papers_drag(base):
+    """At mu = 5/30 (underdamped: the digger rebounds and flies) with damped
+    Verlet at dt 0.4 and the flights taken exactly (``relax.coast``): two
+    coincident grains and a grain at the digger's centre (first run), grains
+    up to 3 d_s beyond the walls (second), and the digger pushed into the
+    left wall (third) all end at the bump limit with no NaN, the grains
+    pushed apart, the digger reaching the wall and never through it. The three runs differ in
+    traced values only: one program."""
+    low = BASE.replace({"contact.mu": 1 / 6, "relax.dt": 0.4, "relax.coast": True,
+                        "relax.tol_pe": 1e-10, "relax.tol_ke": 1e-10,
+                        "relax.max_steps": 400_000})
+    pos, diam, dpos = (a.copy() for a in base)
+    pos[0, 1] = pos[0, 0]
+    pos[1, -1] = dpos[1]
+    first = run(low, LANES, packings=_packings(pos, diam, dpos))
+    pos, diam, dpos = (a.copy() for a in base)
+    pos[0, :4] = [[-0.3, 5.0], [L + 0.2, 3.0], [4.0, -0.4], [-0.2, W + 0.3]]
+    pos[1, 0], pos[1, -1] = [-3.0, 5.0], [10.0, W + 2.5]
+    second = run(low, LANES, packings=_packings(pos, diam, dpos))
+    wall = low.replace({"digger.heading": 180.0, "protocol.sigma": 0.05, "stop.max_bumps": 24,
+                        "stop.max_ejections": 10 ** 6, "stop.max_travel": 100.0})
+    third = run(wall, LANES, packings=_packings(*base))
+    for ds, scene in ((first, low), (second, low), (third, wall)):
+        assert_clean(ds)
+        assert np.all(ds.status.values == Status.MAX_BUMPS)
+        _final_overlaps_small(ds, scene)
+    valid = (third.bump < third.n_bumps).transpose("realisation", "bump").values
+    track = third.digger_position.values[valid][:, 0]
+    # it reaches the wall and never passes it (at this drag it bounces off)
+    assert R - _overlap_bound(wall) <= track.min() < R + 0.05
+    _matrix("mu 5/30, coasting", "coincident grains, a grain at the centre, grains beyond "
+            "the walls, the digger into the wall", np.concatenate(
+                [ds.status.values for ds in (first, second, third)]))
+
+
+# --------------------------------------------------------------------------
 # periodic boundaries
 # --------------------------------------------------------------------------
 
