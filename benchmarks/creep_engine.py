@@ -3,6 +3,12 @@
 (``relax.creep_switch``), runs alternating in one process so that the
 machine's drift hits all alike (issue 4).
 
+The Chebyshev step takes s force evaluations over ~0.97 s^2 creep_dt of
+overdamped time, so it needs fewer steps per push than the Euler creep, but
+each stage carries more arithmetic and state, and an earlier creep shifts
+the mix of damped, creep and FIRE steps: only the whole engine's time per
+bump says what a setting buys.
+
 Each setting is an :class:`jaxdig.engine.Engine` compiled by a first run
 that is not kept; then ``--repeats`` rounds of one run per setting,
 ``--realisations`` realisations to ``--bumps`` bumps from the same
@@ -11,7 +17,7 @@ chunks' time alone (``chunk_s``, ``RunState.wall_time``, through
 ``neighbor_format.engine_round``) and the run's wall time with its set-up
 (``wall_s``: lists, lanes), realisation-steps, bumps, microseconds per
 realisation-step and milliseconds per realisation-bump (both of
-``chunk_s``; until 2026-12-16 they were of the whole ``run()`` call).
+``chunk_s``, so the set-up each run repeats does not enter them).
 
 Writes ``results/<--name>.{json,md}``.
 

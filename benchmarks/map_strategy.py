@@ -1,7 +1,9 @@
 """The ``map`` strategy's two forms, alternating in one process (issue 4):
-the host handing each lane in turn to one compiled one-lane chunk (the
-engine's, since 2026-12-16) against a ``lax.map`` of that chunk over the
-batch (before), whose program compiles again for each ensemble size.
+the host handing each lane in turn to one compiled one-lane chunk (what
+the engine does) against a ``lax.map`` of that chunk over the batch, whose
+program compiles again for each ensemble size. Both run the same per-lane
+program, so the records must agree bit for bit and the chunk time should
+too; the host loop's gain is the compiles it saves.
 
 Each form is compiled by a first run that is not kept; then ``--repeats``
 rounds of one run each, ``--realisations`` realisations to ``--bumps``

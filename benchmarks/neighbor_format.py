@@ -7,8 +7,8 @@ scatter); the half list (jax-md ``OrderedSparse``) holds it once, does the
 pair arithmetic once and adds the force to both grains by scatter-adds;
 the pruned half list (``half-pruned``, the default) keeps, at each
 rebuild, only the half list's pairs within their own contact distance
-plus the skin. ``--formats`` picks them (by default dense and half, the
-run the README's first table is from).
+plus the skin. ``--formats`` picks them (by default dense and half,
+``results/neighbor_format.md``).
 
 Rows:
 - ``numba``: the single-core yardstick of ``step_throughput.py``, same run.

@@ -17,7 +17,8 @@ The pair loop evaluates every slot of the half list (``OrderedSparse``,
 Counted on the relaxed packings the engine starts from (no digger push).
 No timing: counts only, so the machine's speed does not enter.
 
-``--time``: what a pruned list would save, before it is built. The bare
+``--time``: what pruning the list per pair saves (the ``half-pruned``
+format keeps, at each rebuild, the pairs ``own_radius`` counts). The bare
 damped-Verlet step (``fori_loop`` of ``relax.step``, as in
 ``step_throughput.py``) on packing 0 of ``--time-scene``, digger pushed
 0.3 d_s, with the list as built against the same list pruned per pair and

@@ -2,7 +2,8 @@
 (issue 4, benchmark 3).
 
 - Realisations: paper-0.762 with 1 ... 64 realisations, for each strategy
-  in ``--strategies`` (default: the CPU default ``cores`` and ``vmap``),
+  in ``--strategies`` (default: the default strategy, ``map`` on the CPU,
+  and ``vmap``),
   microseconds per realisation-step of the whole engine.
 - Grains: the paper-0.762 scene in a box scaled by k in both directions
   (same phi and digger, so N grows about as k^2: 262 ... ~20,200 grains), one

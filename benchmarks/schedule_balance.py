@@ -21,7 +21,6 @@ writes ``results/schedule_balance.{json,md}``.
 from __future__ import annotations
 
 import argparse
-import heapq
 import sys
 from pathlib import Path
 
@@ -30,16 +29,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine_info, write_tables  # noqa: E402
 
+from jaxdig.engine.pool import busiest_over_even  # noqa: E402
+
 RUNS = Path(__file__).resolve().parent / "runs" / "spec2000"
-
-
-def busiest_over_even(task_steps, workers: int) -> float:
-    """The busiest worker's load over ``sum / workers`` when the tasks are
-    taken in order, each by the first worker free (``run_groups``' pool)."""
-    free = [0.0] * workers
-    for steps in task_steps:
-        heapq.heappush(free, heapq.heappop(free) + float(steps))
-    return max(free) / (float(np.sum(task_steps)) / workers)
 
 
 def main():

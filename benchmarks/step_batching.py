@@ -12,7 +12,7 @@ compared):
   unroll=U)``), so the loop's own work per iteration is paid once per U
   steps;
 - ``one lane, engine checks``: a ``while_loop`` that runs the engine's stop
-  checks after every step (``engine.step_due``: convergence, step limit,
+  checks after every step (``jaxdig.engine.step_due``: convergence, step limit,
   health, the neighbour list's skin test; tolerances set so that it never
   stops), i.e. the engine's inner loop;
 - ``one lane, engine checks, blocks of U``: U steps per iteration of that

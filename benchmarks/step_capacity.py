@@ -1,7 +1,11 @@
 """One damped-Verlet step on paper-0.762 against the neighbour slots per
 grain K, all variants compiled in one process and timed alternately (the
-minimum over 8 rounds of 3,000 steps). Timings on this shared machine vary by
-up to 1.8x from one process to the next, so only compare within one run.
+minimum over 8 rounds of 3,000 steps), on the dense list (``[N, K]`` slots,
+every pair twice). If the step's cost were set by the work per slot it would
+grow with K; if by fixed per-kernel costs it would not (``step_layout.py``
+tells the two apart). Timings on this shared machine vary by up to 1.8x from
+one process to the next, so only compare within one run. Prints its rows;
+writes no results file.
 
     python benchmarks/step_capacity.py
 """

@@ -7,8 +7,9 @@ Rows:
   Verlet list (its forces are checked against jaxdig's first).
 - ``jax bare step``: one realisation, ``fori_loop`` of ``relax.step`` with a
   fixed neighbour list: the floor of jaxdig's per-step cost; with the number
-  of XLA kernels (HLO fusions and other ops) in the compiled loop body, which
-  is where the time goes at this size.
+  of XLA kernels (HLO fusions and other ops) in the compiled loop body. (The
+  step is bound by the work on its elements, not by the number of its
+  kernels: ``step_layout.py``.)
 - ``engine <strategy> xR``: the whole engine (bump protocol, neighbour
   upkeep, records) on ``--seconds`` of chunks after the first (compile
   reported apart), for each relaxer in ``--methods``.

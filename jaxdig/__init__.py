@@ -33,13 +33,14 @@ _LAZY = {
     "make_packings": "jaxdig.packing", "Packings": "jaxdig.packing",
     "evaluate_forces": "jaxdig.physics", "potential_energy": "jaxdig.physics",
     "relax": "jaxdig.relax", "Status": "jaxdig.status",
-    "run": "jaxdig.engine", "peek": "jaxdig.engine", "load": "jaxdig.results",
+    "run": "jaxdig.api", "peek": "jaxdig.api", "load": "jaxdig.results",
 }
 
 # Submodules reachable as attributes without an explicit import
 # (``jaxdig.results.save(ds, path)``, ``jaxdig.analysis.analyze(ds)``).
-_SUBMODULES = {"scene", "packing", "physics", "relax", "engine", "results", "analysis",
-               "plots", "status", "errors", "protocol", "cli", "worked_case"}
+_SUBMODULES = {"scene", "params", "packing", "physics", "relax", "engine", "results", "analysis",
+               "plots", "status", "errors", "protocol", "cli", "worked_case", "api",
+               "checkpoint_io", "groups"}
 
 try:
     from importlib.metadata import version as _version

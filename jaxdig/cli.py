@@ -76,6 +76,15 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _workers(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        return _positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= 1 or auto") from None
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -164,8 +173,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _probe_writable(out, directory)
     if out.exists() and not args.resume and not args.force:
         raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
-    from jaxdig.groups import checkpoint_files
+    from jaxdig import _compile_cache
+    from jaxdig.groups import auto_workers, checkpoint_files
 
+    _compile_cache.enable()  # before JAX starts (JAXDIG_COMPILE_CACHE=0 turns it off)
+    if args.workers == "auto":
+        args.workers = auto_workers(args.realisations, args.strategy)
     parts = checkpoint_files(ckpt, args.realisations, args.workers)
     for part, _ in parts:
         if part.is_dir():
@@ -196,12 +209,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         for part, indices in parts:
             if part.exists():
                 _check_checkpoint(part, scene, args, indices)
-    from jaxdig import _compile_cache
-
-    _compile_cache.enable()  # before JAX starts (JAXDIG_COMPILE_CACHE=0 turns it off)
-    from jaxdig.engine import run_cli
-
-    return run_cli(args, scene, out, ckpt)
+    return run_ensemble(args, scene, out, ckpt)
 
 
 def _cmd_peek(args: argparse.Namespace) -> int:
@@ -237,7 +245,7 @@ def _cmd_peek(args: argparse.Namespace) -> int:
     from jaxdig import _compile_cache
 
     _compile_cache.enable()  # the run's compiled programs, if it left them there
-    from jaxdig.engine import peek
+    from jaxdig.api import peek
 
     ds = peek(ckpt, loaded=loaded)
     diameter = float(ds.attrs["scene.digger.diameter"])
@@ -450,9 +458,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="continue from the checkpoint next to --out")
     run.add_argument("--strategy", choices=STRATEGIES, default="auto",
                      help="how realisations share the device (default: %(default)s)")
-    run.add_argument("--workers", type=_positive_int, default=1, metavar="W",
-                     help="run the realisations in W groups, each in a process of its own, at "
-                          "once (one per CPU core; default: %(default)s)")
+    run.add_argument("--workers", type=_workers, default="auto", metavar="W",
+                     help="run the realisations on W processes at once, one task each; auto: "
+                          "one per CPU core, at most one per realisation, 1 on a GPU "
+                          "(default: %(default)s)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     run.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
@@ -499,6 +508,114 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+
+
+def run_ensemble(args, scene, out: Path, ckpt: Path) -> int:
+    """``jaxdig run`` after :mod:`jaxdig.cli` has checked its arguments: run
+    the ensemble and write the results to ``out``.
+
+    The results file is written once, atomically, at the end; progress is
+    checkpointed to ``ckpt`` so that ``--resume`` continues an interrupted run
+    (Ctrl-C or kill -9) to the same result. The checkpoint is removed once
+    the results are written.
+    """
+    from jaxdig import results
+    from jaxdig.api import run
+    from jaxdig.engine.progress import Interrupted
+    from jaxdig.errors import RealisationError
+    from jaxdig.groups import checkpoint_files
+
+    if not args.quiet:
+        print(f"jaxdig: {scene.name}, {args.realisations} realisations, seed {args.seed}, "
+              f"{scene.n_grains} grains -> {out}", file=sys.stderr)
+    workers = getattr(args, "workers", 1)
+    saved = [path for path, _ in checkpoint_files(ckpt, args.realisations, workers)]
+    try:
+        ds = run(scene, args.realisations, args.seed, strategy=args.strategy,
+                 progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
+                 checkpoint_every=args.checkpoint_every, workers=workers)
+    except RealisationError as err:
+        return _failed_run(err, args, out, saved)
+    except KeyboardInterrupt as exc:
+        # 128 + the signal, as a shell reports a process it ended
+        status = 128 + (exc.signum if isinstance(exc, Interrupted) else 2)
+        if not any(path.exists() for path in saved):
+            print("jaxdig: interrupted before the first chunk finished; nothing to resume "
+                  "(run the same command again)", file=sys.stderr)
+            return status
+        where = ckpt if workers == 1 else ", ".join(str(p) for p in saved if p.exists())
+        print(f"jaxdig: interrupted; progress saved to {where}. Continue with: "
+              f"{resume_command(args, out)}", file=sys.stderr)
+        return status
+    results.save(ds, out)
+    for path in saved:
+        path.unlink(missing_ok=True)
+    if not args.quiet:
+        _summary(ds)
+    return 0
+
+
+def _failed_run(err, args, out: Path, saved: list) -> int:
+    """``jaxdig run``'s report of a run stopped by a failed task
+    (:class:`jaxdig.errors.RealisationError`). A user error raised inside a
+    task (a file it could not read or write, a checkpoint that does not fit
+    the scene) is one line, exit code 2, as if raised here; anything else
+    shows the task's traceback, then one line with what is kept and how to
+    go on, exit code 1."""
+    import traceback
+
+    from jaxdig.errors import JaxdigError
+    from jaxdig.scene import SceneError
+
+    cause = err.__cause__
+    where = "" if err.index is None else f"realisation {err.index}: "
+    if isinstance(cause, (JaxdigError, SceneError)):
+        raise JaxdigError(f"{where}{cause}") from None
+    if isinstance(cause, OSError):
+        name = f"{cause.filename}: " if cause.filename else ""
+        raise JaxdigError(f"{where}{name}{cause.strerror or cause}") from None
+    # the task's own traceback (a worker's comes with its remote one)
+    traceback.print_exception(cause, file=sys.stderr)
+    kept = [str(path) for path in saved if path.exists()]
+    if kept:
+        tail = (f"the run stopped; its progress is in {', '.join(kept)}. Continue with: "
+                f"{resume_command(args, out)}")
+    else:
+        tail = "the run stopped before any checkpoint was saved; run the same command again"
+    print(f"jaxdig: {err.headline}; {tail}", file=sys.stderr)
+    return 1
+
+
+def resume_command(args, out: Path) -> str:
+    """The ``jaxdig run`` command that continues an interrupted run: every
+    argument that decides the run (scene, realisations, seed, bump limit,
+    strategy), shell-quoted."""
+    import shlex
+    words = ["jaxdig", "run", "--scene", str(args.scene), "--realisations", str(args.realisations),
+             "--seed", str(args.seed), "--out", str(out)]
+    if getattr(args, "max_bumps", None) is not None:
+        words += ["--max-bumps", str(args.max_bumps)]
+    if getattr(args, "strategy", "auto") != "auto":
+        words += ["--strategy", args.strategy]
+    if getattr(args, "workers", 1) != 1:
+        words += ["--workers", str(args.workers)]
+    if getattr(args, "checkpoint_every", None) is not None:
+        words += ["--checkpoint-every", f"{args.checkpoint_every:g}"]
+    if getattr(args, "quiet", False):
+        words.append("--quiet")
+    return " ".join(shlex.quote(w) for w in words + ["--resume"])
+
+
+def _summary(ds) -> None:
+    from jaxdig.status import STOP_REASONS
+
+    print(f"{'realisation':>11} {'bumps':>6} {'pushes':>7} {'ejected':>7} {'travel/D_d':>10}  stop",
+          file=sys.stderr)
+    d = float(ds.attrs.get("scene.digger.diameter", 1.0))
+    for r in range(ds.sizes["realisation"]):
+        print(f"{int(ds.realisation[r]):>11} {int(ds.n_bumps[r]):>6} {int(ds.n_push_total[r]):>7} "
+              f"{int(ds.n_eject_total[r]):>7} {float(ds.travel[r]) / d:>10.3f}  "
+              f"{STOP_REASONS.get(int(ds.status[r]), '?')}", file=sys.stderr)
 
 
 if __name__ == "__main__":

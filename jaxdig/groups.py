@@ -1,7 +1,8 @@
 """Where the realisations of a run with worker processes
-(:func:`jaxdig.engine.run_groups`: one task per realisation) checkpoint.
-Plain Python, no JAX: the command line checks the checkpoint files before
-it imports the engine.
+(:func:`jaxdig.engine.pool.run_groups`: one task per realisation) checkpoint,
+and how many worker processes ``workers="auto"`` means.
+Plain Python, no JAX (but for the backend ``auto_workers`` may ask about):
+the command line checks the checkpoint files before it imports the engine.
 """
 
 from __future__ import annotations
@@ -15,6 +16,40 @@ from pathlib import Path
 #: line and :func:`jaxdig.run` both refuse what lies beyond
 INDEX_LIMIT = 2 ** 31
 SEED_LIMIT = 2 ** 63
+
+#: the environment variable that, when set, replaces the core count of
+#: ``workers="auto"`` (a batch job's share of the machine; the test suite
+#: sets 1)
+WORKERS_ENV = "JAXDIG_WORKERS"
+
+
+def auto_workers(realisations: int, strategy: str = "auto") -> int:
+    """What ``workers="auto"`` means: the cores this process may use
+    (``os.sched_getaffinity`` where there is one, else ``os.cpu_count()``;
+    :data:`WORKERS_ENV` overrides it), at most one per realisation. One
+    process per core pays on the CPU with the ``map`` strategy (one process
+    runs one compiled loop at a time,
+    :func:`jaxdig.engine.strategies.default_strategy`); on an accelerator, or with a
+    strategy that lays the lanes out itself, it is 1."""
+    if strategy == "auto":
+        from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
+        import jax  # (the backend decides the default strategy)
+        strategy = "map" if jax.default_backend() == "cpu" else "vmap"
+    if strategy != "map":
+        return 1
+    from jaxdig.errors import ArgumentError
+
+    text = os.environ.get(WORKERS_ENV, "").strip()
+    if text:
+        if not text.isdigit() or int(text) < 1:
+            raise ArgumentError(f"{WORKERS_ENV} = {text!r}: must be an integer >= 1")
+        cores = int(text)
+    else:
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cores = os.cpu_count() or 1
+    return max(1, min(cores, int(realisations)))
 
 
 def unwritable(directory: str | os.PathLike, name: str) -> str | None:

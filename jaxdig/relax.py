@@ -393,7 +393,7 @@ def _kept_by_phase(phase: int, dyn: Dynamics) -> dict:
     on the CPU: a constant written into a loop-carried buffer is one more
     copy at the top of the step loop's body, ready at once beside the other
     loop-carried copies, and more than 8 ready at once make XLA's runtime
-    hand half of them to its thread pool (README, "Thread hand-offs").
+    hand half of them to its thread pool (benchmarks/README.md, "Thread hand-offs").
     """
     keep = {}
     if phase != PHASE_FIRE:
@@ -855,9 +855,8 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
       positions: grain centres [N, 2]; diameters: [N]; digger_position: [2].
       velocities, digger_velocity: starting velocities (zero if None).
     """
-    from jaxdig.physics.compose import allocate_neighbors, grow_capacity, params_from_scene
-
-    from jaxdig.engine import static_part
+    from jaxdig.params import params_from_scene, static_part
+    from jaxdig.physics.compose import allocate_neighbors, grow_capacity
 
     dtype = _backend.real_dtype(scene)
     # keyed on the scene's static part: tolerances, dt, coefficients and the
@@ -879,7 +878,7 @@ def relax(scene, positions, diameters, digger_position, velocities=None, digger_
 @functools.lru_cache(maxsize=16)
 def _compiled_relax(scene):
     """The scene's model and jitted relaxation loop (compiled once per static
-    scene, :func:`jaxdig.engine.static_part`)."""
+    scene, :func:`jaxdig.params.static_part`)."""
     from jaxdig.physics.compose import make_model
 
     model = make_model(scene)

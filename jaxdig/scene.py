@@ -11,7 +11,13 @@ digger diameter ``D_d`` say so (``protocol.sigma``, ``stop.max_travel``).
 
 Scenes are frozen dataclasses, validated on construction: a bad value raises
 :class:`SceneError` with one line that names the field and the allowed range.
-They round-trip through TOML exactly (``Scene.to_toml`` / :func:`load_scene`).
+They round-trip through TOML exactly (``Scene.to_toml`` / :func:`load_scene`,
+:meth:`Scene.from_toml`). The TOML explains itself: a header on units and
+defaults, and after every field its meaning, unit and allowed values, from
+the one table of field rules (:data:`FIELD_RULES`) that the validation reads
+too. A file may leave out any key or table (its default is taken), and
+writes ``"auto"`` for a value derived from others (``grains.count``,
+``digger.start``, ``digger.mass``; old files' ``0`` and ``[]`` still load).
 
 Which force terms get compiled is derived from the scene (:meth:`Scene.effects`):
 a term that is switched off, or whose coefficient is zero, is left out of the
@@ -30,7 +36,7 @@ from typing import Any, Mapping
 __all__ = [
     "SceneError", "Container", "Grains", "Digger", "Contact", "Protocol",
     "Relax", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
-    "load_scene", "PRESETS",
+    "load_scene", "PRESETS", "AUTO", "FIELD_RULES", "FieldRule",
 ]
 
 # Densest packing of equal disks (hexagonal); no bidisperse packing can exceed
@@ -41,6 +47,11 @@ PHI_MAX = math.pi / (2.0 * math.sqrt(3.0))
 #: resolved to about ``FLOAT32_EPS * x``.
 FLOAT32_EPS = 2.0 ** -23
 
+#: what a scene file writes for a value derived from others (``grains.count``
+#: from ``phi``, ``digger.start`` and ``digger.mass`` from the box and the
+#: diameter); leaving the key out means the same
+AUTO = "auto"
+
 
 class SceneError(ValueError):
     """A scene value outside its allowed range; the message names the field."""
@@ -50,15 +61,16 @@ class SceneError(ValueError):
 # field checks
 # --------------------------------------------------------------------------
 
-def _num(path: str, value: Any, *, integer: bool = False) -> float | int:
+def _num(path: str, value: Any, *, integer: bool = False, auto: bool = False) -> float | int:
     # numbers.Integral / Real: NumPy's integer and float scalars count too
+    either = f'"{AUTO}" or ' if auto else ""
     if isinstance(value, bool) or not isinstance(value, (Integral, Real)):
         kind = "an integer" if integer else "a number"
-        raise SceneError(f"{path} = {value!r}: must be {kind}, got {type(value).__name__}")
+        raise SceneError(f"{path} = {value!r}: must be {either}{kind}, got {type(value).__name__}")
     if integer:
         if not isinstance(value, Integral):
             if not math.isfinite(value) or value != int(value):
-                raise SceneError(f"{path} = {value!r}: must be an integer")
+                raise SceneError(f"{path} = {value!r}: must be {either}an integer")
             value = int(value)
         return int(value)
     try:
@@ -70,17 +82,30 @@ def _num(path: str, value: Any, *, integer: bool = False) -> float | int:
     return value
 
 
+def _bounds_text(lo=None, hi=None, *, lo_open=False, hi_open=False) -> str:
+    """``>= lo and < hi``: the words of a range, in error messages and in the
+    comments of :meth:`Scene.to_toml` alike (a bound may be a string such as
+    ``"diameter / 2"`` where another field sets it)."""
+    def bound(op, x):
+        if isinstance(x, str):
+            return f"{op} {x}"
+        text = f"{x:g}"   # 1e+06 -> 1e6, 1e-07 -> 1e-7
+        return f"{op} {text.replace('e+0', 'e').replace('e+', 'e').replace('e-0', 'e-')}"
+    lo_s = "" if lo is None else bound(">" if lo_open else ">=", lo)
+    hi_s = "" if hi is None else bound("<" if hi_open else "<=", hi)
+    return " and ".join(s for s in (lo_s, hi_s) if s)
+
+
 def _range(path: str, value: Any, lo=None, hi=None, *, lo_open=False, hi_open=False,
-           integer=False):
-    v = _num(path, value, integer=integer)
+           integer=False, auto=False):
+    v = _num(path, value, integer=integer, auto=auto)
     lo_bad = lo is not None and (v <= lo if lo_open else v < lo)
     hi_bad = hi is not None and (v >= hi if hi_open else v > hi)
     if lo_bad or hi_bad:
-        lo_s = "" if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
-        hi_s = "" if hi is None else f"{'<' if hi_open else '<='} {hi:g}"
-        allowed = " and ".join(s for s in (lo_s, hi_s) if s)
+        allowed = _bounds_text(lo, hi, lo_open=lo_open, hi_open=hi_open)
+        either = f'"{AUTO}" or ' if auto else ""
         shown = repr(v) if abs(v) < 1e18 else f"{'-' if v < 0 else ''}(beyond 1e18)"
-        raise SceneError(f"{path} = {shown}: out of range, must be {allowed}")
+        raise SceneError(f"{path} = {shown}: out of range, must be {either}{allowed}")
     return v
 
 
@@ -100,9 +125,149 @@ def _set(obj, name, value):
     object.__setattr__(obj, name, value)
 
 
+def _is_auto(value: Any) -> bool:
+    return isinstance(value, str) and value == AUTO
+
+
+def _point(path: str, value: Any) -> tuple:
+    """``[x, y]`` (a list or tuple of two numbers), or ``()`` for "derived"
+    (``"auto"``, or the old sentinel ``[]``)."""
+    if _is_auto(value):
+        return ()
+    point = tuple(value) if isinstance(value, list) else value
+    if not isinstance(point, tuple) or len(point) not in (0, 2):
+        raise SceneError(f'{path} = {value!r}: must be [x, y] or "{AUTO}" for the default')
+    return tuple(_num(f"{path}[{i}]", v) for i, v in enumerate(point))
+
+
+# --------------------------------------------------------------------------
+# the field table: one rule per field, read by the validation and by the
+# comments of Scene.to_toml
+# --------------------------------------------------------------------------
+
+#: :attr:`FieldRule.derived` of a field that cannot be ``"auto"``. A field that
+#: can (``grains.count``, ``digger.start``, ``digger.mass``) holds its sentinel
+#: (``0``, ``()``, ``0.0``) when derived, in the scene and its ``to_dict()``;
+#: ``to_toml()`` writes ``"auto"`` for it, and old files' sentinels still load
+_NOT_DERIVED = object()
+
+
+@dataclass(frozen=True)
+class FieldRule:
+    """One scene field: what it means and what it may hold.
+
+    ``kind``: ``number`` or ``integer`` (in ``[lo, hi]``, open at an end
+    where ``lo_open`` / ``hi_open``; ``hi`` may be a function of the section,
+    its earlier fields already checked, with ``hi_text`` the bound in
+    words), ``choice`` (one of ``choices``, each glossed in ``means``),
+    ``bool``, ``string`` (non-empty) or ``point`` (``[x, y]``).
+    ``derived``: for a field derived from others when left at a sentinel,
+    that sentinel, which ``"auto"`` stands for (``auto_doc`` says how it is
+    derived). ``unit``: ``""`` for a pure number. ``note``: what a special
+    value means, or how the rest of the scene constrains the field.
+
+    :meth:`check` validates a value (the sections' ``__post_init__``);
+    :meth:`comment` is the field's comment in :meth:`Scene.to_toml`, its
+    allowed values in the words of :meth:`check`'s errors."""
+    doc: str
+    kind: str = "number"
+    unit: str = ""
+    lo: Any = None
+    hi: Any = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple = ()
+    means: Mapping[str, str] = field(default_factory=dict)
+    derived: Any = _NOT_DERIVED
+    auto_doc: str = ""
+    hi_text: str | None = None
+    note: str = ""
+
+    @property
+    def auto(self) -> bool:
+        """Whether the field may be ``"auto"`` (derived from others)."""
+        return self.derived is not _NOT_DERIVED
+
+    def check(self, path: str, value: Any, section: Any = None) -> Any:
+        """The validated (coerced) value, or :class:`SceneError` naming
+        ``path`` and the allowed values in one line."""
+        if self.auto and _is_auto(value):
+            return self.derived
+        if self.kind == "choice":
+            return _choice(path, value, self.choices)
+        if self.kind == "bool":
+            return _bool(path, value)
+        if self.kind == "string":
+            if not isinstance(value, str) or not value:
+                raise SceneError(f"{path} = {value!r}: must be a non-empty string")
+            return value
+        if self.kind == "point":
+            return _point(path, value)
+        hi = self.hi(section) if callable(self.hi) else self.hi
+        return _range(path, value, self.lo, hi, lo_open=self.lo_open, hi_open=self.hi_open,
+                      integer=self.kind == "integer", auto=self.auto)
+
+    def allowed(self) -> str:
+        """The allowed values in words."""
+        if self.kind == "choice":
+            named = [f'"{c}" ({self.means[c]})' if self.means.get(c) else f'"{c}"'
+                     for c in self.choices]
+            return ", ".join(named[:-1]) + " or " + named[-1] if len(named) > 1 else named[0]
+        if self.kind == "bool":
+            return "true or false"
+        if self.kind == "string":
+            return "a non-empty string"
+        either = ""
+        if self.auto:
+            either = f'"{AUTO}" ({self.auto_doc}) or ' if self.auto_doc else f'"{AUTO}" or '
+        if self.kind == "point":
+            return f"{either}[x, y]"
+        hi = self.hi_text if callable(self.hi) else self.hi
+        return either + ("an integer " if self.kind == "integer" else "") + _bounds_text(
+            self.lo, hi, lo_open=self.lo_open, hi_open=self.hi_open)
+
+    def comment(self) -> str:
+        """The comment :meth:`Scene.to_toml` writes after the field:
+        ``meaning [unit]; allowed values[; note]``."""
+        unit = f" [{self.unit}]" if self.unit else ""
+        note = f"; {self.note}" if self.note else ""
+        return f"{self.doc}{unit}; {self.allowed()}{note}"
+
+
+#: every field of a scene, ``"section.field"`` (and ``"name"``) -> its rule;
+#: each section's entries stand just above its dataclass
+FIELD_RULES: dict[str, FieldRule] = {
+    "name": FieldRule("the scene's label, kept with its results", kind="string"),
+}
+
+
+def _rules(section: str, **rules: FieldRule) -> None:
+    FIELD_RULES.update({f"{section}.{name}": rule for name, rule in rules.items()})
+
+
+def _validate(obj, section: str) -> None:
+    """Check and coerce every field of a section in order, by its rule."""
+    for f in fields(obj):
+        path = f"{section}.{f.name}"
+        rule = FIELD_RULES.get(path)
+        if rule is None:   # a new field needs its rule (and so its comment)
+            raise TypeError(f"{path}: no rule in jaxdig.scene.FIELD_RULES")
+        _set(obj, f.name, rule.check(path, getattr(obj, f.name), obj))
+
+
 # --------------------------------------------------------------------------
 # sections
 # --------------------------------------------------------------------------
+
+_rules(
+    "container",
+    length=FieldRule("box side along x, the digging direction", unit="d_s",
+                     lo=0, hi=1e5, lo_open=True),
+    width=FieldRule("box side along y", unit="d_s", lo=0, hi=1e5, lo_open=True),
+    boundary=FieldRule("the box's edges", kind="choice", choices=("walls", "periodic"),
+                       means={"walls": "mirror-image walls", "periodic": "in x and y"}),
+)
+
 
 @dataclass(frozen=True)
 class Container:
@@ -114,9 +279,20 @@ class Container:
     boundary: str = "walls"
 
     def __post_init__(self):
-        _set(self, "length", _range("container.length", self.length, 0, 1e5, lo_open=True))
-        _set(self, "width", _range("container.width", self.width, 0, 1e5, lo_open=True))
-        _set(self, "boundary", _choice("container.boundary", self.boundary, ("walls", "periodic")))
+        _validate(self, "container")
+
+
+_rules(
+    "grains",
+    size_ratio=FieldRule("large to small grain diameter, d_L / d_s", lo=1.0, hi=10.0),
+    small_fraction=FieldRule("share of small grains, by number", lo=0.0, hi=1.0),
+    phi=FieldRule("target area fraction phi_2D, the digger's area left out",
+                  lo=0.0, hi=PHI_MAX, lo_open=True, hi_open=True),
+    count=FieldRule("number of grains, after thinning", kind="integer", lo=0, hi=1_000_000,
+                    derived=0, auto_doc="from phi", note=f'0: also "{AUTO}"'),
+    thin_fraction=FieldRule("share removed at random from a packing at phi / (1 - this)",
+                            lo=0.0, hi=0.9, note="0: no thinning"),
+)
 
 
 @dataclass(frozen=True)
@@ -125,10 +301,11 @@ class Grains:
 
     ``size_ratio`` d_L/d_s; ``small_fraction`` the share of small grains by
     number; ``phi`` the target area fraction phi_2D with the digger's area
-    excluded; ``count`` fixes the number of grains instead (0 means: from
-    ``phi``). ``thin_fraction`` > 0 makes the packing by removing that share of
-    grains at random from a denser packing at ``phi / (1 - thin_fraction)``
-    (the paper's 0.686 and 0.610 scenes come from its 0.762 packing)."""
+    excluded; ``count`` fixes the number of grains instead (0, written
+    ``"auto"``, means: from ``phi``). ``thin_fraction`` > 0 makes the
+    packing by removing that share of grains at random from a denser packing
+    at ``phi / (1 - thin_fraction)`` (the paper's 0.686 and 0.610 scenes
+    come from its 0.762 packing)."""
     size_ratio: float = 1.6667
     small_fraction: float = 0.5
     phi: float = 0.762
@@ -136,11 +313,22 @@ class Grains:
     thin_fraction: float = 0.0
 
     def __post_init__(self):
-        _set(self, "size_ratio", _range("grains.size_ratio", self.size_ratio, 1.0, 10.0))
-        _set(self, "small_fraction", _range("grains.small_fraction", self.small_fraction, 0.0, 1.0))
-        _set(self, "phi", _range("grains.phi", self.phi, 0.0, PHI_MAX, lo_open=True, hi_open=True))
-        _set(self, "count", _range("grains.count", self.count, 0, 1_000_000, integer=True))
-        _set(self, "thin_fraction", _range("grains.thin_fraction", self.thin_fraction, 0.0, 0.9))
+        _validate(self, "grains")
+
+
+_rules(
+    "digger",
+    diameter=FieldRule("digger diameter D_d", unit="d_s", lo=0, hi=1e4, lo_open=True,
+                       note="must fit in the box"),
+    recess=FieldRule("side s of the square recess at the front", unit="d_s",
+                     lo=0.0, hi=lambda dg: dg.diameter / 2, hi_open=True,
+                     hi_text="diameter / 2", note="0: no recess"),
+    start=FieldRule("digger centre at bump 0", unit="d_s", kind="point", derived=(),
+                    auto_doc="0.35 length, width / 2", note="inside the walls"),
+    heading=FieldRule("digging direction, from +x", unit="degrees", lo=-360.0, hi=360.0),
+    mass=FieldRule("digger mass", unit="m_s", lo=0.0, hi=1e12, derived=0.0,
+                   auto_doc="area rule (D_d / d_s)^2", note=f'0: also "{AUTO}"'),
+)
 
 
 @dataclass(frozen=True)
@@ -148,9 +336,10 @@ class Digger:
     """The digger disk and its recess (SPEC 4).
 
     ``diameter`` D_d; ``recess`` the side s of the square recess at the front
-    (0: no recess); ``start`` the centre at bump 0, ``()`` meaning
-    (0.35 L_c, W_c/2); ``heading`` the digging direction in degrees from +x;
-    ``mass`` 0 means the area rule m = (D_d/d_s)^2."""
+    (0: no recess); ``start`` the centre at bump 0, ``()`` (written
+    ``"auto"``) meaning (0.35 L_c, W_c/2); ``heading`` the digging direction
+    in degrees from +x; ``mass`` 0 (written ``"auto"``) means the area rule
+    m = (D_d/d_s)^2."""
     diameter: float = 11.667
     recess: float = 2.0
     start: tuple = ()
@@ -158,21 +347,28 @@ class Digger:
     mass: float = 0.0
 
     def __post_init__(self):
-        d = _range("digger.diameter", self.diameter, 0, 1e4, lo_open=True)
-        _set(self, "diameter", d)
-        _set(self, "recess", _range("digger.recess", self.recess, 0.0, d / 2, hi_open=True))
-        start = self.start
-        if isinstance(start, list):
-            start = tuple(start)
-        if not isinstance(start, tuple) or len(start) not in (0, 2):
-            raise SceneError(f"digger.start = {self.start!r}: must be [x, y] or [] for the default")
-        _set(self, "start", tuple(_num(f"digger.start[{i}]", v) for i, v in enumerate(start)))
-        _set(self, "heading", _range("digger.heading", self.heading, -360.0, 360.0))
-        _set(self, "mass", _range("digger.mass", self.mass, 0.0, 1e12))
+        _validate(self, "digger")
 
 
 #: the wall laws of :class:`Contact` (``jaxdig.physics.terms.wall_law``)
 WALL_LAWS = ("mirror", "radius")
+
+
+_DAMPING = "sqrt(m_s eps) / d_s"
+
+_rules(
+    "contact",
+    eps=FieldRule("contact stiffness amplitude, SPEC's energy unit", unit="eps",
+                  lo=0, hi=1e6, lo_open=True),
+    b_n=FieldRule("grain-grain normal damping", unit=_DAMPING, lo=0.0, hi=1e6),
+    b_t=FieldRule("grain-grain tangential damping", unit=_DAMPING, lo=0.0, hi=1e6),
+    mu=FieldRule("base-plate drag -mu v, on every body", unit=_DAMPING, lo=0.0, hi=1e6,
+                 note="0: no drag"),
+    digger_damping=FieldRule("the grain-grain damping on grain-digger contacts too",
+                             kind="bool"),
+    wall_law=FieldRule("the walls' law", kind="choice", choices=WALL_LAWS,
+                       means={"mirror": "SPEC 3", "radius": "not SPEC, 4x stiffer"}),
+)
 
 
 @dataclass(frozen=True)
@@ -196,16 +392,25 @@ class Contact:
     wall_law: str = "mirror"
 
     def __post_init__(self):
-        _set(self, "eps", _range("contact.eps", self.eps, 0, 1e6, lo_open=True))
-        _set(self, "b_n", _range("contact.b_n", self.b_n, 0.0, 1e6))
-        _set(self, "b_t", _range("contact.b_t", self.b_t, 0.0, 1e6))
-        _set(self, "mu", _range("contact.mu", self.mu, 0.0, 1e6))
-        _set(self, "digger_damping", _bool("contact.digger_damping", self.digger_damping))
-        _set(self, "wall_law", _choice("contact.wall_law", self.wall_law, WALL_LAWS))
+        _validate(self, "contact")
 
 
 #: where the bump protocol looks for grains in the recess (:class:`Protocol`)
 CAPTURE_CHECKS = ("relaxed", "pushed")
+
+
+_rules(
+    "protocol",
+    alpha_x=FieldRule("push along the heading, |N(0, alpha_x sigma)|", lo=0.0, hi=1e3),
+    alpha_y=FieldRule("push sideways, N(0, alpha_y sigma)", lo=0.0, hi=1e3),
+    sigma=FieldRule("push scale", unit="D_d", lo=0.0, hi=1.0, lo_open=True),
+    eject_offset=FieldRule("a captured grain moves back by D_d / 2 + this", unit="d_s",
+                           lo=0.0, hi=1e4),
+    capture_check=FieldRule("when to look in the recess", kind="choice",
+                            choices=CAPTURE_CHECKS,
+                            means={"relaxed": "SPEC 5, after relaxing",
+                                   "pushed": "after each push"}),
+)
 
 
 @dataclass(frozen=True)
@@ -229,17 +434,39 @@ class Protocol:
     capture_check: str = "relaxed"
 
     def __post_init__(self):
-        _set(self, "alpha_x", _range("protocol.alpha_x", self.alpha_x, 0.0, 1e3))
-        _set(self, "alpha_y", _range("protocol.alpha_y", self.alpha_y, 0.0, 1e3))
-        _set(self, "sigma", _range("protocol.sigma", self.sigma, 0.0, 1.0, lo_open=True))
-        _set(self, "eject_offset", _range("protocol.eject_offset", self.eject_offset, 0.0, 1e4))
-        _set(self, "capture_check", _choice("protocol.capture_check", self.capture_check,
-                                            CAPTURE_CHECKS))
+        _validate(self, "protocol")
 
 
 RELAX_METHODS = ("verlet", "fire", "hybrid")
 VERLET_SCHEMES = ("one-eval", "reference", "exact-drag")
 STOP_RULES = ("mean", "authors")
+
+
+_rules(
+    "relax",
+    method=FieldRule("the relaxation", kind="choice", choices=RELAX_METHODS,
+                     means={"verlet": "damped dynamics", "fire": "FIRE",
+                            "hybrid": "damped, then FIRE"}),
+    scheme=FieldRule("the damped dynamics' step", kind="choice", choices=VERLET_SCHEMES,
+                     means={"reference": "the authors'", "exact-drag": "exact drag"}),
+    dt=FieldRule("time step", unit="t0", lo=0.0, hi=10.0, lo_open=True),
+    tol_pe=FieldRule("relaxed once the potential energy (stop_rule) is below this", unit="eps",
+                     lo=0.0, hi=1.0, lo_open=True),
+    tol_ke=FieldRule("and the kinetic energy below this", unit="eps",
+                     lo=0.0, hi=1.0, lo_open=True),
+    max_steps=FieldRule("step limit of one relaxation", kind="integer", lo=1, hi=10**9),
+    switch=FieldRule("hybrid: FIRE once PE and KE per body are below this", unit="eps",
+                     lo=0.0, hi=1.0, lo_open=True),
+    creep_switch=FieldRule("hybrid: overdamped creep once below this", unit="eps",
+                           lo=0.0, hi=1.0, note="0: no creep"),
+    creep_dt=FieldRule("hybrid: creep time step", unit="t0", lo=0.0, hi=100.0, lo_open=True),
+    creep_stages=FieldRule("hybrid: creep stages, 1 Euler, s > 1 Runge-Kutta-Chebyshev",
+                           kind="integer", lo=1, hi=64),
+    stop_rule=FieldRule("what tol_pe and tol_ke measure", kind="choice", choices=STOP_RULES,
+                        means={"mean": "SPEC 5, per body", "authors": "their program's"}),
+    coast=FieldRule("the digger's free flights in one exact step", kind="bool",
+                    note='needs method = "verlet"'),
+)
 
 
 @dataclass(frozen=True)
@@ -316,24 +543,25 @@ class Relax:
     coast: bool = False
 
     def __post_init__(self):
-        _set(self, "method", _choice("relax.method", self.method, RELAX_METHODS))
-        _set(self, "scheme", _choice("relax.scheme", self.scheme, VERLET_SCHEMES))
-        _set(self, "dt", _range("relax.dt", self.dt, 0.0, 10.0, lo_open=True))
-        _set(self, "tol_pe", _range("relax.tol_pe", self.tol_pe, 0.0, 1.0, lo_open=True))
-        _set(self, "tol_ke", _range("relax.tol_ke", self.tol_ke, 0.0, 1.0, lo_open=True))
-        _set(self, "max_steps", _range("relax.max_steps", self.max_steps, 1, 10**9, integer=True))
-        _set(self, "switch", _range("relax.switch", self.switch, 0.0, 1.0, lo_open=True))
-        _set(self, "creep_switch", _range("relax.creep_switch", self.creep_switch, 0.0, 1.0))
-        _set(self, "creep_dt", _range("relax.creep_dt", self.creep_dt, 0.0, 100.0, lo_open=True))
-        _set(self, "creep_stages", _range("relax.creep_stages", self.creep_stages, 1, 64, integer=True))
-        _set(self, "stop_rule", _choice("relax.stop_rule", self.stop_rule, STOP_RULES))
-        _set(self, "coast", _bool("relax.coast", self.coast))
+        _validate(self, "relax")
         if self.coast and self.method != "verlet":
             raise SceneError(f"relax.coast = true: takes the damped dynamics' free flights, "
                              f"needs relax.method = \"verlet\", got {self.method!r}")
 
 
 TRAVEL_MEASURES = ("heading", "distance")
+
+
+_rules(
+    "stop",
+    max_ejections=FieldRule("end at this many grains ejected", kind="integer", lo=1, hi=10**7),
+    max_travel=FieldRule("end after this travel from the start", unit="D_d",
+                         lo=0.0, hi=1e4, lo_open=True),
+    max_bumps=FieldRule("end after this many bumps, bump 0 included", kind="integer",
+                        lo=1, hi=10**8),
+    travel=FieldRule("how max_travel is measured", kind="choice", choices=TRAVEL_MEASURES,
+                     means={"heading": "SPEC 5", "distance": "straight line"}),
+)
 
 
 @dataclass(frozen=True)
@@ -352,10 +580,23 @@ class Stop:
     travel: str = "heading"
 
     def __post_init__(self):
-        _set(self, "max_ejections", _range("stop.max_ejections", self.max_ejections, 1, 10**7, integer=True))
-        _set(self, "max_travel", _range("stop.max_travel", self.max_travel, 0.0, 1e4, lo_open=True))
-        _set(self, "max_bumps", _range("stop.max_bumps", self.max_bumps, 1, 10**8, integer=True))
-        _set(self, "travel", _choice("stop.travel", self.travel, TRAVEL_MEASURES))
+        _validate(self, "stop")
+
+
+_rules(
+    "numerics",
+    dtype=FieldRule("floating-point precision", kind="choice", choices=("float64", "float32")),
+    skin=FieldRule("neighbour-list skin, rebuilt after a move of skin / 2", unit="d_s",
+                   lo=0.0, hi=100.0, lo_open=True),
+    capacity=FieldRule("neighbour-list capacity multiplier", lo=1.0, hi=100.0,
+                       note="an overflow grows the list"),
+    chunk_steps=FieldRule("integration steps per compiled chunk", kind="integer",
+                          lo=1, hi=10**9),
+    record_capacity=FieldRule("bumps a lane can record within one chunk", kind="integer",
+                              lo=1, hi=10**6),
+    neighbor_format=FieldRule("the force loop's neighbour list", kind="choice",
+                              choices=("half", "half-pruned", "dense")),
+)
 
 
 @dataclass(frozen=True)
@@ -393,13 +634,7 @@ class Numerics:
     neighbor_format: str = "half-pruned"
 
     def __post_init__(self):
-        _set(self, "dtype", _choice("numerics.dtype", self.dtype, ("float64", "float32")))
-        _set(self, "skin", _range("numerics.skin", self.skin, 0.0, 100.0, lo_open=True))
-        _set(self, "capacity", _range("numerics.capacity", self.capacity, 1.0, 100.0))
-        _set(self, "chunk_steps", _range("numerics.chunk_steps", self.chunk_steps, 1, 10**9, integer=True))
-        _set(self, "record_capacity", _range("numerics.record_capacity", self.record_capacity, 1, 10**6, integer=True))
-        _set(self, "neighbor_format", _choice("numerics.neighbor_format", self.neighbor_format,
-                                                       ("half", "half-pruned", "dense")))
+        _validate(self, "numerics")
 
 
 SECTIONS: dict[str, type] = {
@@ -440,8 +675,7 @@ class Scene:
     numerics: Numerics = field(default_factory=Numerics)
 
     def __post_init__(self):
-        if not isinstance(self.name, str) or not self.name:
-            raise SceneError(f"name = {self.name!r}: must be a non-empty string")
+        FIELD_RULES["name"].check("name", self.name)
         for sec, cls in SECTIONS.items():
             if not isinstance(getattr(self, sec), cls):
                 raise SceneError(f"{sec}: must be a {cls.__name__}, got {type(getattr(self, sec)).__name__}")
@@ -711,13 +945,37 @@ class Scene:
         return cls(**kwargs)
 
     def to_toml(self) -> str:
-        lines = [f"name = {_toml_value(self.name)}"]
+        """The scene as a TOML scene file that explains itself: a header
+        (:data:`TOML_HEADER`), then every field with a comment giving its
+        meaning, unit and allowed values (from :data:`FIELD_RULES`). A
+        derived field left at its sentinel is written ``"auto"``.
+        ``Scene.from_toml(scene.to_toml()) == scene`` exactly."""
+        def line(key: str, path: str, value: Any) -> tuple[str, str]:
+            rule = FIELD_RULES[path]
+            if rule.auto and _same(value, rule.derived):
+                value = AUTO
+            return f"{key} = {_toml_value(value)}", rule.comment()
+
+        blocks = [[line("name", "name", self.name)]]
         for sec in SECTIONS:
-            lines.append("")
-            lines.append(f"[{sec}]")
-            for key, value in _section_dict(getattr(self, sec)).items():
-                lines.append(f"{key} = {_toml_value(value)}")
-        return "\n".join(lines) + "\n"
+            obj = getattr(self, sec)
+            blocks.append([(f"[{sec}]", "")] + [
+                line(f.name, f"{sec}.{f.name}", getattr(obj, f.name)) for f in fields(obj)])
+        out = [TOML_HEADER]
+        for block in blocks:
+            width = min(_COMMENT_COLUMN, max(len(text) for text, note in block if note))
+            out.append("")
+            out.extend(f"{text:<{width}}  # {note}" if note else text for text, note in block)
+        return "\n".join(out) + "\n"
+
+    @classmethod
+    def from_toml(cls, text: str, *, source: str = "scene") -> "Scene":
+        """A scene from the text of a TOML scene file (see :func:`load_scene`)."""
+        try:
+            data = tomllib.loads(text)
+        except ValueError as exc:
+            raise SceneError(f"{source}: not a valid TOML file ({exc})") from None
+        return cls.from_dict(data, source=source)
 
     def to_json_dict(self) -> dict[str, Any]:
         """The scene as plain JSON-able data (for result attributes)."""
@@ -730,6 +988,32 @@ class Scene:
             for key, value in _section_dict(getattr(self, sec)).items():
                 out[f"{sec}.{key}"] = list(value) if isinstance(value, tuple) else value
         return out
+
+
+#: the header of :meth:`Scene.to_toml`
+TOML_HEADER = f"""\
+# A jaxdig scene file: one digging experiment (SPEC.md sections 1-5), for
+# `jaxdig run --scene FILE.toml`; `jaxdig show-scene NAME|FILE.toml` prints one.
+# Any key or table may be left out and then takes its default: SPEC's value
+# where SPEC gives one, except the relaxer (hybrid at dt 0.2 in place of
+# SPEC 5's verlet at 0.05, see the README). An empty file is thus the
+# paper-0.762 preset, named "custom".
+# "{AUTO}", like leaving the key out, derives a value: grains.count from phi,
+# digger.start and digger.mass from the box and the digger diameter (an old
+# file's 0 or [] there means the same).
+# Units: lengths in small-grain diameters d_s, masses in small-grain masses m_s,
+# energies in eps (the contact stiffness), times in t0 = sqrt(m_s d_s^2 / eps);
+# protocol.sigma and stop.max_travel in digger diameters D_d.
+# After each value: its meaning [unit]; the values allowed."""
+
+#: where :meth:`Scene.to_toml` aligns its comments (longer lines push theirs on)
+_COMMENT_COLUMN = 26
+
+
+def _same(value: Any, sentinel: Any) -> bool:
+    """``value`` is ``sentinel`` (``0``, ``0.0`` or ``()``), not merely equal
+    to it as ``False == 0`` is."""
+    return type(value) is type(sentinel) and value == sentinel
 
 
 def _field_names(cls) -> list[str]:
@@ -765,18 +1049,20 @@ def _toml_value(v: Any) -> str:
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read a scene from a TOML file; missing sections and keys take defaults."""
+    """Read a scene from a TOML file; missing sections and keys take defaults,
+    and ``"auto"`` (or an old file's ``0`` / ``[]``) stands for a derived value
+    (``grains.count``, ``digger.start``, ``digger.mass``)."""
     p = Path(path)
     try:
         raw = p.read_bytes()
     except OSError as exc:
         raise SceneError(f"{p}: cannot read scene file ({exc.strerror or exc})") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
     except ValueError as exc:
         raise SceneError(f"{p}: not a valid TOML file ({exc})") from None
     try:
-        return Scene.from_dict(data, source=str(p))
+        return Scene.from_toml(text, source=str(p))
     except SceneError as exc:
         message = str(exc)
         raise SceneError(message if message.startswith(f"{p}:") else f"{p}: {message}") from None

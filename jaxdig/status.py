@@ -37,3 +37,20 @@ class Status(enum.IntEnum):
 
 
 STOP_REASONS = {s.value: s.name.lower() for s in Status}
+
+
+class BumpKind(enum.IntEnum):
+    """What a recorded bump was (the ``bump_kind`` of the results); the
+    engine writes these codes, the results and the analysis read them."""
+    #: the digger was pushed (SPEC 5 step 3)
+    PUSH = 0
+    #: grains in the recess were captured and ejected (SPEC 5 step 2)
+    EJECTION = 1
+    #: bump 0: the relaxation of the packing as made
+    INITIAL = 2
+    #: padding: a bump the realisation did not reach
+    PAD = -1
+
+
+BUMP_KIND_NAMES = {BumpKind.PUSH: "push", BumpKind.EJECTION: "ejection",
+                   BumpKind.INITIAL: "initial_relaxation"}

@@ -76,7 +76,7 @@ class WorkedCase(NamedTuple):
 
     def run(self, scheme: str = "reference", tol: float | None = None, bumps: int | None = None):
         """Run the case with jaxdig; returns the results Dataset."""
-        from jaxdig.engine import run
+        from jaxdig.api import run
         return run(self.scene(scheme, tol, bumps), 1, packings=self.packing,
                    push_table=self.push_table)
 

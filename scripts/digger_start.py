@@ -27,24 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def milestones(ds, marks=(0.2, 0.4, 0.6, 0.8, 1.0)) -> list[dict]:
-    """Per realisation: the first bump whose relaxed digger has travelled
-    each mark (in D_d) along x, None if it never did; the furthest travel;
-    the first bump within 1e-3 D_d of it, and the ejection events before
-    that bump."""
-    diameter = float(ds.attrs["scene.digger.diameter"])
-    rows = []
-    for r in range(ds.sizes["realisation"]):
-        one = ds.isel(realisation=r)
-        n = int(one.n_bumps)
-        x = (one.digger_position.values[:n, 0] - float(one.initial_digger_position[0])) / diameter
-        reached = {m: (int(np.argmax(x >= m)) if np.any(x >= m) else None) for m in marks}
-        near = int(np.argmax(x >= x.max() - 1e-3))
-        rows.append({"realisation": int(one.realisation), "bumps": n, "stop": one.stop_reason.item(),
-                     "reached": reached, "furthest": float(x.max()), "bump_near_furthest": near,
-                     "events_before_furthest": int(np.sum(one.bump_kind.values[:near] == 1))})
-    return rows
+from jaxdig.analysis import milestones
 
 
 def main(argv=None) -> int:

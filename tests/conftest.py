@@ -9,6 +9,11 @@
   ``JAX_COMPILATION_CACHE_DIR`` is already set, which is then used as it is.
 * The test files run heaviest first (``FILE_SECONDS`` below), so that the
   two xdist workers finish together.
+* ``workers="auto"`` means one process here (``JAXDIG_WORKERS=1``, inherited
+  by the subprocesses the tests start): a test that runs an ensemble tests
+  the run, not the pool, and spawning a compiling process per core for each
+  would double the suite's time; the tests of the pool and of "auto" ask
+  for workers or clear the variable themselves.
 * Then import jaxdig before any test module imports JAX, so its XLA CPU flags
   (one host device per core, single-threaded Eigen) are in force as they are
   for users, and the core's x64 mode is on.
@@ -34,6 +39,8 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ[_compile_cache.ENV] = _cache
     _compile_cache.enable(bounded=False)
 
+os.environ.setdefault("JAXDIG_WORKERS", "1")
+
 import jaxdig  # noqa: E402,F401  (sets XLA_FLAGS before JAX starts)
 from jaxdig import _backend  # noqa: E402,F401  (x64)
 
@@ -51,7 +58,7 @@ from jaxdig import _backend  # noqa: E402,F401  (x64)
 # A file not listed runs after these; the order changes no result.
 FILE_SECONDS = {
     "test_hard_cases.py": 290, "test_engine.py": 222, "test_relax.py": 157,
-    "test_packing.py": 72, "test_faults.py": 65, "test_physics.py": 61,
+    "test_packing.py": 72, "test_faults.py": 150, "test_physics.py": 61,
     "test_cli_analysis.py": 36, "test_reference_case.py": 36, "test_cli_run.py": 60,
     "test_plots.py": 15, "test_dask.py": 25, "test_model_choices.py": 45, "test_coast.py": 35,
 }

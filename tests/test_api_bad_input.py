@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxdig import engine
+from jaxdig import api as jaxdig_api
+from jaxdig.engine import api as engine_api
 from jaxdig.errors import ArgumentError, JaxdigError
 from jaxdig.packing import Packings
 from jaxdig.scene import SceneError, load_scene, preset
@@ -23,12 +24,11 @@ TINY = preset("tiny")
 
 @pytest.fixture
 def nothing_runs(monkeypatch):
-    """Building an engine or a packing fails the test."""
+    """Running the realisations, here or on workers, fails the test."""
     def forbidden(*args, **kwargs):
         raise AssertionError("the call got past its checks and started computing")
-    monkeypatch.setattr(engine, "Engine", forbidden)
-    monkeypatch.setattr(engine, "make_packings", forbidden)
-    monkeypatch.setattr(engine, "run_groups", forbidden)
+    monkeypatch.setattr(engine_api, "run_here", forbidden)
+    monkeypatch.setattr(engine_api, "run_groups", forbidden)
 
 
 def _packings(r: int, n: int, bad: bool = False) -> Packings:
@@ -96,7 +96,7 @@ def test_every_bad_run_argument_is_one_line_naming_it(cases, nothing_runs, tmp_p
         call.update(kwargs)
         before = sorted(p.name for p in tmp_path.iterdir())
         with pytest.raises(ArgumentError) as info:
-            engine.run(call.pop("scene"), **call)
+            jaxdig_api.run(call.pop("scene"), **call)
         message = str(info.value)
         assert "\n" not in message, (case_id, message)
         assert needle in message, (case_id, message)
@@ -112,7 +112,7 @@ def test_the_checks_let_a_good_call_through(nothing_runs, tmp_path):
     every check and reach the engine, and the probe of the checkpoint's
     directory leaves nothing behind."""
     with pytest.raises(AssertionError, match="got past its checks"):
-        engine.run(TINY, [0, 3], seed=np.int64(5), checkpoint=tmp_path / "c.ckpt",
+        jaxdig_api.run(TINY, [0, 3], seed=np.int64(5), checkpoint=tmp_path / "c.ckpt",
                    checkpoint_every=0, capacity=8, push_table=np.zeros((2, 4, 2)))
     assert list(tmp_path.iterdir()) == []
 

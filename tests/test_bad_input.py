@@ -328,16 +328,16 @@ def _snapshot(root: Path) -> dict:
 
 @pytest.fixture
 def no_engine(monkeypatch):
-    """The engine replaced by a stub: a case that gets as far as running
-    anything fails the test instead of simulating."""
-    stub = types.ModuleType("jaxdig.engine")
+    """The run replaced by a stub (``cli.run_ensemble``, what ``jaxdig run``
+    calls once its arguments are checked): a case that gets as far as
+    running anything fails the test instead of simulating."""
+    from jaxdig import cli
 
-    def run_cli(*args, **kwargs):
+    def run_ensemble(*args, **kwargs):
         raise AssertionError("the command got past its checks and started a run")
 
-    stub.run_cli = run_cli
-    monkeypatch.setitem(sys.modules, "jaxdig.engine", stub)
-    return stub
+    monkeypatch.setattr(cli, "run_ensemble", run_ensemble)
+    return run_ensemble
 
 
 def _argv(case: Case, d: Path) -> list[str]:

@@ -208,21 +208,19 @@ def test_run_bad_arguments(argv, capsys):
 
 @pytest.fixture
 def fake_engine(monkeypatch, tmp_path):
-    """Replace ``jaxdig.engine`` by a module whose ``run_cli`` records its
-    arguments and then does whatever ``engine.behaviour`` says (in a fresh
-    working directory, so the default --out does not exist)."""
+    """Replace the run itself (``cli.run_ensemble``, what ``jaxdig run``
+    calls once its arguments are checked) by one that records its arguments
+    and then does whatever ``engine.behaviour`` says (in a fresh working
+    directory, so the default --out does not exist)."""
     monkeypatch.chdir(tmp_path)
-    engine = types.ModuleType("jaxdig.engine")
-    engine.calls = []
-    engine.behaviour = lambda args: 0
+    engine = types.SimpleNamespace(calls=[], behaviour=lambda args: 0)
 
-    def run_cli(args, scene, out, ckpt):
+    def run_ensemble(args, scene, out, ckpt):
         engine.calls.append(args)
         engine.checked = (scene, out, ckpt)
         return engine.behaviour(args)
 
-    engine.run_cli = run_cli
-    monkeypatch.setitem(sys.modules, "jaxdig.engine", engine)
+    monkeypatch.setattr(cli, "run_ensemble", run_ensemble)
     return engine
 
 
@@ -239,6 +237,36 @@ def test_run_calls_engine(fake_engine):
     scene, out, ckpt = fake_engine.checked
     assert scene.name == "paper-0.610" and scene.stop.max_bumps == 12
     assert str(out) == "x.nc" and str(ckpt) == "x.nc.ckpt"
+    # --workers auto (the default) reaches the run resolved: vmap lays the
+    # lanes out itself, one process
+    assert args.workers == 1
+
+
+def test_run_workers_auto_is_one_per_core(fake_engine, monkeypatch):
+    """``--workers auto`` (the default) on the CPU with the default
+    strategy: one process per core this process may use, at most one per
+    realisation; ``JAXDIG_WORKERS`` replaces the core count; a strategy
+    that lays the lanes out itself gets one process."""
+    import os
+
+    from jaxdig.errors import ArgumentError
+    from jaxdig.groups import auto_workers
+
+    monkeypatch.delenv("JAXDIG_WORKERS", raising=False)
+    cores = len(os.sched_getaffinity(0))
+    assert auto_workers(1000) == cores
+    assert auto_workers(1) == 1 and auto_workers(10, "cores") == 1
+    cli.main(["run", "--realisations", "1000", "--quiet"])
+    assert fake_engine.calls[-1].workers == cores
+    monkeypatch.setenv("JAXDIG_WORKERS", "3")
+    assert auto_workers(10) == 3 and auto_workers(2) == 2
+    cli.main(["run", "--realisations", "5", "--quiet", "--force"])
+    assert fake_engine.calls[-1].workers == 3
+    cli.main(["run", "--realisations", "5", "--quiet", "--force", "--workers", "1"])
+    assert fake_engine.calls[-1].workers == 1
+    monkeypatch.setenv("JAXDIG_WORKERS", "many")
+    with pytest.raises(ArgumentError, match="JAXDIG_WORKERS = 'many'"):
+        auto_workers(10)
 
 
 def _raise(exc):
@@ -282,7 +310,7 @@ def test_resume_command_repeats_every_argument_that_decides_the_run():
     from pathlib import Path
 
     from jaxdig.cli import build_parser
-    from jaxdig.engine import resume_command
+    from jaxdig.cli import resume_command
 
     parser = build_parser()
     args = parser.parse_args(["run", "--scene", "my scene.toml", "--realisations", "3", "--seed", "7",

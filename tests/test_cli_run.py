@@ -110,7 +110,7 @@ def test_cli_run_says_which_realisation_failed(tmp_path, monkeypatch, capsys):
     inside a task (here a checkpoint it could not read) is one line, exit
     code 2, no traceback. (The run itself stopping and keeping its records
     is tested in tests/test_engine.py.)"""
-    from jaxdig import cli, engine, results
+    from jaxdig import api, cli, results
     from jaxdig.errors import JaxdigError, RealisationError
 
     cause = {}
@@ -122,7 +122,7 @@ def test_cli_run_says_which_realisation_failed(tmp_path, monkeypatch, capsys):
             raise RealisationError("the whole message", index=1, finished=[0],
                                    headline=f"realisation 1 failed ({exc})") from exc
 
-    monkeypatch.setattr(engine, "run", failing)
+    monkeypatch.setattr(api, "run", failing)
     out = tmp_path / "run.nc"
     argv = ["run", "--realisations", "2", "--workers", "2", "--quiet", "--out", str(out)]
 

@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-from digger_start import milestones  # noqa: E402
+from jaxdig.analysis import milestones
 
 
 def test_milestones_of_a_hand_made_run():

@@ -14,7 +14,8 @@ import pytest
 
 import jaxdig
 from jaxdig import results
-from jaxdig.engine import Engine, run
+from jaxdig.api import run
+from jaxdig.engine import Engine
 from jaxdig.physics import make_model, params_from_scene
 from jaxdig.physics.terms import Bodies, digger_geometry
 from jaxdig.protocol import capture, draw_push, push_digger, stop_status
@@ -208,9 +209,9 @@ def test_map_compiles_one_program_for_every_ensemble_size(ensemble):
     """``map`` hands each lane in turn to one compiled one-lane chunk: an
     ensemble of another size runs on the program the four-lane ensemble
     compiled (no new compile), and its members are those realisations'."""
-    from jaxdig.engine import _one_lane, make_program
+    from jaxdig.engine import make_program, one_lane
 
-    one = _one_lane(make_program(TINY))
+    one = one_lane(make_program(TINY))
     compiled = one._cache_size()
     assert compiled >= 1
     three = run(TINY, [0, 1, 2], seed=0, max_bumps=BUMPS, strategy="map")
@@ -277,9 +278,9 @@ def test_cores_equals_map_bit_for_bit(ensemble):
     cores = run(TINY, 4, seed=0, max_bumps=BUMPS, strategy="cores")
     assert cores.attrs["strategy"] == "cores"
     # one compile for the whole run: every chunk's lanes have one input type
-    from jaxdig.engine import _compile, make_program
+    from jaxdig.engine import compiled_chunk, make_program
 
-    assert _compile(make_program(TINY), "cores", 4, False)._cache_size() == 1
+    assert compiled_chunk(make_program(TINY), "cores", 4, False)._cache_size() == 1
     for name in ("digger_position", "relax_steps", "pe", "final_positions", "n_push"):
         assert np.array_equal(cores[name].values, ensemble[name].values, equal_nan=True), name
 
@@ -394,10 +395,11 @@ def test_workers_give_the_ensemble_of_one_process(ensemble, tmp_path, capsys):
     assert sum(" done: " in line for line in err.splitlines()) == 4
     # tqdm redraws with carriage returns; the last state is the bar's end
     last = [part for part in err.replace("\r", "\n").splitlines() if part.startswith("tiny x4")][-1]
-    assert (f"bumps={int(ensemble.n_bumps.sum())}, pushes={int(ensemble.n_push_total.sum())}, "
+    assert (f"ejected={int(ensemble.n_eject_total.sum())}, bumps={int(ensemble.n_bumps.sum())}, "
+            f"pushes={int(ensemble.n_push_total.sum())}, "
             f"steps={int(ensemble.total_steps.sum())}") in last
-    ejected = int(np.minimum(ensemble.n_eject_total.values, TINY.stop.max_ejections).sum())
-    assert f"{ejected}/{4 * TINY.stop.max_ejections}" in last
+    # every realisation stopped (here at max_bumps, far from the ejections)
+    assert last.startswith("tiny x4: 100%")
 
 
 def test_tasks_go_to_any_executor(ensemble):
@@ -427,10 +429,10 @@ def test_a_failed_task_stops_the_run_at_once_and_keeps_the_finished(ensemble, mo
     import threading
     from concurrent.futures import ThreadPoolExecutor
 
-    from jaxdig import engine
+    from jaxdig.engine import pool
     from jaxdig.errors import RealisationError
 
-    real_job = engine._group_job
+    real_job = pool.group_job
     release, two_done, started, timed_out = threading.Event(), threading.Event(), [], []
 
     class Pool(ThreadPoolExecutor):
@@ -450,7 +452,7 @@ def test_a_failed_task_stops_the_run_at_once_and_keeps_the_finished(ensemble, mo
         if not release.wait(120):
             timed_out.append(indices[0])
 
-    monkeypatch.setattr(engine, "_group_job", job)
+    monkeypatch.setattr(pool, "group_job", job)
     with Pool(3) as pool:
         try:
             with pytest.raises(RealisationError) as info:
@@ -517,18 +519,18 @@ def test_a_failed_worker_stops_the_others_and_they_save(ensemble, tmp_path):
 
 def test_a_running_lane_is_read_as_a_run_to_its_recorded_bumps(ensemble):
     """``peek`` gives a realisation still running the counters of a run to
-    the bumps it has recorded (``_to_recorded_bumps``: pushes, ejections,
+    the bumps it has recorded (``records.to_recorded_bumps``: pushes, ejections,
     per-grain ejection counts and steps summed over the records, the digger
     and travel after the last one). On finished realisations, marked as
     running, those sums give back the engine's own counters exactly."""
-    from jaxdig.engine import _to_recorded_bumps
+    from jaxdig.engine.records import to_recorded_bumps
 
     names = ("status", "n_bumps", "bump_kind", "n_ejected", "n_push", "ejected_grains", "relax_steps",
              "digger_position", "initial_digger_position", "n_push_total", "n_eject_total",
              "eject_count", "total_steps", "final_digger_position", "travel")
     record = {name: ensemble[name].values for name in names if name != "status"}
     record["status"] = np.full(ensemble.sizes["realisation"], int(Status.RUNNING))
-    again = _to_recorded_bumps(record, TINY)
+    again = to_recorded_bumps(record, TINY.heading_vector)
     for name in ("n_push_total", "n_eject_total", "eject_count", "total_steps",
                  "final_digger_position"):
         assert np.array_equal(again[name], record[name]), name
@@ -536,7 +538,7 @@ def test_a_running_lane_is_read_as_a_run_to_its_recorded_bumps(ensemble):
     # a finished realisation is left as it is
     record["status"][:] = int(Status.MAX_BUMPS)
     record["n_push_total"] = record["n_push_total"] + 1
-    assert np.array_equal(_to_recorded_bumps(record, TINY)["n_push_total"], record["n_push_total"])
+    assert np.array_equal(to_recorded_bumps(record, TINY.heading_vector)["n_push_total"], record["n_push_total"])
 
 
 def test_workers_report_each_realisation_as_it_ends(ensemble, capsys):
@@ -556,81 +558,113 @@ def test_workers_report_each_realisation_as_it_ends(ensemble, capsys):
         assert f"{int(ensemble.n_bumps[r])} bumps, {int(ensemble.n_eject_total[r])} ejected" in line
 
 
-def test_a_task_posts_its_counts_and_the_estimate_to_the_board(monkeypatch):
+def test_a_task_posts_its_counts_and_the_estimate_to_the_board():
     """The workers' side of the progress board: a task's row holds its
-    lanes' ejections, bumps, pushes and steps after each chunk; the first
-    task's estimate goes after the rows; without a board nothing is posted
-    and the estimate is left for the task to print."""
-    from jaxdig import engine as engine_module
-    from jaxdig.engine import BOARD_FIELDS, Estimate, _board_size, _post_estimate, _post_progress
+    realisation's ejections, bumps, pushes, steps, travel along the heading
+    and whether it has stopped, after each chunk and at its end; the first
+    task's estimate goes after the rows, its time last."""
+    from jaxdig.engine import COUNTS, Estimate, ProgressBoard, run_here
 
-    eng = Engine(TINY.replace({"stop.max_bumps": 2}), [0], seed=0)
+    scene = TINY.replace({"stop.max_bumps": 2})
+    eng = Engine(scene, [0], seed=0)
     state = eng.advance(eng.initial_state())
     lanes = jax.device_get(state.lanes)
-    board = np.zeros(_board_size(3))
-    monkeypatch.setattr(engine_module, "_WORKER_BOARD", board)
-    _post_progress(1, state)
-    width = len(BOARD_FIELDS)
-    assert board[:width].tolist() == [0.0] * width and board[2 * width:].tolist() == [0.0] * (width + 4)
-    assert board[width:2 * width].tolist() == [float(np.sum(lanes.n_eject)), float(np.sum(lanes.bump)),
-                                               float(np.sum(lanes.n_push)), float(np.sum(lanes.total_steps))]
-    assert board[width + 1] >= 1 and board[width + 3] > 0            # a bump relaxed
-    assert _post_estimate(0, Estimate(500, 900.0, 20.0, 60.0))
-    assert board[-4:].tolist() == [500.0, 900.0, 20.0, 60.0]
-    _post_progress(None, state)                                      # a task without a row
-    assert not _post_estimate(None, Estimate(1, 1.0, 1.0, 1.0))
-    monkeypatch.setattr(engine_module, "_WORKER_BOARD", None)
-    assert not _post_estimate(0, Estimate(1, 1.0, 1.0, 1.0))
+    board = ProgressBoard(np.zeros(ProgressBoard.size(3)), 3)
+    board.post(1, eng.counts(state)[0])
+    rows = board.counts()
+    assert rows.shape == (3, len(COUNTS))
+    assert rows[0].tolist() == [0.0] * len(COUNTS) and rows[2].tolist() == [0.0] * len(COUNTS)
+    moved = (np.asarray(lanes.dyn.dpos) - np.asarray(lanes.start)) @ np.asarray(TINY.heading_vector)
+    assert rows[1].tolist() == [float(lanes.n_eject[0]), float(lanes.bump[0]), float(lanes.n_push[0]),
+                                float(lanes.total_steps[0]), float(moved[0]),
+                                float(lanes.status[0] != Status.RUNNING)]
+    assert rows[1, 1] >= 1 and rows[1, 3] > 0                        # a bump relaxed
+    assert board.estimate() is None                                  # no time posted yet
+    board.post_estimate(Estimate(500, 900.0, 20.0, 60.0))
+    assert board.estimate() == Estimate(500, 900.0, 20.0, 60.0)
+    # a whole run posts its row; at the end, the record's counts and "stopped"
+    record, _ = run_here(scene, [0], 0, strategy="auto", progress=False, push_table=None,
+                         packings=None, checkpoint=None, resume=False, checkpoint_every=30.0,
+                         capacity=None, board=board, board_row=2)
+    final = board.counts()[2]
+    assert final[[0, 2, 3]].tolist() == [float(record["n_eject_total"][0]),
+                                         float(record["n_push_total"][0]),
+                                         float(record["total_steps"][0])]
+    assert final[5] == 1.0 and final[1] == record["n_bumps"][0] - 1
 
 
-def test_ensemble_bar_reads_the_board_and_prints_the_estimate(capsys, monkeypatch):
+class _Bar:
+    """A stand-in for the tqdm bar: what is shown on it."""
+
+    def __init__(self):
+        self.n, self.postfix, self.lines = 0.0, [], []
+
+    def set_postfix(self, ordered_dict, refresh=False):
+        self.postfix.append(dict(ordered_dict))
+
+    def update(self, delta):
+        self.n += delta
+
+    def write(self, line, file=None):
+        self.lines.append(line)
+
+    def close(self):
+        pass
+
+
+def test_ensemble_bar_reads_the_board_and_prints_the_estimate():
     """The parent's side of the progress board: live counts from the board
     until a task ends, its record's after; the first task's estimate printed
-    once, above the bar, as soon as its time is on the board."""
+    once, above the bar, as soon as its time is on the board; the bar at
+    the end of the run is full (every realisation stopped)."""
+    import threading
+    import time as _time
     from concurrent.futures import Future
 
-    from jaxdig.engine import BOARD_FIELDS, Estimate, _board_size, _report_done
+    from jaxdig.engine import COUNTS, Estimate, ProgressBoard, report_done
 
-    board = np.zeros(_board_size(2))
-    board[:len(BOARD_FIELDS)] = [3, 40, 37, 90_000]             # task 0, still running
-    board[-len(Estimate._fields):] = Estimate(1000, 950.0, 12.5, 1800.0)
+    board = ProgressBoard(np.zeros(ProgressBoard.size(2)), 2)
+    board.post(0, [3, 40, 37, 90_000, 0.5, 0])                       # task 0, still running
+    board.post_estimate(Estimate(1000, 950.0, 12.5, 1800.0))
     running, ended = Future(), Future()
+    stopped = np.array([int(Status.MAX_BUMPS)])
     record = {"n_bumps": np.array([25]), "n_eject_total": np.array([2]), "n_push_total": np.array([23]),
-              "total_steps": np.array([50_000]), "travel": np.array([1.5])}
+              "total_steps": np.array([50_000]), "travel": np.array([1.5]), "status": stopped}
     ended.set_result((record, "map"))
 
     def finish_later():
         # task 0 ends after a few polls, with its record (not the board's counts)
-        import time as _time
         _time.sleep(0.3)
         running.set_result(({"n_bumps": np.array([41]), "n_eject_total": np.array([3]),
                              "n_push_total": np.array([38]), "total_steps": np.array([91_000]),
-                             "travel": np.array([2.0])}, "map"))
+                             "travel": np.array([2.0]), "status": stopped}, "map"))
 
-    import threading
-
-    from jaxdig import engine as engine_module
-
-    shown = []
-    real_set_bar = engine_module._set_bar
-
-    def spy(bar, n_eject, bumps, pushes, steps):
-        shown.append(int(np.sum(bumps)))
-        real_set_bar(bar, n_eject, bumps, pushes, steps)
-
-    monkeypatch.setattr(engine_module, "_set_bar", spy)
+    bar = _Bar()
     threading.Thread(target=finish_later).start()
-    _report_done([running, ended], [0, 1], 0.0, TINY, board, poll=0.05)
+    report_done([running, ended], [0, 1], 0.0, TINY, board, poll=0.05, bar=bar)
+    shown = [p["bumps"] for p in bar.postfix]
     # the live row (40 bumps) beside the ended task's record (25), then the records
     assert 65 in shown and shown[-1] == 66
-    err = capsys.readouterr().err
-    lines = err.replace("\r", "\n").splitlines()
-    assert sum("jaxdig: estimate 30 min" in line for line in lines) == 1
-    assert [line.split(" done:")[0] for line in lines if " done: " in line] == [
+    assert bar.postfix[-1] == {"ejected": 5, "bumps": 66, "pushes": 61, "steps": 141000}
+    assert bar.n == pytest.approx(2.0)                               # both stopped: 100 %
+    assert sum("jaxdig: estimate 30 min" in line for line in bar.lines) == 1
+    assert [line.split(" done:")[0] for line in bar.lines if " done: " in line] == [
         "jaxdig: realisation 1", "jaxdig: realisation 0"]
-    last = [line for line in lines if line.startswith("tiny x2")][-1]
-    assert "bumps=66, pushes=61, steps=141000" in last
-    assert f"5/{2 * TINY.stop.max_ejections}" in last
+
+
+def test_the_bar_follows_the_stop_rule_that_binds():
+    """Each realisation's share of the bar is the largest of its fractions
+    of the three limits: bumps when ``max_bumps`` is nearer (the tiny
+    scene's main job stops at 40 bumps, far from 50 ejections), ejections
+    or travel otherwise; 1 once it has stopped, so a run ends at 100 %."""
+    from jaxdig.engine import stop_fraction
+
+    s = TINY.replace({"stop.max_bumps": 40, "stop.max_ejections": 50, "stop.max_travel": 1.0})
+    d = s.digger.diameter
+    f = stop_fraction(s, n_eject=[23, 25, 0, 2], bumps=[20, 10, 10, 40],
+                      travel=[0.0, 0.1 * d, 0.75 * d, 0.0], stopped=[0, 0, 0, 1])
+    np.testing.assert_allclose(f, [0.5, 0.5, 0.75, 1.0])
+    assert stop_fraction(s, [0], [10 ** 6], [0.0], [0]).tolist() == [1.0]   # clipped
 
 
 @pytest.mark.parametrize("workers", [0, -1, 1.5, True])
@@ -757,7 +791,9 @@ def test_run_time_estimate_from_a_timed_chunk():
     engine = Engine(scene, [0, 1], seed=0)
     s1 = engine.advance(engine.initial_state())
     s2 = engine.advance(s1)
-    e = estimate(engine, s1, s2)
+    args = (np.asarray(s1.lanes.total_steps), np.asarray(s2.lanes.total_steps),
+            np.asarray(s2.lanes.bump), s2.wall_time - s1.wall_time, 2)
+    e = estimate(scene, *args)
     steps = float(np.sum(s2.lanes.total_steps) - np.sum(s1.lanes.total_steps))
     assert steps > 0
     assert e.us_per_step * 1e-6 * steps == pytest.approx(s2.wall_time - s1.wall_time, rel=1e-9)
@@ -766,5 +802,5 @@ def test_run_time_estimate_from_a_timed_chunk():
                                              / float(np.sum(s2.lanes.bump)))
     assert e.seconds == pytest.approx(50 * e.steps_per_bump * e.us_per_step * 1e-6 * 2)
     assert "estimate" in str(e) and "per realisation-step" in str(e)
-    paper = Engine(scene.replace({"name": "paper-0.762", "stop.max_bumps": 10 ** 6}), [0], seed=0)
-    assert estimate(paper, s1, s2).bumps == EXPECTED_BUMPS["paper-0.762"]
+    paper = scene.replace({"name": "paper-0.762", "stop.max_bumps": 10 ** 6})
+    assert estimate(paper, *args).bumps == EXPECTED_BUMPS["paper-0.762"]

@@ -267,3 +267,125 @@ def test_sigint_with_workers_saves_every_realisation_and_resumes(env, scene_file
     assert command[command.index("--workers") + 1] == "2"
     assert not any(part.exists() for part in parts)
     _assert_same(results.load(out), ref)
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every live process below ``pid`` (from /proc)."""
+    parents = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found, frontier = [], [pid]
+    while frontier:
+        kids = [p for p, parent in parents.items() if parent in frontier]
+        found += kids
+        frontier = kids
+    return found
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie, dead but not yet reaped, counts as gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def _wait_gone(pids, seconds: float) -> list[int]:
+    deadline = time.monotonic() + seconds
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return [p for p in pids if _alive(p)]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_sigterm_with_workers_stops_every_process_and_resumes(env, scene_file, reference, tmp_path):
+    """SIGTERM (what a batch scheduler sends) to ``jaxdig run --workers 2``
+    mid-run: the parent tells its workers to stop, each saves its
+    realisation's checkpoint after its chunk in flight, and the parent exits
+    with 128 + SIGTERM and one line holding the resume command; a few
+    seconds later no process of the run is left. The resumed run ends in
+    the uninterrupted (one-process) results."""
+    ref, _, _ = reference
+    out = tmp_path / "term.nc"
+    parts = [tmp_path / f"term.nc.r{i}.ckpt" for i in range(2)]
+    proc = subprocess.Popen(_command(scene_file, out, "--workers", "2"), env=env, cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _wait_for_checkpoints(proc, parts[0], 2)
+    assert proc.poll() is None, "the run ended before it could be stopped"
+    workers = _descendants(proc.pid)
+    assert len(workers) >= 2
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "--resume" in lines[0], err
+    assert _wait_gone(workers, 10.0) == []
+    assert not out.exists() and parts[0].exists()
+    _resume(lines[0], env, tmp_path)
+    assert not any(part.exists() for part in parts)
+    _assert_same(results.load(out), ref)
+
+
+@pytest.mark.slow  # CI time: the default suite stays under 10 minutes (README, Quick start)
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_workers_whose_parent_died_stop_by_themselves(env, scene_file, reference, tmp_path):
+    """The parent killed outright (SIGKILL: it can tell nobody): its worker
+    processes notice after their chunk in flight that they are orphans,
+    save their checkpoints and exit; the run then resumes to the
+    uninterrupted results."""
+    ref, _, _ = reference
+    out = tmp_path / "orphan.nc"
+    parts = [tmp_path / f"orphan.nc.r{i}.ckpt" for i in range(2)]
+    cmd = _command(scene_file, out, "--workers", "2")
+    proc = subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    _wait_for_checkpoints(proc, parts[0], 2)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    workers = _descendants(proc.pid)
+    assert len(workers) >= 2
+    proc.kill()
+    proc.wait(timeout=60)
+    assert _wait_gone(workers, 60.0) == []
+    assert _run(cmd + ["--resume"], env, tmp_path).returncode == 0
+    _assert_same(results.load(out), ref)
+
+
+SCRIPT = """\
+import jaxdig
+
+print("the script's top level")
+scene = jaxdig.load_scene({scene!r})
+ds = jaxdig.run(scene, 2, seed=0, workers=2)
+print("bumps", ds.n_bumps.values.tolist(), "steps", ds.total_steps.values.tolist())
+"""
+
+
+@pytest.mark.parametrize("how", ["script", pytest.param("stdin", marks=pytest.mark.slow)])
+def test_workers_run_from_a_script_without_a_main_guard(env, scene_file, reference, tmp_path, how):
+    """A plain script that calls ``jaxdig.run(..., workers=2)`` at its top
+    level, with no ``if __name__ == "__main__":``, run as a file or from
+    standard input: the worker processes import jaxdig, not the script, so
+    the script's top level runs once and the run gives the one-process
+    results."""
+    ref, _, _ = reference
+    text = SCRIPT.format(scene=str(scene_file))
+    if how == "script":
+        path = tmp_path / "run.py"
+        path.write_text(text)
+        proc = subprocess.run([sys.executable, str(path)], env=env, cwd=tmp_path,
+                              capture_output=True, text=True, timeout=600)
+    else:
+        proc = subprocess.run([sys.executable, "-"], input=text, env=env, cwd=tmp_path,
+                              capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines.count("the script's top level") == 1, proc.stdout
+    assert lines[-1] == (f"bumps {ref.n_bumps.values.tolist()} "
+                         f"steps {ref.total_steps.values.tolist()}")

@@ -33,7 +33,8 @@ import pytest
 import jaxdig
 from jaxdig import results
 import jax
-from jaxdig.engine import Engine, run
+from jaxdig.api import run
+from jaxdig.engine import Engine
 from jaxdig.packing import PackingOptions, Packings, make_packings
 from jaxdig.physics import overflowed
 from jaxdig.physics.compose import grow_capacity

@@ -205,7 +205,7 @@ def test_preset_round_trips_through_toml(tmp_path, name):
     loaded = load_scene(_write(tmp_path, text))
     assert loaded == scene
     assert loaded.to_toml() == text
-    assert tomllib.loads(text) == scene.to_dict()
+    assert Scene.from_dict(tomllib.loads(text)) == scene
 
 
 def test_custom_scene_round_trips(tmp_path):
@@ -226,6 +226,12 @@ def test_custom_scene_round_trips(tmp_path):
     loaded = load_scene(_write(tmp_path, text))
     assert loaded == scene
     assert loaded.to_toml() == text
+    assert Scene.from_dict(tomllib.loads(text)) == scene
+    # explicit count, start and mass are written as themselves, not "auto"
+    # (the name, with its odd characters, aside)
+    values = "".join(line.partition("#")[0] for line in text.splitlines()
+                     if not line.startswith("name"))
+    assert '"auto"' not in values
 
 
 @settings(max_examples=60, deadline=None)

@@ -1,5 +1,5 @@
-"""The workers' schedule replay of ``benchmarks/schedule_balance.py`` (no
-JAX): tasks taken in order, each by the first free worker, and the busiest
+"""The worker pool's schedule replayed (``jaxdig.engine.pool.busiest_over_even``,
+which ``benchmarks/schedule_balance.py`` applies to recorded runs): tasks taken in order, each by the first free worker, and the busiest
 worker's load over an even split."""
 
 from __future__ import annotations
@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from schedule_balance import busiest_over_even  # noqa: E402
+from jaxdig.engine.pool import busiest_over_even
 
 
 def test_equal_tasks_split_evenly():

@@ -1,5 +1,5 @@
-"""The realisation-level permutation KS test of
-``benchmarks/statistics_agreement.py`` and its cut of a run to its first bumps (no JAX: plain samples and a
+"""The realisation-level permutation KS test (``jaxdig.analysis.permutation_ks``,
+which ``benchmarks/statistics_agreement.py`` applies) and the push samples' cut of a run to its first bumps (no JAX: plain samples and a
 hand-made record)."""
 
 from __future__ import annotations
@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import ks_2samp
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from statistics_agreement import observables, permutation_ks  # noqa: E402
+from jaxdig.analysis import permutation_ks, push_samples as observables
 
 
 def _walks(rng, scales, n=400):

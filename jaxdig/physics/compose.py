@@ -19,6 +19,7 @@ from jax_md import partition, space
 
 from jaxdig import _backend
 from jaxdig.physics import terms as T
+from jaxdig.params import params_from_scene  # noqa: F401  (re-exported)
 from jaxdig.physics.terms import Bodies, Params
 from jaxdig.scene import Scene
 
@@ -84,27 +85,6 @@ class Model(NamedTuple):
     digger_corner: float = 0.0
     digger_ratio: float = 1.0
     stop_rule: str = "mean"
-
-
-def params_from_scene(scene: Scene, dtype=None) -> Params:
-    """The traced coefficients of a scene, as arrays of the scene's dtype."""
-    dtype = dtype or _backend.real_dtype(scene)
-    c, d, pr, rx = scene.contact, scene.digger, scene.protocol, scene.relax
-    sigma = pr.sigma * d.diameter
-    a = lambda v: jnp.asarray(v, dtype)
-    return Params(
-        eps=a(c.eps), b_n=a(c.b_n), b_t=a(c.b_t), mu=a(c.mu),
-        radius=a(d.diameter / 2), recess=a(d.recess), heading=a(scene.heading_vector),
-        digger_mass=a(scene.digger_mass), dt=a(rx.dt), tol_pe=a(rx.tol_pe), tol_ke=a(rx.tol_ke),
-        switch=a(rx.switch), creep_switch=a(rx.creep_switch), creep_dt=a(rx.creep_dt),
-        push_x=a(pr.alpha_x * sigma), push_y=a(pr.alpha_y * sigma),
-        eject_distance=a(d.diameter / 2 + pr.eject_offset),
-        max_steps=jnp.asarray(rx.max_steps, jnp.int32),
-        max_ejections=jnp.asarray(scene.stop.max_ejections, jnp.int32),
-        max_bumps=jnp.asarray(scene.stop.max_bumps, jnp.int32),
-        max_travel=a(scene.stop.max_travel * d.diameter),
-        chunk_steps=jnp.asarray(scene.numerics.chunk_steps, jnp.int32),
-    )
 
 
 def make_space(scene: Scene):
@@ -244,8 +224,7 @@ class PrunedNeighbors(NamedTuple):
     step a force evaluation can run ahead of the staleness check (a step
     moves a grain far less). Its contact force would be an exact zero; the
     digger's contacts are evaluated on ``near`` only (52 slots for 262
-    grains on paper-0.762, ~10% of the damped step on the CPU,
-    2026-12-20). A list allocated without the digger's position lists
+    grains on paper-0.762, ~10% of the damped step on the CPU). A list allocated without the digger's position lists
     every grain (``near`` of N slots) and keeps no digger bookkeeping.
     Both overflow flags are sticky: once set, only a new allocation (with
     more slots) clears them.
@@ -629,7 +608,7 @@ def sequenced_after(x: jax.Array, after: jax.Array) -> jax.Array:
     them to its thread pool, a context switch (~100 µs on the 2-core
     machine) on a ~50 µs step. Work that only needs the step's inputs is
     ready beside the force chain; ordering it after a scalar of that chain
-    keeps the ready set small (README, "Thread hand-offs").
+    keeps the ready set small (benchmarks/README.md, "Thread hand-offs").
     """
     return x * (1.0 + 0.0 * after).astype(x.dtype)
 

@@ -21,6 +21,8 @@ from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
 import jax
 import jax.numpy as jnp
 
+from jaxdig.params import Params  # noqa: F401  (the traced coefficients, re-exported)
+
 
 class Bodies(NamedTuple):
     """The mechanical state the forces depend on.
@@ -37,56 +39,6 @@ class Bodies(NamedTuple):
     diam: jax.Array
     dpos: jax.Array
     dvel: jax.Array
-
-
-class Params(NamedTuple):
-    """Traced model coefficients: changing one never recompiles.
-
-    Attributes:
-      eps: contact stiffness amplitude (energy).
-      b_n, b_t: grain-grain normal and tangential damping, sqrt(m_s eps)/d_s.
-      mu: base-plate drag coefficient (force per velocity), on every body.
-      radius: digger radius R = D_d/2.
-      recess: recess side s.
-      heading: unit heading vector e [2].
-      digger_mass: the digger's mass.
-      dt: integration time step.
-      tol_pe, tol_ke: relaxation tolerances on mean PE and KE per body.
-      switch: the hybrid relaxer hands over from the damped dynamics to FIRE
-        once mean PE and KE per body are both below it.
-      creep_switch, creep_dt: the hybrid's overdamped creep phase starts
-        below ``creep_switch`` and steps by ``creep_dt``.
-      push_x, push_y: standard deviations alpha_x sigma and alpha_y sigma of a
-        push, along and across the heading (d_s).
-      eject_distance: D_d/2 + eject_offset, how far a captured grain moves back.
-      max_steps: step limit of one relaxation (int).
-      max_ejections, max_bumps: stop rule counts (int); max_travel: stop rule
-        travel along the heading (d_s).
-      chunk_steps: the engine's step budget per host chunk (int): scenes
-        that differ in ``numerics.chunk_steps`` alone share one program.
-    """
-    eps: jax.Array
-    b_n: jax.Array
-    b_t: jax.Array
-    mu: jax.Array
-    radius: jax.Array
-    recess: jax.Array
-    heading: jax.Array
-    digger_mass: jax.Array
-    dt: jax.Array
-    tol_pe: jax.Array
-    tol_ke: jax.Array
-    switch: jax.Array
-    creep_switch: jax.Array
-    creep_dt: jax.Array
-    push_x: jax.Array
-    push_y: jax.Array
-    eject_distance: jax.Array
-    max_steps: jax.Array
-    max_ejections: jax.Array
-    max_bumps: jax.Array
-    max_travel: jax.Array
-    chunk_steps: jax.Array
 
 
 class Contribution(NamedTuple):
@@ -257,7 +209,7 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False,
             # rounding level between the forms because XLA's CPU backend
             # contracts a * b + c into FMAs within a fusion, and the
             # fusions differ (complex: ~1.3x less time per step,
-            # benchmarks/thunk_handoffs.py, 2026-12-17).
+            # benchmarks/thunk_handoffs.py).
             i, j = nbr_idx[1], nbr_idx[0]
             if use_complex:
                 update = jax.lax.complex(f.x, f.y)
@@ -300,7 +252,7 @@ def grain_elastic() -> Term:
     """
     def term(b: Bodies, g: PairGeometry, p: Params) -> Contribution:
         # one division per entry: eps delta / d^2 as eps (delta/d)(1/d) (the
-        # same to rounding; ~4% of the damped step on the CPU, 2026-12-20)
+        # same to rounding; ~4% of the damped step on the CPU)
         inv_d = 1.0 / g.d_ij
         strain = g.overlap * inv_d
         mag = p.eps * strain * inv_d
@@ -388,7 +340,7 @@ def digger_geometry(displacement, *, recess: bool):
         out = DiggerGeometry(n, jnp.where(delta > 0, delta, 0.0), d_contact, x, y, in_square)
         # on the CPU, computed once: without the barrier XLA recomputes the
         # geometry inside each of the several kernels that read it (the
-        # damped step ~3% faster with it, 2026-12-20; the same values)
+        # damped step ~3% faster with it; the same values)
         return jax.lax.optimization_barrier(out) if barrier else out
 
     barrier = jax.default_backend() == "cpu"

@@ -1,0 +1,117 @@
+"""What of a scene is traced and what is static: the one place that says so.
+
+A compiled program (a relaxer, the engine's chunk loop) is keyed on the
+scene's *static part* (:func:`static_part`): the fields that decide its
+shape (the terms present, the relaxer and its phases, the box, the grains,
+the neighbour list). Everything in :class:`Params` is a traced array
+(:func:`params_from_scene`), so scenes that differ only there share one
+compiled program and changing a tolerance, a coefficient or a limit never
+recompiles. :func:`static_part` sets exactly the fields that
+:func:`params_from_scene` reads to canonical values, keeping only what
+switches a term on or off (a coefficient's zero-ness) or a phase (whether
+the drag overdamps the grains, for the hybrid's creep).
+
+This module sits between the scene and the physics: it imports the scene and
+JAX only.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from jaxdig import _backend  # x64 and XLA flags before JAX starts
+import jax
+import jax.numpy as jnp
+
+from jaxdig.scene import Scene
+
+
+class Params(NamedTuple):
+    """Traced model coefficients: changing one never recompiles.
+
+    Attributes:
+      eps: contact stiffness amplitude (energy).
+      b_n, b_t: grain-grain normal and tangential damping, sqrt(m_s eps)/d_s.
+      mu: base-plate drag coefficient (force per velocity), on every body.
+      radius: digger radius R = D_d/2.
+      recess: recess side s.
+      heading: unit heading vector e [2].
+      digger_mass: the digger's mass.
+      dt: integration time step.
+      tol_pe, tol_ke: relaxation tolerances on mean PE and KE per body.
+      switch: the hybrid relaxer hands over from the damped dynamics to FIRE
+        once mean PE and KE per body are both below it.
+      creep_switch, creep_dt: the hybrid's overdamped creep phase starts
+        below ``creep_switch`` and steps by ``creep_dt``.
+      push_x, push_y: standard deviations alpha_x sigma and alpha_y sigma of a
+        push, along and across the heading (d_s).
+      eject_distance: D_d/2 + eject_offset, how far a captured grain moves back.
+      max_steps: step limit of one relaxation (int).
+      max_ejections, max_bumps: stop rule counts (int); max_travel: stop rule
+        travel along the heading (d_s).
+      chunk_steps: the engine's step budget per host chunk (int): scenes
+        that differ in ``numerics.chunk_steps`` alone share one program.
+    """
+    eps: jax.Array
+    b_n: jax.Array
+    b_t: jax.Array
+    mu: jax.Array
+    radius: jax.Array
+    recess: jax.Array
+    heading: jax.Array
+    digger_mass: jax.Array
+    dt: jax.Array
+    tol_pe: jax.Array
+    tol_ke: jax.Array
+    switch: jax.Array
+    creep_switch: jax.Array
+    creep_dt: jax.Array
+    push_x: jax.Array
+    push_y: jax.Array
+    eject_distance: jax.Array
+    max_steps: jax.Array
+    max_ejections: jax.Array
+    max_bumps: jax.Array
+    max_travel: jax.Array
+    chunk_steps: jax.Array
+
+
+def params_from_scene(scene: Scene, dtype=None) -> Params:
+    """The traced coefficients of a scene, as arrays of the scene's dtype."""
+    dtype = dtype or _backend.real_dtype(scene)
+    c, d, pr, rx = scene.contact, scene.digger, scene.protocol, scene.relax
+    sigma = pr.sigma * d.diameter
+    a = lambda v: jnp.asarray(v, dtype)
+    return Params(
+        eps=a(c.eps), b_n=a(c.b_n), b_t=a(c.b_t), mu=a(c.mu),
+        radius=a(d.diameter / 2), recess=a(d.recess), heading=a(scene.heading_vector),
+        digger_mass=a(scene.digger_mass), dt=a(rx.dt), tol_pe=a(rx.tol_pe), tol_ke=a(rx.tol_ke),
+        switch=a(rx.switch), creep_switch=a(rx.creep_switch), creep_dt=a(rx.creep_dt),
+        push_x=a(pr.alpha_x * sigma), push_y=a(pr.alpha_y * sigma),
+        eject_distance=a(d.diameter / 2 + pr.eject_offset),
+        max_steps=jnp.asarray(rx.max_steps, jnp.int32),
+        max_ejections=jnp.asarray(scene.stop.max_ejections, jnp.int32),
+        max_bumps=jnp.asarray(scene.stop.max_bumps, jnp.int32),
+        max_travel=a(scene.stop.max_travel * d.diameter),
+        chunk_steps=jnp.asarray(scene.numerics.chunk_steps, jnp.int32),
+    )
+
+
+def static_part(scene: Scene) -> Scene:
+    """``scene`` with every value :func:`params_from_scene` traces set to a
+    canonical one: what decides the shape of the compiled program. The
+    coefficients whose zero-ness switches a term keep it (1 or 0); the drag
+    also keeps, for the hybrid, whether it overdamps the grains
+    (``Scene.creep_applies``: its creep phase exists only then)."""
+    c = scene.contact
+    on = lambda v: 1.0 if v > 0 else 0.0
+    mu = 5.0 if scene.creep_applies else on(c.mu)
+    return scene.replace({
+        "name": "static", "contact.eps": 1.0, "contact.b_n": on(c.b_n), "contact.b_t": on(c.b_t),
+        "contact.mu": mu, "protocol.alpha_x": 1.0, "protocol.alpha_y": 1.0,
+        "protocol.sigma": 0.01, "protocol.eject_offset": 0.0, "relax.dt": 0.01,
+        "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12, "relax.max_steps": 1, "relax.switch": 1e-8,
+        "relax.creep_switch": 1e-8 if scene.creep_applies else 0.0, "relax.creep_dt": 1.0,
+        "stop.max_ejections": 1, "stop.max_travel": 1.0, "stop.max_bumps": 1,
+        "digger.heading": 0.0, "digger.mass": 1.0, "numerics.chunk_steps": 1,
+    })
