@@ -15,6 +15,7 @@ paper's row.
     python scripts/fidelity_study.py run walls-mu0.167 pbc-mu0.167 --workers 2
     python scripts/fidelity_study.py table
     python scripts/fidelity_study.py promote walls-mu5=paper-0.762   # a Table I row, kept
+    python scripts/fidelity_study.py compare walls-sq30 pbc-sq30 t686-sq30 t610-sq30 --name sq30
 
 Runs are kept in ``--runs`` (default ``benchmarks/runs/fidelity``, not in
 git: one results file per variant, a few MB each); the table is made from
@@ -106,6 +107,19 @@ def _variants() -> dict[str, dict]:
         "mu = 5/30, travel measured as the straight-line distance")
     add("walls-mass13.6", "paper-0.762", {**low, "digger.mass": 13.6}, 4,
         "mu = 5/30, a digger ten times lighter than the area rule's 136 (inertia at low drag)")
+    # the authors' program's box (square, side 1 in its units) with its drag
+    # read in those units, on all four rows: the combination the screening
+    # found closest (README, "Fidelity to the paper")
+    for tag, base in (("walls", "paper-0.762"), ("pbc", "paper-0.762-pbc"),
+                      ("t686", "paper-0.686"), ("t610", "paper-0.610")):
+        add(f"{tag}-sq30", base,
+            {**low, "container.length": 30.0, "container.width": 30.0}, 10,
+            "square box of side 30 at the row's phi, mu = 5/30")
+        add(f"{tag}-sq30-pushed", base,
+            {**low, "container.length": 30.0, "container.width": 30.0,
+             "protocol.capture_check": "pushed"}, 10,
+            "square box of side 30 at the row's phi, mu = 5/30, capture check right after "
+            "the push")
     add("walls-authors-program", "paper-0.762",
         {**low, "container.length": 30.0, "container.width": 30.0, "relax.stop_rule": "authors"}, 4,
         "the authors' program as far as it is known: a square box of side 30 (mu = 5/30), "
@@ -288,6 +302,36 @@ def promote(name: str, preset_name: str, runs: Path, out: Path) -> Path:
     return path
 
 
+def compare(variants: list[str], runs: Path, name: str) -> Path:
+    """The fidelity table of a set of variants, one per Table I row (each
+    keeps its row's preset name): every column against the paper's, z in
+    combined standard errors, whether it lies within the paper's error bar
+    (:func:`jaxdig.analysis.paper_comparison`), and each variant's wall
+    time; written to ``benchmarks/results/fidelity_compare_<name>.md``."""
+    import jaxdig
+    from jaxdig import analysis
+
+    analyses, walls = [], []
+    for v in variants:
+        ds = jaxdig.load(runs / f"{v}.nc")
+        analyses.append(analysis.analyze(ds, n_boot=0))
+        walls.append((v, int(ds.sizes["realisation"]), int(ds.n_bumps.sum()),
+                      float(ds.attrs.get("fidelity_wall_s", math.nan))))
+    cmp = analysis.paper_comparison(analysis.table(analyses))
+    text = [f"# Fidelity table: {', '.join(variants)}", "",
+            "Ours / the paper's, mean ± sd, and z, the difference in combined standard errors of "
+            "the two means; bold: within the paper's error bar. Made by `python "
+            f"scripts/fidelity_study.py compare {' '.join(variants)} --name {name}` from the "
+            "variants' runs.", "", analysis.render_comparison(cmp), "",
+            "| variant | realisations | bumps | wall time of its last call (two workers) |",
+            "|---|---|---|---|"]
+    text += [f"| {v} | {r} | {b:,} | {w / 60:.1f} min |" for v, r, b, w in walls]
+    path = RESULTS / f"fidelity_compare_{name}.md"
+    path.write_text("\n".join(text) + "\n")
+    print("\n".join(text))
+    return path
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -303,6 +347,10 @@ def main(argv=None):
     pp.add_argument("pairs", nargs="+", metavar="VARIANT=PRESET")
     pp.add_argument("--runs", type=Path, default=RUNS)
     pp.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "runs" / "table1")
+    pc = sub.add_parser("compare", help="the fidelity table of one variant per Table I row")
+    pc.add_argument("variants", nargs="+", metavar="VARIANT")
+    pc.add_argument("--name", required=True, help="results/fidelity_compare_NAME.md")
+    pc.add_argument("--runs", type=Path, default=RUNS)
     pt = sub.add_parser("table", help="summarise the finished variants")
     pt.add_argument("--runs", type=Path, default=RUNS)
     pt.add_argument("variants", nargs="*", metavar="VARIANT")
@@ -319,6 +367,9 @@ def main(argv=None):
             raise SystemExit(f"unknown variant {unknown[0]!r}; see 'list'")
         for name in args.variants:
             run_variant(name, args.runs, args.workers, args.realisations, args.seed)
+        return
+    if args.cmd == "compare":
+        compare(args.variants, args.runs, args.name)
         return
     if args.cmd == "promote":
         for pair in args.pairs:
