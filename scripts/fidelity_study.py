@@ -323,7 +323,8 @@ def compare(variants: list[str], runs: Path, name: str) -> Path:
             "the two means; bold: within the paper's error bar. Made by `python "
             f"scripts/fidelity_study.py compare {' '.join(variants)} --name {name}` from the "
             "variants' runs.", "", analysis.render_comparison(cmp), "",
-            "| variant | realisations | bumps | wall time of its last call (two workers) |",
+            "| variant | realisations | bumps | wall time of its last call (two workers; a resumed run's "
+            "earlier calls not included) |",
             "|---|---|---|---|"]
     text += [f"| {v} | {r} | {b:,} | {w / 60:.1f} min |" for v, r, b, w in walls]
     path = RESULTS / f"fidelity_compare_{name}.md"
