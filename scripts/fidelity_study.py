@@ -120,6 +120,10 @@ def _variants() -> dict[str, dict]:
              "protocol.capture_check": "pushed"}, 10,
             "square box of side 30 at the row's phi, mu = 5/30, capture check right after "
             "the push")
+    for s_ in (2.5, 3.0):
+        add(f"walls-sq30-recess{s_:g}", "paper-0.762",
+            {**low, "container.length": 30.0, "container.width": 30.0, "digger.recess": s_}, 4,
+            f"square box of side 30, mu = 5/30, recess side {s_:g} d_s")
     add("walls-authors-program", "paper-0.762",
         {**low, "container.length": 30.0, "container.width": 30.0, "relax.stop_rule": "authors"}, 4,
         "the authors' program as far as it is known: a square box of side 30 (mu = 5/30), "
