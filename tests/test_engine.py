@@ -667,6 +667,22 @@ def test_the_bar_follows_the_stop_rule_that_binds():
     assert stop_fraction(s, [0], [10 ** 6], [0.0], [0]).tolist() == [1.0]   # clipped
 
 
+def test_an_interruption_crosses_a_process_boundary_with_its_signal():
+    """A worker stopped by a signal ends its task with ``Interrupted``, which
+    the pool carries back pickled: it must arrive as itself, a
+    KeyboardInterrupt with the same signal, so the parent reports an
+    interruption (exit 128 + the signal), not a failed realisation."""
+    import pickle
+    import signal
+
+    from jaxdig.engine import Interrupted
+
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        back = pickle.loads(pickle.dumps(Interrupted(signum)))
+        assert type(back) is Interrupted and isinstance(back, KeyboardInterrupt)
+        assert back.signum == signum and str(back) == signal.Signals(signum).name
+
+
 @pytest.mark.parametrize("workers", [0, -1, 1.5, True])
 def test_bad_worker_count_is_refused(workers):
     with pytest.raises(ValueError, match="workers"):

@@ -45,6 +45,11 @@ class Interrupted(KeyboardInterrupt):
         super().__init__(signal.Signals(signum).name)
         self.signum = int(signum)
 
+    def __reduce__(self):
+        # a worker's Interrupted crosses back to the parent pickled; by its
+        # name alone (the default) it could not be rebuilt
+        return (Interrupted, (self.signum,))
+
 
 class StopSignals:
     """While a run goes: SIGINT, SIGTERM and SIGHUP only set ``pending``;
