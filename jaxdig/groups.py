@@ -1,7 +1,7 @@
 """Where the realisations of a run with worker processes
 (:func:`jaxdig.engine.pool.run_groups`: one task per realisation) checkpoint,
-and how many worker processes ``workers="auto"`` means.
-Plain Python, no JAX (but for the backend ``auto_workers`` may ask about):
+the default strategy, and how many worker processes ``workers="auto"`` means.
+Plain Python, no JAX (but for the backend ``default_strategy`` asks about):
 the command line checks the checkpoint files before it imports the engine.
 """
 
@@ -23,18 +23,30 @@ SEED_LIMIT = 2 ** 63
 WORKERS_ENV = "JAXDIG_WORKERS"
 
 
+def default_strategy() -> str:
+    """The strategy the measurements favour (benchmarks/README.md,
+    "Strategies"): on an accelerator ``vmap``; on a CPU ``map``, the fastest
+    strategy that keeps every lane bit-identical to a run of that lane alone,
+    and the only one with the one-lane loop's per-phase steps and no
+    per-step selects. One process uses one core: the engine's worker pool
+    (:mod:`jaxdig.engine.pool`) uses the others."""
+    from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
+    import jax  # (only here: the rest of this module is plain Python)
+
+    if jax.default_backend() != "cpu":
+        return "vmap"
+    return "map"
+
+
 def auto_workers(realisations: int, strategy: str = "auto") -> int:
     """What ``workers="auto"`` means: the cores this process may use
     (``os.sched_getaffinity`` where there is one, else ``os.cpu_count()``;
     :data:`WORKERS_ENV` overrides it), at most one per realisation. One
     process per core pays on the CPU with the ``map`` strategy (one process
-    runs one compiled loop at a time,
-    :func:`jaxdig.engine.strategies.default_strategy`); on an accelerator, or with a
-    strategy that lays the lanes out itself, it is 1."""
+    runs one compiled loop at a time, :func:`default_strategy`); on an
+    accelerator, or with a strategy that lays the lanes out itself, it is 1."""
     if strategy == "auto":
-        from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
-        import jax  # (the backend decides the default strategy)
-        strategy = "map" if jax.default_backend() == "cpu" else "vmap"
+        strategy = default_strategy()
     if strategy != "map":
         return 1
     from jaxdig.errors import ArgumentError

@@ -19,7 +19,7 @@ The modules, in the order a run flows through them:
   results dataset of them.
 """
 
-from jaxdig.engine.api import WORKERS_ENV, auto_workers, run_records
+from jaxdig.engine.api import run_records
 from jaxdig.engine.checkpoints import peek_records
 from jaxdig.engine.driver import Engine, RunState, drive, packings_from, run_here
 from jaxdig.engine.pool import ProgressBoard, report_done, run_groups
@@ -28,7 +28,8 @@ from jaxdig.engine.progress import (COUNTS, EXPECTED_BUMPS, Estimate, Interrupte
                                     estimate, stop_fraction)
 from jaxdig.engine.records import (MAX_CAPTURE_IDS, PER_BUMP, assemble, join_records,
                                    to_recorded_bumps)
-from jaxdig.engine.strategies import STRATEGIES, compiled_chunk, default_strategy, one_lane
+from jaxdig.engine.strategies import STRATEGIES, compiled_chunk, one_lane
+from jaxdig.groups import WORKERS_ENV, auto_workers, default_strategy
 from jaxdig.params import static_part
 
 __all__ = [

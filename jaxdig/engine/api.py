@@ -12,7 +12,6 @@ clean interruption) or as one task each on worker processes
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -22,8 +21,8 @@ from jaxdig.engine.driver import run_here
 from jaxdig.errors import RealisationError
 from jaxdig.engine.pool import run_groups
 from jaxdig.engine.strategies import STRATEGIES
-from jaxdig.groups import INDEX_LIMIT, SEED_LIMIT, WORKERS_ENV, auto_workers, unwritable  # noqa: F401
-from jaxdig.packing import Packings, make_packings
+from jaxdig.groups import INDEX_LIMIT, SEED_LIMIT, auto_workers, unwritable
+from jaxdig.packing import Packings
 from jaxdig.scene import Scene
 
 def _is_int(value) -> bool:

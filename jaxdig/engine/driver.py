@@ -197,8 +197,9 @@ def drive(engine: Engine, state: RunState, *,
     After each chunk: ``after_chunk(before, after)`` (progress, estimates),
     a checkpoint to ``checkpoint`` once ``checkpoint_every`` seconds of
     compute have passed since the last, and ``should_stop()``: if it says
-    so while lanes are still running, the state is saved to ``checkpoint``
-    and :class:`jaxdig.engine.progress.Interrupted` is raised (a chunk that
+    so (or raises a KeyboardInterrupt itself) while lanes are still
+    running, the state is saved to ``checkpoint`` and
+    :class:`jaxdig.engine.progress.Interrupted` is raised (a chunk that
     ended the run is kept: it returns). A KeyboardInterrupt out of the loop
     saves the last complete state first. The final state is saved too."""
     from jaxdig.checkpoint_io import save_checkpoint
@@ -290,15 +291,12 @@ def run_here(scene: Scene, indices: list, seed: int, *, strategy: str, progress:
     # inside a compiled chunk or a JAX finalizer
     with StopSignals() as signals:
         def stop_now():
-            return signals.pending is not None or (should_stop is not None and should_stop())
+            signals.check()   # a signal came: Interrupted with its number (drive saves)
+            return should_stop is not None and should_stop()
 
         try:
             state = drive(engine, state, after_chunk=after_chunk, should_stop=stop_now,
                           checkpoint=checkpoint, checkpoint_every=checkpoint_every)
-        except KeyboardInterrupt as exc:
-            if signals.pending is not None and not getattr(exc, "signum", None) == signals.pending:
-                raise Interrupted(signals.pending) from None
-            raise
         finally:
             if bar is not None:
                 bar.close()

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdig.engine.program import Program
+from jaxdig.groups import default_strategy  # noqa: F401  (the rule lives with auto_workers)
 from jaxdig.params import Params, params_from_scene
 from jaxdig.scene import Scene
 from jaxdig.status import Status
@@ -121,15 +122,3 @@ def compiled_chunk(program: Program, strategy: str, n_lanes: int, with_table: bo
 @functools.lru_cache(maxsize=16)
 def compiled_init(program: Program):
     return jax.jit(jax.vmap(program.init_lane))
-
-
-def default_strategy() -> str:
-    """The strategy the measurements favour (benchmarks/README.md,
-    "Strategies"): on an accelerator ``vmap``; on a CPU ``map``, the fastest
-    strategy that keeps every lane bit-identical to a run of that lane alone,
-    and the only one with the one-lane loop's per-phase steps and no
-    per-step selects. One process uses one core: the engine's worker pool
-    (:mod:`jaxdig.engine.pool`) uses the others."""
-    if jax.default_backend() != "cpu":
-        return "vmap"
-    return "map"
