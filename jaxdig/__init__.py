@@ -24,7 +24,7 @@ from jaxdig import _xla_flags  # noqa: F401  (XLA CPU flags, before anything imp
 __all__ = [
     "Scene", "SceneError", "preset", "preset_names", "load_scene",
     "make_packings", "Packings", "evaluate_forces", "potential_energy",
-    "run", "peek", "load", "relax", "Status",
+    "run", "peek", "load", "relax", "Status", "read_ic", "write_ic", "write_xyz",
 ]
 
 _LAZY = {
@@ -34,13 +34,14 @@ _LAZY = {
     "evaluate_forces": "jaxdig.physics", "potential_energy": "jaxdig.physics",
     "relax": "jaxdig.relax", "Status": "jaxdig.status",
     "run": "jaxdig.api", "peek": "jaxdig.api", "load": "jaxdig.results",
+    "read_ic": "jaxdig.exchange", "write_ic": "jaxdig.exchange", "write_xyz": "jaxdig.exchange",
 }
 
 # Submodules reachable as attributes without an explicit import
 # (``jaxdig.results.save(ds, path)``, ``jaxdig.analysis.analyze(ds)``).
 _SUBMODULES = {"scene", "params", "packing", "physics", "relax", "engine", "results", "analysis",
                "plots", "status", "errors", "protocol", "cli", "worked_case", "api",
-               "checkpoint_io", "groups"}
+               "checkpoint_io", "groups", "exchange"}
 
 try:
     from importlib.metadata import version as _version

@@ -8,6 +8,8 @@ Subcommands::
     jaxdig analyze RESULTS.nc          statistics and fits; prints Table I's row
     jaxdig plot RESULTS.nc --out DIR   the paper's figures of one run
     jaxdig table A.nc B.nc ...         Table I for several scenes
+    jaxdig export-ic RESULTS.nc FILE   a state in the authors' initial-condition format
+    jaxdig export-xyz RESULTS.nc FILE  a realisation's states as extended XYZ (OVITO, ASE)
 
 Listing and printing scenes never imports JAX: this module imports only
 :mod:`jaxdig.scene` at the top, and the engine is imported when ``run`` is
@@ -140,7 +142,7 @@ def _check_checkpoint(ckpt: Path, scene: Scene, args: argparse.Namespace, indice
     from jaxdig import results
 
     [(_, _, meta)] = results.load_run_checkpoints([ckpt])
-    if meta["scene"] != scene.to_dict() or meta["seed"] != args.seed \
+    if not scene.matches(meta["scene"]) or meta["seed"] != args.seed \
             or meta["indices"] != indices:
         raise JaxdigError(f"{ckpt}: checkpoint of another run (scene, seed or realisations "
                           f"differ); resume with the arguments it was started with, or pass "
@@ -156,6 +158,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scene = load_scene_arg(args.scene)
     if args.max_bumps is not None:
         scene = scene.replace({"stop.max_bumps": args.max_bumps})
+    if args.frames_every is not None:
+        scene = scene.replace({"numerics.frames_every": args.frames_every})
     problem = scene.precision_problem()
     if problem:
         raise SceneError(problem)
@@ -358,6 +362,61 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments every export command takes."""
+    parser.add_argument("results", metavar="RESULTS.nc")
+    parser.add_argument("file", metavar="FILE")
+    parser.add_argument("--realisation", type=_non_negative_int, default=0, metavar="I",
+                        help="the realisation's index (default: %(default)s)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing FILE")
+
+
+def _export_target(args: argparse.Namespace) -> Path:
+    out = _writable_file(args.file)
+    if out.exists() and not args.force:
+        raise JaxdigError(f"{out}: exists; pass --force to overwrite it")
+    return out
+
+
+def _cmd_export_ic(args: argparse.Namespace) -> int:
+    """One state of a realisation in the authors' initial-condition format."""
+    from jaxdig import exchange, results
+
+    out = _export_target(args)
+    ds = _open_netcdf_arg(args.results, want_results=True)
+    try:
+        state = exchange.configuration(ds, args.realisation, args.bump)
+    except JaxdigError as exc:
+        raise JaxdigError(f"{args.results}: {exc}") from None
+    scene = results.scene_of(ds)
+    one = ds.sel(realisation=args.realisation)
+    where = "the packing as generated" if state.bump < 0 else f"after bump {state.bump}"
+    exchange.write_ic(out, state.positions, one.diameters.values, state.digger_position, scene,
+                      phi=float(one.packing_phi), unit=args.unit,
+                      comment=f"jaxdig {Path(args.results).name}: scene {scene.name}, "
+                              f"realisation {args.realisation}, {where}; lengths in "
+                              f"{'container lengths' if args.unit == 'box' else 'd_s'}, "
+                              f"relative to the container's centre")
+    print(out)
+    return 0
+
+
+def _cmd_export_xyz(args: argparse.Namespace) -> int:
+    """A realisation's kept states as extended XYZ."""
+    from jaxdig import exchange
+
+    out = _export_target(args)
+    ds = _open_netcdf_arg(args.results, want_results=True)
+    try:
+        n = len(exchange.configurations(ds, args.realisation, args.every))
+        exchange.write_xyz(ds, out, realisation=args.realisation, every=args.every)
+    except JaxdigError as exc:
+        raise JaxdigError(f"{args.results}: {exc}") from None
+    print(f"jaxdig: {n} frames written to {out}", file=sys.stderr)
+    print(out)
+    return 0
+
+
 def _cmd_table(args: argparse.Namespace) -> int:
     """Table I for several results (or analysis) files, one row per file."""
     from jaxdig import analysis
@@ -454,6 +513,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output netCDF file (default: %(default)s)")
     run.add_argument("--max-bumps", type=_positive_int, default=None, metavar="N",
                      help="override the scene's stop.max_bumps")
+    run.add_argument("--frames-every", type=_non_negative_int, default=None, metavar="K",
+                     help="keep the configuration after every K-th bump and every ejection "
+                          "(numerics.frames_every; for export-xyz and export-ic)")
     run.add_argument("--resume", action="store_true",
                      help="continue from the checkpoint next to --out")
     run.add_argument("--strategy", choices=STRATEGIES, default="auto",
@@ -478,6 +540,30 @@ def build_parser() -> argparse.ArgumentParser:
                       help="write the results so far here")
     look.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     look.set_defaults(handler=_cmd_peek)
+
+    ic = sub.add_parser("export-ic", help="a state in the authors' initial-condition format",
+                        description="Write one state of a realisation (the packing as "
+                                    "generated, the final state, or a kept frame) in the "
+                                    "plain-text initial-condition format of the authors' "
+                                    "program (jaxdig.exchange).")
+    _export_arguments(ic)
+    ic.add_argument("--bump", default="final", metavar="K",
+                    help="initial, final, or the bump of a kept frame (default: %(default)s)")
+    ic.add_argument("--unit", choices=("box", "d_s"), default="box",
+                    help="lengths in container lengths (the authors' program) or in d_s "
+                         "(default: %(default)s)")
+    ic.set_defaults(handler=_cmd_export_ic)
+
+    xyz = sub.add_parser("export-xyz", help="a realisation's states as extended XYZ",
+                         description="Write the kept states of a realisation (every K-th "
+                                     "bump and every ejection, with --frames-every at run "
+                                     "time; else the initial and the final state) as "
+                                     "extended XYZ, which OVITO and ASE read.")
+    _export_arguments(xyz)
+    xyz.add_argument("--every", type=_positive_int, default=None, metavar="K",
+                     help="every K-th bump (a multiple of the run's --frames-every; "
+                          "default: every kept frame)")
+    xyz.set_defaults(handler=_cmd_export_xyz)
     _add_analysis_parsers(sub)
     return parser
 
@@ -595,6 +681,8 @@ def resume_command(args, out: Path) -> str:
              "--seed", str(args.seed), "--out", str(out)]
     if getattr(args, "max_bumps", None) is not None:
         words += ["--max-bumps", str(args.max_bumps)]
+    if getattr(args, "frames_every", None) is not None:
+        words += ["--frames-every", str(args.frames_every)]
     if getattr(args, "strategy", "auto") != "auto":
         words += ["--strategy", args.strategy]
     if getattr(args, "workers", 1) != 1:

@@ -152,12 +152,28 @@ VARIABLES: dict[str, tuple] = {
     "wall_time": ((), "float64", "s", "wall-clock time of the run", None, {}),
 }
 
+#: the kept configurations, present only in the results of a scene with
+#: ``numerics.frames_every > 0`` (same layout as :data:`VARIABLES`); frames
+#: are padded beyond each realisation's last one (frame_bump -1, NaN)
+FRAME_VARIABLES: dict[str, tuple] = {
+    "frame_bump": (("realisation", "frame"), "int32", "1",
+                   "bump whose relaxed configuration the frame holds", _PADDING,
+                   {"comment": "every bump that is a multiple of numerics.frames_every, and "
+                               "every ejection event"}),
+    "frame_positions": (("realisation", "frame", "grain", "xy"), "float64", "d_s",
+                        "relaxed grain centres after the frame's bump", np.nan, {}),
+    "frame_digger_position": (("realisation", "frame", "xy"), "float64", "d_s",
+                              "relaxed digger centre after the frame's bump, unwrapped",
+                              np.nan, {}),
+}
+
 _COORD_ATTRS = {
     "realisation": {"units": "1", "long_name": "realisation index"},
     "bump": {"units": "1", "long_name": "bump index (0 = the initial relaxation)"},
     "grain": {"units": "1", "long_name": "grain index"},
     "slot": {"units": "1", "long_name": "slot in the list of grains captured at one bump"},
     "xy": {"long_name": "lab-frame component"},
+    "frame": {"units": "1", "long_name": "kept configuration"},
 }
 
 _PADDING_NOTE = (
@@ -195,8 +211,12 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
         or values its dtype cannot hold.
     """
     names = set(VARIABLES) | {"realisation"}
+    framed = [name for name in FRAME_VARIABLES if name in record]
+    if framed and len(framed) != len(FRAME_VARIABLES):
+        raise ValueError(f"record has {', '.join(framed)} but not all of "
+                         f"{', '.join(FRAME_VARIABLES)}")
     missing = sorted(names - set(record))
-    unknown = sorted(set(record) - names)
+    unknown = sorted(set(record) - names - set(framed))
     if missing:
         raise ValueError(f"record is missing {', '.join(missing)}")
     if unknown:
@@ -213,8 +233,11 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
         "slot": _size(record, "ejected_grains", 2),
         "xy": 2,
     }
+    if framed:
+        sizes["frame"] = _size(record, "frame_bump", 1)
     data_vars = {}
-    for name, (dims, dtype, units, long_name, fill, extra) in VARIABLES.items():
+    described = {**VARIABLES, **{name: FRAME_VARIABLES[name] for name in framed}}
+    for name, (dims, dtype, units, long_name, fill, extra) in described.items():
         values = _cast(name, record[name], dtype)
         want = tuple(sizes[d] for d in dims)
         if values.shape != want:
@@ -242,6 +265,9 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
         "slot": ("slot", np.arange(sizes["slot"], dtype=np.int32), _COORD_ATTRS["slot"]),
         "xy": ("xy", np.array(["x", "y"]), _COORD_ATTRS["xy"]),
     }
+    if framed:
+        coords["frame"] = ("frame", np.arange(sizes["frame"], dtype=np.int32),
+                           _COORD_ATTRS["frame"])
     ds = xr.Dataset(data_vars, coords=coords, attrs=_netcdf_attrs(_global_attrs(scene, seed, sizes, extra_attrs)))
     for var in ds.variables.values():
         var.attrs = _netcdf_attrs(var.attrs)
@@ -250,7 +276,7 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
 
 def _size(record: Mapping[str, Any], name: str, axis: int) -> int:
     """The length of the dimension that ``record[name]`` has along ``axis``."""
-    dims = VARIABLES[name][0]
+    dims = {**VARIABLES, **FRAME_VARIABLES}[name][0]
     shape = np.shape(record[name])
     if len(shape) != len(dims):
         raise ValueError(f"record[{name!r}]: shape {shape}, expected ({', '.join(dims)})")

@@ -596,6 +596,8 @@ _rules(
                               lo=1, hi=10**6),
     neighbor_format=FieldRule("the force loop's neighbour list", kind="choice",
                               choices=("half", "half-pruned", "dense")),
+    frames_every=FieldRule("keep the state after every k-th bump and every "
+                           "ejection (0: none)", kind="integer", lo=0, hi=10**9),
 )
 
 
@@ -625,6 +627,13 @@ class Numerics:
     the pruned list in 1.13-1.26x less engine time on paper-0.762
     (``benchmarks/neighbor_format.py --formats half,half-pruned``); half
     and dense the same forces to rounding.
+    ``frames_every``: 0 (the default) keeps no configurations beyond the
+    initial and the final one; k > 0 keeps the relaxed grain and digger
+    positions after every bump whose index is a multiple of k (bump 0, the
+    relaxed packing, included) and after every ejection event, as the
+    results' ``frame_*`` variables (:func:`jaxdig.exchange.write_xyz`).
+    The frames are written outside the dynamics: a run's numbers are the
+    same with or without them.
     Changing any of these recompiles, except ``chunk_steps`` (traced)."""
     dtype: str = "float64"
     skin: float = 0.3
@@ -632,6 +641,7 @@ class Numerics:
     chunk_steps: int = 20_000
     record_capacity: int = 64
     neighbor_format: str = "half-pruned"
+    frames_every: int = 0
 
     def __post_init__(self):
         _validate(self, "numerics")
@@ -943,6 +953,16 @@ class Scene:
                     raise SceneError(f"{sec}.{key}: unknown field, allowed: {', '.join(names)}")
             kwargs[sec] = sec_cls(**dict(table))
         return cls(**kwargs)
+
+    def matches(self, data: Any) -> bool:
+        """Whether ``data`` (a :meth:`to_dict` of a saved run: a checkpoint's,
+        a results file's) describes this scene. Fields the saved dict lacks
+        take their defaults, so a run saved before a field with a default was
+        added still matches the scene it was run with."""
+        try:
+            return Scene.from_dict(data) == self
+        except (SceneError, TypeError):
+            return False
 
     def to_toml(self) -> str:
         """The scene as a TOML scene file that explains itself: a header

@@ -82,7 +82,7 @@ def _variants() -> dict[str, dict]:
         add(f"{tag}-mu0.167", base, _low(MU_BOX), 10,
             "mu = 5/30, damped Verlet dt 0.4 with coasting")
     low = _low(MU_BOX)
-    for start in (0.25, 0.5):
+    for start in (0.25,):
         add(f"walls-start{start}", "paper-0.762",
             {**low, "digger.start": [start * 30.0, 20.556 / 2]}, 4,
             f"mu = 5/30, digger start at {start} L_c")
@@ -90,23 +90,34 @@ def _variants() -> dict[str, dict]:
         add(f"walls-square{side:g}", "paper-0.762",
             {**_low(5.0 / side), "container.length": side, "container.width": side}, 4,
             f"square box of side {side:g} at phi 0.762, mu = 5/{side:g}")
-    for s in (1.5, 2.5, 3.0):
-        add(f"walls-recess{s:g}", "paper-0.762", {**low, "digger.recess": s}, 4,
-            f"mu = 5/30, recess side {s:g} d_s")
+    # the other open choices, each on the square box of the authors' program
+    # at its drag (the reading closest to the paper so far): in SPEC's
+    # 30 x 20.556 box at mu = 5/30 the digger cages near the far wall and a
+    # screen only reaches its bump cap (walls-mu0.167, walls-start0.25)
+    sq = {**low, "container.length": 30.0, "container.width": 30.0}
+    for s_ in (1.5, 2.5, 3.0):
+        add(f"walls-sq30-recess{s_:g}", "paper-0.762", {**sq, "digger.recess": s_}, 4,
+            f"square box of side 30, mu = 5/30, recess side {s_:g} d_s")
     for offset in (1.0, 5.0):
-        add(f"walls-eject{offset:g}", "paper-0.762", {**low, "protocol.eject_offset": offset}, 4,
-            f"mu = 5/30, a captured grain moved back by D_d/2 + {offset:g} d_s (the authors' "
-            f"program reads it as an input)")
-    add("walls-pushed", "paper-0.762", {**low, "protocol.capture_check": "pushed"}, 4,
-        "mu = 5/30, capture check right after the push")
-    add("walls-authors-stop", "paper-0.762", {**low, "relax.stop_rule": "authors"}, 4,
-        "mu = 5/30, the authors' stopping measures at SPEC's tolerances")
-    add("walls-radius-wall", "paper-0.762", {**low, "contact.wall_law": "radius"}, 4,
-        "mu = 5/30, walls four times stiffer (the paper's eps^W read on the radius)")
-    add("walls-distance", "paper-0.762", {**low, "stop.travel": "distance"}, 4,
-        "mu = 5/30, travel measured as the straight-line distance")
-    add("walls-mass13.6", "paper-0.762", {**low, "digger.mass": 13.6}, 4,
-        "mu = 5/30, a digger ten times lighter than the area rule's 136 (inertia at low drag)")
+        add(f"walls-sq30-eject{offset:g}", "paper-0.762", {**sq, "protocol.eject_offset": offset},
+            4, f"square box of side 30, mu = 5/30, a captured grain moved back by "
+            f"D_d/2 + {offset:g} d_s (the authors' program reads it as an input)")
+    add("walls-sq30-recess3-eject5", "paper-0.762",
+        {**sq, "digger.recess": 3.0, "protocol.eject_offset": 5.0}, 4,
+        "square box of side 30, mu = 5/30, recess side 3 d_s, a captured grain moved back "
+        "by D_d/2 + 5 d_s")
+    add("walls-sq30-radius-wall", "paper-0.762", {**sq, "contact.wall_law": "radius"}, 4,
+        "square box of side 30, mu = 5/30, walls four times stiffer (the paper's eps^W "
+        "read on the radius)")
+    add("walls-sq30-distance", "paper-0.762", {**sq, "stop.travel": "distance"}, 4,
+        "square box of side 30, mu = 5/30, travel measured as the straight-line distance")
+    add("walls-sq30-mass13.6", "paper-0.762", {**sq, "digger.mass": 13.6}, 4,
+        "square box of side 30, mu = 5/30, a digger ten times lighter than the area "
+        "rule's 136 (inertia at low drag)")
+    for start in (0.25, 0.5):
+        add(f"walls-sq30-start{start}", "paper-0.762",
+            {**sq, "digger.start": [start * 30.0, 15.0]}, 4,
+            f"square box of side 30, mu = 5/30, digger start at {start} L_c")
     # the authors' program's box (square, side 1 in its units) with its drag
     # read in those units, on all four rows: the combination the screening
     # found closest (README, "Fidelity to the paper")
@@ -120,10 +131,6 @@ def _variants() -> dict[str, dict]:
              "protocol.capture_check": "pushed"}, 10,
             "square box of side 30 at the row's phi, mu = 5/30, capture check right after "
             "the push")
-    for s_ in (2.5, 3.0):
-        add(f"walls-sq30-recess{s_:g}", "paper-0.762",
-            {**low, "container.length": 30.0, "container.width": 30.0, "digger.recess": s_}, 4,
-            f"square box of side 30, mu = 5/30, recess side {s_:g} d_s")
     add("walls-authors-program", "paper-0.762",
         {**low, "container.length": 30.0, "container.width": 30.0, "relax.stop_rule": "authors"}, 4,
         "the authors' program as far as it is known: a square box of side 30 (mu = 5/30), "

@@ -30,7 +30,7 @@ FLOW = [
     ["jaxdig.engine.records", "jaxdig.engine.program", "jaxdig.engine.strategies",
      "jaxdig.engine.progress", "jaxdig.engine.driver", "jaxdig.engine.checkpoints",
      "jaxdig.engine.pool", "jaxdig.engine.api", "jaxdig.engine"],
-    ["jaxdig.results"],
+    ["jaxdig.results", "jaxdig.exchange"],
     ["jaxdig.api", "jaxdig.worked_case"],
     ["jaxdig.analysis"],
     ["jaxdig.plots"],

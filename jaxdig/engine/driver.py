@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdig.engine import records as rec
-from jaxdig.engine.program import Lane, Records, make_program
+from jaxdig.engine.program import Frames, Lane, Records, make_program
 from jaxdig.engine.strategies import (STRATEGIES, compiled_chunk, compiled_init, default_strategy,
                                       lane_params, stack)
 from jaxdig.engine.progress import (COUNTS, Interrupted, StopSignals, ensemble_bar, estimate,
@@ -42,12 +42,14 @@ def packings_from(arrays: dict) -> Packings:
 class RunState(NamedTuple):
     """Host-side progress: the lanes, the neighbour capacity, every lane's
     bump records so far (``records[field][lane]`` a list of arrays), chunks
-    run and compute time spent."""
+    run and compute time spent; ``frames[field][lane]`` likewise the kept
+    configurations (``numerics.frames_every``), or None when none are kept."""
     lanes: Lane
     capacity: int
     records: dict
     chunks: int
     wall_time: float
+    frames: dict | None = None
 
 
 class Engine:
@@ -100,7 +102,12 @@ class Engine:
         lanes = self._init(jnp.asarray(pk.positions, self.dtype), jnp.asarray(pk.diameters, self.dtype),
                            jnp.asarray(pk.digger_position, self.dtype), keys, nbrs, self.params)
         records = {f: [[] for _ in self.indices] for f in Records._fields}
-        return RunState(lanes, capacity, records, 0, 0.0)
+        return RunState(lanes, capacity, records, 0, 0.0, self._no_frames())
+
+    def _no_frames(self) -> dict | None:
+        if not self.scene.numerics.frames_every:
+            return None
+        return {f: [[] for _ in self.indices] for f in Frames._fields}
 
     def with_capacity(self, lanes: Lane, capacity: int) -> Lane:
         """The same lanes with neighbour lists rebuilt at a new capacity."""
@@ -120,16 +127,14 @@ class Engine:
                 break
             capacity = grow_capacity(capacity)
             lanes = self.with_capacity(lanes, capacity)
-        counts, new = jax.device_get((out.rec_count, out.rec))
-        records = {f: [list(v) for v in vals] for f, vals in state.records.items()}
-        for f in Records._fields:
-            col = getattr(new, f)
-            for r, k in enumerate(counts):
-                if k:
-                    records[f][r].append(np.asarray(col[r][:k]))
+        records = _collected(state.records, *jax.device_get((out.rec_count, out.rec)))
         reset = out._replace(rec_count=jnp.zeros_like(out.rec_count))
+        frames = state.frames
+        if frames is not None:
+            frames = _collected(frames, *jax.device_get((out.frame_count, out.frames)))
+            reset = reset._replace(frame_count=jnp.zeros_like(out.frame_count))
         return RunState(reset, capacity, records, state.chunks + 1,
-                        state.wall_time + time.perf_counter() - t0)
+                        state.wall_time + time.perf_counter() - t0, frames)
 
     def running(self, state: RunState) -> bool:
         return bool(jnp.any(state.lanes.status == Status.RUNNING))
@@ -155,6 +160,9 @@ class Engine:
         for f in Records._fields:
             for r, parts in enumerate(state.records[f]):
                 arrays[f"rec_{f}_{r}"] = rec.concatenated(parts, f)
+        for f, per_lane in (state.frames or {}).items():
+            for r, parts in enumerate(per_lane):
+                arrays[f"frame_{f}_{r}"] = self._frame_entries(parts, f)
         for name, value in self.packings._asdict().items():
             if value is not None:
                 arrays[f"packing_{name}"] = np.asarray(value)
@@ -178,14 +186,43 @@ class Engine:
         lanes = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(a) for a in saved])
         records = {f: [[arrays[f"rec_{f}_{r}"]] if len(arrays[f"rec_{f}_{r}"]) else []
                        for r in range(len(self.indices))] for f in Records._fields}
+        frames = template.frames
+        if frames is not None:
+            frames = {f: [[arrays[f"frame_{f}_{r}"]] if len(arrays[f"frame_{f}_{r}"]) else []
+                          for r in range(len(self.indices))] for f in Frames._fields}
         return RunState(lanes, int(meta["capacity"]), records, int(meta["chunks"]),
-                        float(meta["wall_time"]))
+                        float(meta["wall_time"]), frames)
+
+    def _frame_entries(self, parts: list, field: str) -> np.ndarray:
+        """One lane's kept ``field`` entries, its chunks joined."""
+        if parts:
+            return np.concatenate(parts)
+        n = np.shape(self.packings.positions)[1]
+        return np.zeros((0,) + rec.frame_shape(field, n))
 
     def record(self, state: RunState) -> dict[str, np.ndarray]:
         """The plain record :func:`jaxdig.results.to_dataset` reads
         (:func:`jaxdig.engine.records.assemble`)."""
+        frames = None
+        if state.frames is not None:
+            frames = {f: [self._frame_entries(parts, f) for parts in per_lane]
+                      for f, per_lane in state.frames.items()}
         return rec.assemble(state.records, jax.device_get(state.lanes), self.packings,
-                            self.indices, self.scene.heading_vector, state.wall_time)
+                            self.indices, self.scene.heading_vector, state.wall_time,
+                            frames=frames)
+
+
+def _collected(so_far: dict, counts, buffers) -> dict:
+    """``so_far[field][lane]`` (lists of arrays) with each lane's first
+    ``counts[lane]`` entries of a chunk's ``buffers`` (a NamedTuple of
+    ``[lanes, capacity, ...]`` arrays) appended."""
+    out = {f: [list(v) for v in vals] for f, vals in so_far.items()}
+    for f in buffers._fields:
+        col = getattr(buffers, f)
+        for r, k in enumerate(counts):
+            if k:
+                out[f][r].append(np.asarray(col[r][:k]))
+    return out
 
 
 def drive(engine: Engine, state: RunState, *,
@@ -248,7 +285,7 @@ def run_here(scene: Scene, indices: list, seed: int, *, strategy: str, progress:
     arrays = meta = None
     if resume and checkpoint is not None and Path(checkpoint).exists():
         arrays, meta = load_checkpoint(checkpoint)
-        if meta.get("scene") != scene.to_dict() or meta.get("seed") != seed \
+        if not scene.matches(meta.get("scene")) or meta.get("seed") != seed \
                 or meta.get("indices") != indices:
             raise JaxdigError(f"{checkpoint}: checkpoint is of another run (scene, seed or "
                               f"realisations differ); remove it or change --out")

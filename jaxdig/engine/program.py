@@ -62,11 +62,26 @@ class Records(NamedTuple):
 assert Records._fields == tuple(RECORD_FIELDS)  # (the host side reads them by name)
 
 
+class Frames(NamedTuple):
+    """One lane's kept configurations within a chunk (``numerics.frames_every``),
+    ``[F, ...]`` each: the relaxed bump's index, grain and digger positions."""
+    bump: jax.Array
+    positions: jax.Array
+    digger_position: jax.Array
+
+
+#: configurations a lane can keep within one chunk (a full buffer ends the
+#: chunk, like a full record buffer)
+FRAME_CAPACITY = 8
+
+
 class Lane(NamedTuple):
     """The whole state of one realisation (a pytree; batched by the engine).
 
     ``bump`` is the index of the bump whose relaxation is under way; ``kind``,
     ``push``, ``n_captured``, ``captured``, ``res_net``/``res_abs`` describe it.
+    ``frames``/``frame_count``: the kept configurations, or None (no leaves)
+    when the scene keeps none.
     """
     dyn: Dynamics
     nbrs: Any
@@ -88,6 +103,8 @@ class Lane(NamedTuple):
     total_steps: jax.Array
     rec_count: jax.Array
     rec: Records
+    frames: Any = None
+    frame_count: Any = None
 
 
 def step_due(model: Model, nbrs, dyn: Dynamics, steps, p: Params, *, sequenced: bool = True):
@@ -138,6 +155,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
     capture_fn = capture(dgeom, MAX_CAPTURE_IDS)
     dtype = _backend.real_dtype(scene)
     capacity_c = scene.numerics.record_capacity
+    frames_every = scene.numerics.frames_every
 
     def empty_records():
         f = lambda *s: jnp.full((capacity_c,) + s, jnp.nan, dtype)
@@ -149,10 +167,34 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         dyn = relaxer.init(b, nbrs.idx, p)
         z = jnp.zeros((), jnp.int32)
         nan2 = jnp.full(2, jnp.nan, dtype)
+        frames = frame_count = None
+        if frames_every:
+            frames = Frames(jnp.full(FRAME_CAPACITY, -1, jnp.int32),
+                            jnp.full((FRAME_CAPACITY,) + pos.shape, jnp.nan, dtype),
+                            jnp.full((FRAME_CAPACITY, 2), jnp.nan, dtype))
+            frame_count = z
         return Lane(dyn, nbrs, diam, key, dpos, z, z, z, z,
                     jnp.asarray(Status.RUNNING, jnp.int32), jnp.asarray(int(BumpKind.INITIAL), jnp.int32),
                     jnp.zeros(2, dtype), z, jnp.full(MAX_CAPTURE_IDS, -1, jnp.int32), nan2, nan2,
-                    jnp.zeros(pos.shape[0], jnp.int32), z, z, empty_records())
+                    jnp.zeros(pos.shape[0], jnp.int32), z, z, empty_records(), frames, frame_count)
+
+    def keep_frame(lane: Lane) -> Lane:
+        """Keep the relaxed configuration of a bump whose index is a multiple
+        of ``frames_every``, or of an ejection event (written outside the
+        dynamics: nothing here feeds back into the state)."""
+        want = ((lane.bump % frames_every) == 0) | (lane.kind == int(BumpKind.EJECTION))
+        k = lane.frame_count
+        values = Frames(lane.bump, lane.dyn.pos, lane.dyn.dpos)
+        # (slot k is written either way; it is kept only if the count moves on)
+        kept = jax.tree_util.tree_map(lambda buf, v: buf.at[k].set(v), lane.frames, values)
+        return lane._replace(frames=kept, frame_count=k + want.astype(jnp.int32))
+
+    def room(L: Lane):
+        """Space left in every lane's buffers for one more bump."""
+        ok = jnp.all(L.rec_count < capacity_c)
+        if frames_every:
+            ok = ok & jnp.all(L.frame_count < FRAME_CAPACITY)
+        return ok
 
     def record(lane: Lane, relax_status) -> Records:
         values = Records(lane.bump, lane.kind, lane.n_captured, lane.captured, lane.n_push,
@@ -206,6 +248,8 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
     def finish(lane: Lane, flag, relax_status, p: Params, table) -> Lane:
         """Record the relaxed bump; stop the lane or start its next bump."""
         lane_rec = lane._replace(rec=record(lane, relax_status), rec_count=lane.rec_count + 1)
+        if frames_every:
+            lane_rec = keep_frame(lane_rec)
         moved = travel(lane.dyn.dpos, lane.start, p, scene.stop.travel)
         stop = stop_status(lane.n_eject, moved, lane.bump + 1, p)
         status = jnp.where(relax_status != Status.RUNNING, relax_status, stop)
@@ -223,7 +267,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
             # (every lane carries the scene's one budget)
             return ((it < jnp.min(params.chunk_steps)) & jnp.any(running)
                     & ~jnp.any(jax.vmap(overflowed)(L.nbrs))
-                    & jnp.all(L.rec_count < capacity_c))
+                    & room(L))
 
         def body(c):
             it, L = c
@@ -314,7 +358,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         def cond(c):
             it, L = c
             return ((it < p.chunk_steps) & (L.status == Status.RUNNING) & ~overflowed(L.nbrs)
-                    & (L.rec_count < capacity_c))
+                    & room(L))
 
         def body(c):
             it, L = c

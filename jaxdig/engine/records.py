@@ -47,6 +47,21 @@ PER_BUMP = {
 }
 
 
+#: the kept configurations (``numerics.frames_every``): the variable of a
+#: plain record -> the field of :class:`jaxdig.engine.program.Frames`, its
+#: fill, dtype
+FRAME_VARIABLES = {
+    "frame_bump": ("bump", -1, np.int64),
+    "frame_positions": ("positions", np.nan, np.float64),
+    "frame_digger_position": ("digger_position", np.nan, np.float64),
+}
+
+
+def frame_shape(field: str, n_grains: int) -> tuple:
+    """The shape of one kept entry of a :class:`~jaxdig.engine.program.Frames` field."""
+    return {"bump": (), "positions": (n_grains, 2), "digger_position": (2,)}[field]
+
+
 def empty_entries(field: str) -> np.ndarray:
     """No entries of a record field (a realisation that recorded none)."""
     return np.zeros((0,) + RECORD_FIELDS[field])
@@ -58,12 +73,15 @@ def concatenated(parts: list, field: str) -> np.ndarray:
 
 
 def assemble(entries: dict, lanes, packings, indices: Sequence[int], heading,
-             wall_time: float) -> dict[str, np.ndarray]:
+             wall_time: float, frames: dict | None = None) -> dict[str, np.ndarray]:
     """The plain record of a run: every realisation's entries
     (``entries[field][r]``, a list of chunks) padded to the longest
     realisation (NaN for floats, -1 for integers, ``bump_kind`` PAD), and
     the per-realisation and per-grain results read from the final ``lanes``
-    (host arrays of :class:`jaxdig.engine.program.Lane`)."""
+    (host arrays of :class:`jaxdig.engine.program.Lane`). ``frames``: the
+    kept configurations (``frames[field][r]``, one array per realisation),
+    padded likewise into the :data:`FRAME_VARIABLES`; None when the scene
+    keeps none (the record then has none of them)."""
     n = len(indices)
     cat = {f: [concatenated(parts, f) for parts in entries[f]] for f in RECORD_FIELDS}
     n_bumps = np.array([len(c) for c in cat["bump"]], dtype=np.int64)
@@ -76,7 +94,18 @@ def assemble(entries: dict, lanes, packings, indices: Sequence[int], heading,
         return out
 
     final_dpos = np.asarray(lanes.dyn.dpos, np.float64)
+    kept = {}
+    if frames is not None:
+        n_frames = [len(f) for f in frames["bump"]]
+        nf = max(n_frames, default=0)
+        for name, (field, fill, dtype) in FRAME_VARIABLES.items():
+            shape = frame_shape(field, np.shape(packings.positions)[1])
+            out = np.full((n, nf) + shape, fill, dtype=dtype)
+            for r, c in enumerate(frames[field]):
+                out[r, : n_frames[r]] = c
+            kept[name] = out
     return {
+        **kept,
         "realisation": np.asarray(indices, dtype=np.int64),
         "status": np.asarray(lanes.status, dtype=np.int64),
         "n_bumps": n_bumps,
@@ -108,9 +137,10 @@ def join_records(parts: Sequence[dict]) -> dict:
         if name == "wall_time":
             continue
         arrays = [np.asarray(r[name]) for r in parts]
-        if name in PER_BUMP:
-            fill = PER_BUMP[name][1]
-            arrays = [np.concatenate([a, np.full((a.shape[0], n_bumps - a.shape[1]) + a.shape[2:],
+        if name in PER_BUMP or name in FRAME_VARIABLES:
+            fill = PER_BUMP[name][1] if name in PER_BUMP else FRAME_VARIABLES[name][1]
+            width = n_bumps if name in PER_BUMP else max(a.shape[1] for a in arrays)
+            arrays = [np.concatenate([a, np.full((a.shape[0], width - a.shape[1]) + a.shape[2:],
                                                  fill, a.dtype)], axis=1) for a in arrays]
         out[name] = np.concatenate(arrays)
     return out
