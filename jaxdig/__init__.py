@@ -25,6 +25,7 @@ __all__ = [
     "Scene", "SceneError", "preset", "preset_names", "load_scene",
     "make_packings", "Packings", "evaluate_forces", "potential_energy",
     "run", "peek", "load", "relax", "Status", "read_ic", "write_ic", "write_xyz",
+    "sweep", "load_sweep",
 ]
 
 _LAZY = {
@@ -34,6 +35,7 @@ _LAZY = {
     "evaluate_forces": "jaxdig.physics", "potential_energy": "jaxdig.physics",
     "relax": "jaxdig.relax", "Status": "jaxdig.status",
     "run": "jaxdig.api", "peek": "jaxdig.api", "load": "jaxdig.results",
+    "sweep": "jaxdig.sweeps", "load_sweep": "jaxdig.sweeps",
     "read_ic": "jaxdig.exchange", "write_ic": "jaxdig.exchange", "write_xyz": "jaxdig.exchange",
 }
 
@@ -41,7 +43,7 @@ _LAZY = {
 # (``jaxdig.results.save(ds, path)``, ``jaxdig.analysis.analyze(ds)``).
 _SUBMODULES = {"scene", "params", "packing", "physics", "relax", "engine", "results", "analysis",
                "plots", "status", "errors", "protocol", "cli", "worked_case", "api",
-               "checkpoint_io", "groups", "exchange"}
+               "checkpoint_io", "groups", "exchange", "sweeps"}
 
 try:
     from importlib.metadata import version as _version

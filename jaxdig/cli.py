@@ -10,6 +10,9 @@ Subcommands::
     jaxdig table A.nc B.nc ...         Table I for several scenes
     jaxdig export-ic RESULTS.nc FILE   a state in the authors' initial-condition format
     jaxdig export-xyz RESULTS.nc FILE  a realisation's states as extended XYZ (OVITO, ASE)
+    jaxdig sweep SWEEP.toml --out DIR  a parameter sweep on a Dask cluster (jaxdig.sweep)
+
+``analyze`` and ``plot`` take a sweep's directory as well as a results file.
 
 Listing and printing scenes never imports JAX: this module imports only
 :mod:`jaxdig.scene` at the top, and the engine is imported when ``run`` is
@@ -322,10 +325,24 @@ def _writable_file(text: str) -> Path:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    """Analyse one results file: print its Table I row, write the analysis."""
+    """Analyse one results file: print its Table I row, write the analysis.
+    A sweep's directory: print a row per point, write the sweep dataset."""
     from jaxdig import analysis
 
     source = Path(args.results)
+    from jaxdig import sweeps as sweep
+
+    if sweep.is_sweep_directory(source):
+
+        out = _writable_file(args.out if args.out else str(source / "sweep.analysis.nc"))
+        tab = sweep.sweep_table(source, **_analysis_options(args))
+        print(analysis.render_table(tab, markdown=args.markdown, paper=False), end="")
+        ds = sweep.load_sweep(source, **_analysis_options(args))
+        from jaxdig.checkpoint_io import atomic_write
+
+        atomic_write(out, "sweep analysis", lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"))
+        print(f"jaxdig: sweep dataset written to {out}", file=sys.stderr)
+        return 0
     out = _writable_file(args.out if args.out else
                          str(source.with_name(source.stem + ".analysis.nc")))
     if out.exists() and source.exists() and out.resolve() == source.resolve():
@@ -338,14 +355,31 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_plot(args: argparse.Namespace) -> int:
-    """Write the figures of one results file into a directory."""
-    out = Path(args.out)
+def _directory_arg(text: str) -> Path:
+    """A directory to write into: it exists, or its parent does."""
+    out = Path(text)
     if out.exists() and not out.is_dir():
         raise JaxdigError(f"{out}: exists and is not a directory")
     parent = out.parent if str(out.parent) else Path(".")
     if not out.exists() and not parent.is_dir():
         raise JaxdigError(f"{out}: directory {parent} does not exist")
+    return out
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    """Write the figures of one results file (or of a sweep's directory:
+    the main statistics against each swept field) into a directory."""
+    out = _directory_arg(args.out)
+    from jaxdig import sweeps as sweep
+
+    if sweep.is_sweep_directory(args.results):
+        from jaxdig import plots
+
+        ds = sweep.load_sweep(args.results, **_analysis_options(args))
+        out.mkdir(exist_ok=True)
+        for path in plots.plot_sweep(ds, out):
+            print(path)
+        return 0
     ds = _open_netcdf_arg(args.results, want_results=True)
     result = _analyse_arg(args.results, ds, _analysis_options(args))
     from jaxdig import plots
@@ -359,6 +393,29 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         raise JaxdigError(f"{args.results}: cannot plot this results file ({exc})") from None
     for path in written:
         print(path)
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    """Run a sweep file's missing points on a Dask cluster."""
+    from jaxdig import sweeps as sweep
+
+    spec = sweep.load_spec(args.sweep)
+    out = _directory_arg(args.out)
+    n = len(spec.points())
+    where = args.scheduler or f"a local cluster of {args.workers or os.cpu_count()} workers"
+    print(f"jaxdig: sweep {spec.name}: {n} points x {spec.realisations} realisations on "
+          f"{where} -> {out}", file=sys.stderr)
+    from jaxdig import _compile_cache
+
+    _compile_cache.enable()
+    report = sweep.run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
+                             progress=not args.quiet)
+    print(f"jaxdig: {len(report.computed)} points computed, {len(report.reused)} found done, "
+          f"{len(report.failed)} failed, in {report.wall_s:.1f} s", file=sys.stderr)
+    if report.failed:
+        print(f"jaxdig: run the same command again to retry the failed points", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -540,6 +597,21 @@ def build_parser() -> argparse.ArgumentParser:
                       help="write the results so far here")
     look.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     look.set_defaults(handler=_cmd_peek)
+
+    sw = sub.add_parser("sweep", help="a parameter sweep on a Dask cluster",
+                        description="Run every point of a sweep file (a base scene, the "
+                                    "fields to vary, realisations per point, a seed) as one "
+                                    "task on a dask.distributed cluster; one results file per "
+                                    "point in DIR. Run again, it computes only the missing "
+                                    "points (jaxdig.sweep).")
+    sw.add_argument("sweep", metavar="SWEEP.toml")
+    sw.add_argument("--out", required=True, metavar="DIR", help="the sweep's directory")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="a running Dask scheduler (default: a local cluster)")
+    sw.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                    help="worker processes of the local cluster (default: one per core)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(handler=_cmd_sweep)
 
     ic = sub.add_parser("export-ic", help="a state in the authors' initial-condition format",
                         description="Write one state of a realisation (the packing as "

@@ -41,7 +41,7 @@ from jaxdig import analysis, results
 from jaxdig.errors import JaxdigError
 
 __all__ = ["configuration", "trajectory", "caging", "delta_scatter", "densities",
-           "force_densities", "plot_all", "FIGURES"]
+           "force_densities", "plot_all", "plot_sweep", "FIGURES"]
 
 #: scene colours: the paper's orange, green and blue for 0.762, 0.686, 0.610
 SCENE_COLOURS = {"paper-0.762": "tab:orange", "paper-0.686": "tab:green",
@@ -413,4 +413,54 @@ def plot_all(ds: xr.Dataset, out_dir: str | os.PathLike, *, analysed: xr.Dataset
     written = []
     for name, make in zip(FIGURES, figures):
         written.append(_finish(make(), out / name, dpi) and out / name)
+    return written
+
+
+#: the statistics :func:`plot_sweep` draws: variable of the sweep dataset
+#: (``_mean`` with its ``_sd`` as error bar) and axis label
+SWEEP_STATISTICS = (("n_eject_total", "$N_{eject}^{tot}$"), ("n_push_total", "$N_{push}^{tot}$"),
+                    ("delta_L_max", r"$\Delta L^{max}$ ($D_d$)"),
+                    ("delta_N_max", r"$\Delta N_{push}^{max}$"))
+
+
+def plot_sweep(sweep: xr.Dataset, out_dir: str | os.PathLike) -> list[Path]:
+    """For each swept field of a sweep dataset (:func:`jaxdig.load_sweep`),
+    ``sweep_<field>.png``: N_eject^tot, N_push^tot, Delta L^max and
+    Delta N_push^max (mean and sample sd over the realisations) against the
+    field, one line per combination of the other swept fields. Returns the
+    files written."""
+    import json
+
+    spec = json.loads(sweep.attrs["sweep_json"])
+    fields = list(spec["vary"])
+    out_dir = Path(out_dir)
+    written = []
+    zipped = sweep.attrs.get("sweep_mode") == "zip"
+    for name in fields:
+        fig, axes = _figure(11.0, 2.9, ncols=len(SWEEP_STATISTICS))
+        if zipped:
+            lines = [("", sweep.sortby(name))]
+            x_of = lambda d: np.asarray(d[name].values, float)
+        else:
+            others = [f for f in fields if f != name]
+            stacked = sweep.stack(line=others) if others else sweep.expand_dims(line=[0])
+            lines = [((", ".join(f"{o} = {v}" for o, v in zip(others, np.atleast_1d(key)))
+                       if others else ""), stacked.isel(line=i))
+                     for i, key in enumerate(stacked.line.values)]
+            x_of = lambda d: np.asarray(sweep[name].values, float)
+        for ax, (var, label) in zip(axes, SWEEP_STATISTICS):
+            for i, (tag, d) in enumerate(lines):
+                mean = np.asarray(d[f"{var}_mean"].values, float)
+                sd = np.asarray(d[f"{var}_sd"].values, float)
+                ax.errorbar(x_of(d), mean, yerr=sd, marker="o", ms=4, capsize=3,
+                            color=_CYCLE[i % len(_CYCLE)], label=tag or None)
+            ax.set_xlabel(name)
+            ax.set_ylabel(label)
+        if any(tag for tag, _ in lines):
+            _legend(axes[0], 7)
+        fig.suptitle(f"sweep {spec.get('name', '')}: {spec['realisations']} realisations a "
+                     f"point, seed {spec['seed']}", fontsize=9)
+        path = out_dir / f"sweep_{name}.png"
+        _finish(fig, path)
+        written.append(path)
     return written

@@ -75,19 +75,25 @@ def test_frames_are_every_kth_bump_and_every_ejection(framed):
 
 
 def test_frames_survive_a_checkpoint_and_many_chunks():
-    """Every bump kept (a frame buffer fills every few bumps and ends the
-    chunk): stopped after one chunk, saved, restored and driven on, the
-    frames are those of the run that never stopped."""
-    scene = TINY.replace({"numerics.frames_every": 1, "stop.max_bumps": 25})
+    """More frames than a chunk's buffer holds (a full buffer ends the
+    chunk), in short chunks: stopped after one chunk, saved, restored and
+    driven on, the frames are those of the run that never stopped. (The
+    framed scene's program: bumps and chunk budget are traced.)"""
+    from jaxdig.engine.program import FRAME_CAPACITY
+
+    scene = FRAMED.replace({"stop.max_bumps": 80, "numerics.chunk_steps": 500})
     eng = Engine(scene, [0, 1], seed=5)
     whole = eng.record(drive(eng, eng.initial_state()))
     first = eng.advance(eng.initial_state())
     arrays, meta = eng.checkpoint_arrays(first)
     again = eng.record(drive(eng, eng.restore(arrays, meta)))
-    assert whole["frame_bump"].shape[1] == 25   # bumps 0-24: three buffers and a part
+    assert np.all(np.sum(whole["frame_bump"] >= 0, axis=1) > FRAME_CAPACITY)
     for name in ("frame_bump", "frame_positions", "frame_digger_position"):
         np.testing.assert_array_equal(again[name], whole[name])
-    np.testing.assert_array_equal(whole["frame_digger_position"], whole["digger_position"])
+    for r in range(2):
+        bumps = whole["frame_bump"][r][whole["frame_bump"][r] >= 0]
+        np.testing.assert_array_equal(whole["frame_digger_position"][r, : len(bumps)],
+                                      whole["digger_position"][r, bumps])
 
 
 def test_frames_round_trip_through_netcdf(framed, results_file):

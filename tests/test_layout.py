@@ -32,7 +32,7 @@ FLOW = [
      "jaxdig.engine.pool", "jaxdig.engine.api", "jaxdig.engine"],
     ["jaxdig.results", "jaxdig.exchange"],
     ["jaxdig.api", "jaxdig.worked_case"],
-    ["jaxdig.analysis"],
+    ["jaxdig.analysis", "jaxdig.sweeps"],
     ["jaxdig.plots"],
     ["jaxdig.cli"],
 ]
