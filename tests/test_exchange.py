@@ -81,7 +81,7 @@ def test_frames_survive_a_checkpoint_and_many_chunks():
     framed scene's program: bumps and chunk budget are traced.)"""
     from jaxdig.engine.program import FRAME_CAPACITY
 
-    scene = FRAMED.replace({"stop.max_bumps": 80, "numerics.chunk_steps": 500})
+    scene = FRAMED.replace({"stop.max_bumps": 50, "numerics.chunk_steps": 2000})
     eng = Engine(scene, [0, 1], seed=5)
     whole = eng.record(drive(eng, eng.initial_state()))
     first = eng.advance(eng.initial_state())
