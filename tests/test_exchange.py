@@ -246,3 +246,12 @@ def test_results_without_frames_export_the_first_and_last_state(tmp_path):
     assert len(ase.io.read(path, index=":", format="extxyz")) == 2
     with pytest.raises(ArgumentError, match="kept no frames"):
         exchange.configurations(ds, 0, every=2)
+
+
+@pytest.mark.slow   # (compiles the batched program, ~20 s)
+def test_the_batched_loop_keeps_the_same_frames(framed):
+    vm = jaxdig.run(FRAMED, 2, seed=3, max_bumps=BUMPS, workers=1, strategy="vmap",
+                    progress=False)
+    np.testing.assert_array_equal(vm.frame_bump.values, framed.frame_bump.values)
+    np.testing.assert_allclose(vm.frame_positions.values, framed.frame_positions.values,
+                               rtol=0, atol=1e-8)
