@@ -54,6 +54,11 @@ LOW_DRAG_RELAX = {"relax.method": "verlet", "relax.dt": 0.4, "relax.coast": True
 #: going at 40,000 is far from it whatever it does next; such a row reads
 #: "40,000 (the cap)" and its N_push^tot is a lower bound
 SCREEN_BUMPS = 40_000
+#: the cap of the screens that are likely to cage (low drag in SPEC's box, a
+#: start with less than D_d of room ahead): the paper's walled realisations
+#: end within 15,674 + 5,450 pushes (mean + sd), so one still going at
+#: 25,000 bumps is past the paper's row whatever it does next
+CAGED_SCREEN_BUMPS = 25_000
 
 
 def _low(mu: float) -> dict:
@@ -64,17 +69,18 @@ def _variants() -> dict[str, dict]:
     """name -> {base, changes, realisations, what}."""
     v: dict[str, dict] = {}
 
-    def add(name, base, changes, realisations, what):
+    def add(name, base, changes, realisations, what, bumps=SCREEN_BUMPS):
         if realisations < 10:   # a screening variant (see SCREEN_BUMPS)
-            changes = {**changes, "stop.max_bumps": SCREEN_BUMPS}
-            what += f", at most {SCREEN_BUMPS:,} bumps"
+            changes = {**changes, "stop.max_bumps": bumps}
+            what += f", at most {bumps:,} bumps"
         v[name] = {"base": base, "changes": changes, "realisations": realisations, "what": what}
 
     for boundary, base in (("walls", "paper-0.762"), ("pbc", "paper-0.762-pbc")):
         add(f"{boundary}-mu5", base, {}, 10, "SPEC's mu = 5, the default hybrid relaxer")
         for mu in (1.0, 0.5, 0.24):
             add(f"{boundary}-mu{mu:.3g}", base, _low(mu), 4,
-                f"mu = {mu:.3g}, damped Verlet dt 0.4 with coasting")
+                f"mu = {mu:.3g}, damped Verlet dt 0.4 with coasting",
+                bumps=CAGED_SCREEN_BUMPS if boundary == "walls" and mu < 1 else SCREEN_BUMPS)
         add(f"{boundary}-mu0.167", base, _low(MU_BOX), 10,
             "mu = 5/30, damped Verlet dt 0.4 with coasting")
     for tag, base in (("t686", "paper-0.686"), ("t610", "paper-0.610")):
@@ -117,7 +123,8 @@ def _variants() -> dict[str, dict]:
     for start in (0.25, 0.5):
         add(f"walls-sq30-start{start}", "paper-0.762",
             {**sq, "digger.start": [start * 30.0, 15.0]}, 4,
-            f"square box of side 30, mu = 5/30, digger start at {start} L_c")
+            f"square box of side 30, mu = 5/30, digger start at {start} L_c",
+            bumps=CAGED_SCREEN_BUMPS if start > 0.35 else SCREEN_BUMPS)
     # the authors' program's box (square, side 1 in its units) with its drag
     # read in those units, on all four rows: the combination the screening
     # found closest (README, "Fidelity to the paper")
