@@ -12,11 +12,21 @@ pushes, ejections, travel along the heading in d_s, steps, why it stopped) and o
 realisation-step of wall time, the numba yardstick); the Table I row of the
 run beside the paper's is written after the table.
 
+``--scene`` takes a comma-separated list (``--scene all``: the four
+simulation rows, paper-0.762, paper-0.762-pbc, paper-0.686, paper-0.610),
+run one after another, each timed end to end; the ensemble rows then add
+the whole table's wall time. ``--set FIELD=VALUE`` (repeatable) changes a
+scene field of every row, e.g. the authors' reading: ``--set
+contact.mu=0.16667 --set container.width=30 --set relax.method=verlet
+--set relax.dt=0.4 --set relax.coast=true``.
+
 Writes ``results/table_row[_NAME].{json,md}``; ``--out FILE.nc`` keeps the
-results file (``jaxdig analyze FILE.nc`` prints the row again).
+results file (``jaxdig analyze FILE.nc`` prints the row again; with several
+rows, ``FILE.nc`` becomes ``FILE.<scene>.nc``).
 
     python benchmarks/table_row.py                       # paper-0.762 x 10, ~15-25 min
     python benchmarks/table_row.py --realisations 2 --max-bumps 200 --name short
+    python benchmarks/table_row.py --scene all --name table1
 """
 
 from __future__ import annotations
@@ -33,7 +43,10 @@ from _common import RESULTS, machine_info, write_tables  # noqa: E402
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scene", default="paper-0.762")
+    ap.add_argument("--scene", default="paper-0.762",
+                    help="a preset, a comma-separated list, or 'all' (the four simulation rows)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="change a scene field of every row (repeatable)")
     ap.add_argument("--realisations", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
@@ -48,40 +61,70 @@ def main(argv=None):
     from jaxdig import analysis
     from step_throughput import numba_rows
 
-    scene = jaxdig.preset(args.scene)
-    yard = numba_rows(scene, jaxdig.make_packings(scene, indices=[0], seed=args.seed), args.numba_steps)
+    names = ALL_ROWS if args.scene == "all" else args.scene.split(",")
+    changes = dict(_field(text) for text in args.set)
+    scenes = {n: jaxdig.preset(n).replace(changes) if changes else jaxdig.preset(n)
+              for n in names}
+    yard = numba_rows(scenes[names[0]],
+                      jaxdig.make_packings(scenes[names[0]], indices=[0], seed=args.seed),
+                      args.numba_steps)
     print(yard, flush=True)
-    t0 = time.perf_counter()
-    ds = jaxdig.run(scene, args.realisations, args.seed, strategy=args.strategy,
-                    max_bumps=args.max_bumps, workers=args.workers)
-    wall = time.perf_counter() - t0
-    if args.out:
-        ds.to_netcdf(args.out)
-    steps = int(ds.total_steps.sum())
-    rows = []
-    for r in range(ds.sizes["realisation"]):
-        one = ds.isel(realisation=r)
-        rows.append({"what": f"realisation {int(ds.realisation[r])}", "bumps": int(one.n_bumps),
-                     "pushes": int(one.n_push_total), "ejections": int(one.n_eject_total),
-                     "travel_d_s": float(one.travel), "steps": int(one.total_steps),
-                     "steps_per_bump": float(one.total_steps) / max(1, int(one.n_bumps)),
-                     "stop_reason": str(one.stop_reason.values)})
-    rows.append({"what": f"ensemble, {args.workers} worker(s), {args.strategy}",
-                 "bumps": int(ds.n_bumps.sum()), "pushes": int(ds.n_push_total.sum()),
-                 "ejections": int(ds.n_eject_total.sum()), "steps": steps,
-                 "steps_per_bump": steps / max(1, int(ds.n_bumps.sum())),
-                 "wall_s": wall, "dataset_wall_s": float(ds.wall_time),
-                 "us_per_realisation_step_wall": 1e6 * wall / max(1, steps),
-                 "numba_us_per_step": yard["us_per_realisation_step"]})
-    print(rows[-1], flush=True)
+    rows, runs, total = [], {}, 0.0
+    for name, scene in scenes.items():
+        t0 = time.perf_counter()
+        ds = jaxdig.run(scene, args.realisations, args.seed, strategy=args.strategy,
+                        max_bumps=args.max_bumps, workers=args.workers)
+        wall = time.perf_counter() - t0
+        total += wall
+        runs[name] = ds
+        if args.out:
+            out = Path(args.out)
+            ds.to_netcdf(out if len(names) == 1 else out.with_suffix(f".{name}.nc"))
+        steps = int(ds.total_steps.sum())
+        for r in range(ds.sizes["realisation"]):
+            one = ds.isel(realisation=r)
+            rows.append({"what": f"{name} realisation {int(ds.realisation[r])}",
+                         "bumps": int(one.n_bumps), "pushes": int(one.n_push_total),
+                         "ejections": int(one.n_eject_total), "travel_d_s": float(one.travel),
+                         "steps": int(one.total_steps),
+                         "steps_per_bump": float(one.total_steps) / max(1, int(one.n_bumps)),
+                         "stop_reason": str(one.stop_reason.values)})
+        rows.append({"what": f"{name} ensemble, {args.workers} worker(s), {args.strategy}",
+                     "bumps": int(ds.n_bumps.sum()), "pushes": int(ds.n_push_total.sum()),
+                     "ejections": int(ds.n_eject_total.sum()), "steps": steps,
+                     "steps_per_bump": steps / max(1, int(ds.n_bumps.sum())),
+                     "wall_s": wall, "dataset_wall_s": float(ds.wall_time),
+                     "us_per_realisation_step_wall": 1e6 * wall / max(1, steps),
+                     "numba_us_per_step": yard["us_per_realisation_step"]})
+        print(rows[-1], flush=True)
+    if len(names) > 1:
+        rows.append({"what": f"the {len(names)} rows, one after another", "wall_s": total})
     name = "table_row" + (f"_{args.name}" if args.name else "")
     command = "python benchmarks/table_row.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    write_tables(name, rows, {"scene": args.scene, "realisations": args.realisations, "seed": args.seed,
+    write_tables(name, rows, {"scenes": ",".join(names), "changes": str(changes),
+                              "realisations": args.realisations, "seed": args.seed,
                               **machine_info(), "command": command})
-    row = analysis.render_table(analysis.table({args.scene: ds}))
+    table = analysis.render_table(analysis.table(runs))
     with open(RESULTS / f"{name}.md", "a") as fh:
-        fh.write("\nTable I row of this run (`jaxdig.analysis`), beside the paper's:\n\n" + row + "\n")
-    print(row)
+        fh.write("\nTable I of this run (`jaxdig.analysis`), beside the paper's:\n\n" + table + "\n")
+    print(table)
+
+
+#: Table I's simulation rows
+ALL_ROWS = ["paper-0.762", "paper-0.762-pbc", "paper-0.686", "paper-0.610"]
+
+
+def _field(text: str):
+    """``FIELD=VALUE`` with VALUE read as TOML (numbers, true/false, strings)."""
+    import tomllib
+
+    key, _, value = text.partition("=")
+    if not key or not value:
+        raise SystemExit(f"--set {text!r}: expected FIELD=VALUE")
+    try:
+        return key, tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, value
 
 
 if __name__ == "__main__":
