@@ -95,7 +95,9 @@ def _variants() -> dict[str, dict]:
     for side in (30.0, 20.556):
         add(f"walls-square{side:g}", "paper-0.762",
             {**_low(5.0 / side), "container.length": side, "container.width": side}, 4,
-            f"square box of side {side:g} at phi 0.762, mu = 5/{side:g}")
+            f"square box of side {side:g} at phi 0.762, mu = 5/{side:g}",
+            # (side 20.556: 0.64 D_d of room ahead of the digger's start)
+            bumps=SCREEN_BUMPS if side >= 30 else CAGED_SCREEN_BUMPS)
     # the other open choices, each on the square box of the authors' program
     # at its drag (the reading closest to the paper so far): in SPEC's
     # 30 x 20.556 box at mu = 5/30 the digger cages near the far wall and a
@@ -112,6 +114,14 @@ def _variants() -> dict[str, dict]:
         {**sq, "digger.recess": 3.0, "protocol.eject_offset": 5.0}, 4,
         "square box of side 30, mu = 5/30, recess side 3 d_s, a captured grain moved back "
         "by D_d/2 + 5 d_s")
+    # a larger recess (the paper's capture rate per push) with less room
+    # ahead, so that the far wall, not the travel limit, ends the advance
+    # (the paper: the confined digger reaches at most ~0.9 D_d after 50
+    # ejections)
+    add("walls-sq30-recess3-start0.4", "paper-0.762",
+        {**sq, "digger.recess": 3.0, "digger.start": [12.0, 15.0]}, 4,
+        "square box of side 30, mu = 5/30, recess side 3 d_s, digger start at 0.4 L_c",
+        bumps=CAGED_SCREEN_BUMPS)
     add("walls-sq30-radius-wall", "paper-0.762", {**sq, "contact.wall_law": "radius"}, 4,
         "square box of side 30, mu = 5/30, walls four times stiffer (the paper's eps^W "
         "read on the radius)")
