@@ -280,7 +280,8 @@ def write_table(runs: Path, names=None, *, partial: bool = False) -> None:
              "of `python scripts/fidelity_study.py run VARIANT`. Mean ± sample sd over the "
              "realisations; slopes: mean ± sd (pooled). 'slows at': per realisation, the travel "
              "at which its pushes per 0.1 D_d first exceed twice those of its first 0.3 D_d "
-             "(jaxdig.analysis.pace). A screening variant stops at 40,000 bumps (max_bumps): "
+             "(jaxdig.analysis.pace). A screening variant stops at 40,000 bumps (max_bumps; "
+             "25,000 for those likely to cage, as its description says): "
              "its N_push^tot is then a lower bound. A variant marked part-way is still running: "
              "its realisations so far, read from their checkpoints (stop reason 'running'), "
              "with `table --partial`. Each variant's realisation-steps and wall time are in "
@@ -308,7 +309,25 @@ def write_table(runs: Path, names=None, *, partial: bool = False) -> None:
                      f"{p['m_delta_L'][0]:.2f} ± {p['m_delta_L'][1]:.2f} ({p['m_delta_L'][2]:.2f}) | "
                      f"{p['m_delta_N'][0]:.2f} ± {p['m_delta_N'][1]:.2f} ({p['m_delta_N'][2]:.2f}) |")
     (RESULTS / "fidelity_study.md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {RESULTS / 'fidelity_study.md'} and .json")
+    write_digest(rows)
+    print(f"wrote {RESULTS / 'fidelity_study.md'}, .json and fidelity_digest.md")
+
+
+def write_digest(rows: list[dict]) -> None:
+    """``results/fidelity_digest.md``: the study's headline columns, one line
+    per variant with what it changes (the README's table of open choices)."""
+    lines = ["| variant | what it changes | R | N_eject^tot | N_push^tot | travel (D_d) | "
+             "stopped by |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        what = r["what"].replace(", damped Verlet dt 0.4 with coasting", "")
+        stops = ", ".join(f"{k.replace('max_', '')} {v}" for k, v in r["stop_reasons"].items())
+        lines.append(f"| {r['variant']}{' (part-way)' if r.get('partial') else ''} | {what} | "
+                     f"{r['realisations']} | {_cell(r['n_eject_total'])} | "
+                     f"{_cell(r['n_push_total'], 0)} | {_cell(r['travel_D_d'], 2)} | {stops} |")
+    (RESULTS / "fidelity_digest.md").write_text(
+        "# The fidelity study at a glance\n\nMade by `python scripts/fidelity_study.py table` "
+        "(all columns: fidelity_study.md). Mean ± sample sd over the realisations.\n\n"
+        + "\n".join(lines) + "\n")
 
 
 def promote(name: str, preset_name: str, runs: Path, out: Path) -> Path:
