@@ -430,6 +430,9 @@ def _export_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _export_target(args: argparse.Namespace) -> Path:
     out = _writable_file(args.file)
+    if out.exists() and Path(args.results).exists() and \
+            out.resolve() == Path(args.results).resolve():
+        raise JaxdigError(f"{out}: is the input file; choose another FILE")
     if out.exists() and not args.force:
         raise JaxdigError(f"{out}: exists; pass --force to overwrite it")
     return out

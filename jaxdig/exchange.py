@@ -148,11 +148,19 @@ def configurations(ds: xr.Dataset, realisation: int = 0, every: int | None = Non
                                 f"bump); only the initial and the final state can be written")
         out.append(Configuration(-1, "packing", 0, one.initial_positions.values,
                                  one.initial_digger_position.values, np.zeros(n_grains, bool)))
-    if last >= 0 and (not out or out[-1].bump != last):
+    # (a realisation still running, in the results so far of `jaxdig peek`:
+    # its final positions are those of a bump still relaxing, so not a state)
+    if last >= 0 and (not out or out[-1].bump != last) and not _running(one):
         out.append(Configuration(last, _kind_name(kinds[last]), int(pushes[last]),
                                  one.final_positions.values, one.final_digger_position.values,
                                  _ejected_by(one, last, n_grains)))
     return out
+
+
+def _running(one: xr.Dataset) -> bool:
+    from jaxdig.status import Status
+
+    return int(one.status) == Status.RUNNING
 
 
 def results_frames_every(ds: xr.Dataset) -> int:
@@ -179,13 +187,17 @@ def configuration(ds: xr.Dataset, realisation: int = 0, bump: int | str = "final
                              one.initial_digger_position.values, np.zeros(n_grains, bool))
     last = int(one.n_bumps) - 1
     if bump == "final":
+        if _running(one):
+            raise ArgumentError(f"realisation = {realisation}: still running in these results "
+                                f"(jaxdig peek), so it has no final state yet; choose a kept "
+                                f"frame's bump or 'initial'")
         bump = last
     try:
         bump = int(bump)
     except (TypeError, ValueError):
         raise ArgumentError(f"bump = {bump!r}: must be 'initial', 'final' or a bump "
                             f"index") from None
-    if bump == last:
+    if bump == last and not _running(one):
         return Configuration(last, _kind_name(one.bump_kind.values[last]),
                              int(one.n_push.values[last]), one.final_positions.values,
                              one.final_digger_position.values, _ejected_by(one, last, n_grains))
@@ -231,7 +243,7 @@ def write_ic(path: str | os.PathLike, positions, diameters, digger_position, sce
     n = diam.shape[0]
     if pos.shape != (n, 2):
         raise ArgumentError(f"positions: shape {pos.shape}, must be [{n}, 2] as diameters")
-    small = diam <= diam.min() * (1 + 1e-9)
+    small = np.abs(diam - 1.0) <= 1e-9   # (d_s, the unit, is the small grains' diameter)
     n_small = int(small.sum())
     if not np.all(small[:n_small]):
         raise ArgumentError("diameters: the small grains must come first (the format's order)")
@@ -283,20 +295,24 @@ def parse_ic(path: str | os.PathLike, scene: Scene) -> InitialCondition:
     path = Path(path)
     if not path.is_file():
         raise JaxdigError(f"{path}: no such initial-condition file")
-    lines = path.read_text().splitlines()
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError:
+        raise JaxdigError(f"{path}: not a text file (an initial-condition file is plain "
+                          f"text)") from None
     if len(lines) < 2:
         raise JaxdigError(f"{path}: too short for an initial-condition file (a comment line, "
                           f"then 'n_small n_large n_diggers phi')")
     head = lines[1].split()
     try:
         n_small, n_large, n_dig = (int(v) for v in head[:3])
-        phi = float(head[3])
+        phi = float(head[3].replace("D", "E").replace("d", "e"))
     except (ValueError, IndexError):
         raise JaxdigError(f"{path}:2: expected 'n_small n_large n_diggers phi', got "
                           f"{lines[1].strip()!r}") from None
-    if n_small < 1 or n_large < 0:
+    if n_small < 0 or n_large < 0 or n_small + n_large < 1:
         raise JaxdigError(f"{path}:2: n_small = {n_small}, n_large = {n_large}: need at least "
-                          f"one small grain (the unit of length)")
+                          f"one grain")
     if n_dig != 1:
         raise JaxdigError(f"{path}:2: n_diggers = {n_dig}: jaxdig has exactly one digger")
     n = n_small + n_large
@@ -317,19 +333,25 @@ def parse_ic(path: str | os.PathLike, scene: Scene) -> InitialCondition:
     radius = rows[:n, 4]
     if np.any(radius <= 0) or rows[n, 4] <= 0:
         raise JaxdigError(f"{path}: radii must be positive")
-    r_small = radius[:n_small]
-    if np.ptp(r_small) > 1e-9 * r_small[0]:
-        raise JaxdigError(f"{path}: the first {n_small} grains (the small ones) have different "
-                          f"radii")
-    scale = 0.5 / r_small[0]
+    for part, r in (("small", radius[:n_small]), ("large", radius[n_small:])):
+        if r.size and np.ptp(r) > 1e-9 * r[0]:
+            raise JaxdigError(f"{path}: the {part} grains have different radii")
+    # the unit: the small grains' radius is d_s / 2 (with none, the large ones')
+    scale = 0.5 / radius[0] if n_small else 0.5 * scene.grains.size_ratio / radius[0]
     diam = 2 * radius * scale
-    if n_large:
-        ratio = diam[n_small:] / diam[0]
-        if np.ptp(ratio) > 1e-6 * ratio[0] or abs(ratio[0] - scene.grains.size_ratio) > 1e-3:
-            raise JaxdigError(f"{path}: large/small radius ratio {ratio.min():.6g}..."
-                              f"{ratio.max():.6g}, the scene's grains.size_ratio is "
-                              f"{scene.grains.size_ratio:g}")
+    if n_small and n_large:
+        ratio = diam[n_small] / diam[0]
+        if abs(ratio - scene.grains.size_ratio) > 1e-3:
+            raise JaxdigError(f"{path}: large/small radius ratio {ratio:.6g}, the scene's "
+                              f"grains.size_ratio is {scene.grains.size_ratio:g}")
     centre = _centre(scene)
+    pos = rows[:n, :2] * scale + centre
+    box = np.array([scene.container.length, scene.container.width])
+    outside = np.nonzero(np.any((pos < -1e-9) | (pos > box + 1e-9), axis=1))[0]
+    if outside.size:
+        raise JaxdigError(f"{path}:{outside[0] + 3}: grain {outside[0]} lies outside the scene's "
+                          f"{box[0]:g} x {box[1]:g} container once centred and scaled (another "
+                          f"container, or lengths in another unit than the radii's?)")
     return InitialCondition(
         positions=rows[:n, :2] * scale + centre, diameters=diam, velocities=rows[:n, 2:4],
         digger_position=rows[n, :2] * scale + centre, digger_velocity=rows[n, 2:4],
@@ -404,7 +426,8 @@ def write_xyz(ds: xr.Dataset, path: str | os.PathLike, *, realisation: int = 0,
                    f'Properties={props} pbc={pbc} realisation={int(realisation)} '
                    f'bump={c.bump} kind={c.kind} n_push={c.n_push} '
                    f'scene={scene.name.replace(" ", "_") or "unnamed"}{extra}')
-        for s, (x, y), d, e in zip(species, c.positions, diam, c.ejected):
+        grains = np.mod(c.positions, [L, W]) if periodic else c.positions
+        for s, (x, y), d, e in zip(species, grains, diam, c.ejected):
             out.append(f"{s} {x:.10f} {y:.10f} 0.0 {d:.6f} {int(e)}")
         out.append(f"{XYZ_SPECIES[2]} {shown[0]:.10f} {shown[1]:.10f} 0.0 "
                    f"{scene.digger.diameter:.6f} 0")

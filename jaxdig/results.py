@@ -406,7 +406,8 @@ def compact(ds: xr.Dataset) -> xr.Dataset:
     out = ds.drop_vars([v for v in COMPACT_DROPS if v in ds])
     small = {"digger_position": np.float32, "resistance_force": np.float32,
              "resistance_abs": np.float32, "bump_kind": np.int8, "n_ejected": np.int16,
-             "ejected_grains": np.int16 if ds.sizes.get("grain", 0) < 2 ** 15 else np.int32}
+             "ejected_grains": np.int16 if ds.sizes.get("grain", 0) < 2 ** 15 else np.int32,
+             "frame_positions": np.float32, "frame_digger_position": np.float32}
     for name, dtype in small.items():
         if name in out:
             out[name] = out[name].astype(dtype)

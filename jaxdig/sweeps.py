@@ -7,7 +7,12 @@ single-threaded worker process per core) or any running scheduler, so the
 same sweep runs unchanged on a SLURM or Kubernetes Dask deployment. A point
 is the run of its realisations in one process (``workers=1``, the ``map``
 strategy on a CPU), so its results are, bit for bit, those of ``jaxdig
-run`` on the point's scene with the same realisations and seed.
+run --workers 1`` on the point's scene with the same realisations and seed
+(and those of a run on worker processes, whose members are the same unless
+a realisation had to grow its neighbour list, when they agree to rounding:
+:func:`jaxdig.engine.pool.run_groups`). Call :func:`sweep` from a script
+under ``if __name__ == "__main__":``: Dask starts its local workers afresh,
+and they import the script's main module.
 
 A sweep file (TOML)::
 
@@ -98,7 +103,12 @@ class Sweep:
             _check_field(src, "vary", name)
             if not isinstance(values, tuple) or not values:
                 raise SweepError(f"{src}: vary.{name}: needs at least one value")
-            if len(set(map(repr, values))) != len(values):
+            bad = next((v for v in values if not isinstance(v, (int, float, str, bool))), None)
+            if bad is not None:
+                raise SweepError(f"{src}: vary.{name}: a value must be a number, a string or a "
+                                 f"boolean (a swept coordinate), got {bad!r}; vary such a field "
+                                 f"through a scene file per value instead")
+            if len({_show(v) for v in values}) != len(values):
                 raise SweepError(f"{src}: vary.{name}: repeats a value")
         for name in self.fixed:
             _check_field(src, "set", name)
@@ -143,15 +153,14 @@ def _check_field(src: str, table: str, name: str) -> None:
                          f"show-scene for the fields)")
 
 
+def _show(v) -> str:
+    return f"{v:.10g}" if isinstance(v, float) else str(v)
+
+
 def point_name(point: Mapping[str, Any]) -> str:
-    """A point's file stem: its fields and values, ``a.b=1,c.d=2``."""
-    def show(v):
-        if isinstance(v, float):
-            return f"{v:.10g}"
-        if isinstance(v, (list, tuple)):
-            return "[" + ";".join(show(x) for x in v) + "]"
-        return str(v)
-    return ",".join(f"{k}={show(v)}".replace("/", "_").replace(" ", "_")
+    """A point's file stem: its fields and values, ``a.b=1,c.d=2`` (values
+    that print alike are refused by :class:`Sweep`, so names are unique)."""
+    return ",".join(f"{k}={_show(v)}".replace("/", "_").replace(" ", "_")
                     for k, v in point.items())
 
 
@@ -282,7 +291,11 @@ def _local_client(workers: int | None):
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address=None)
-    return Client(cluster), cluster
+    try:
+        return Client(cluster), cluster
+    except BaseException:
+        cluster.close()
+        raise
 
 
 def run_sweep(spec: Sweep, out: str | os.PathLike, *, client=None, scheduler: str | None = None,
@@ -310,18 +323,18 @@ def run_sweep(spec: Sweep, out: str | os.PathLike, *, client=None, scheduler: st
     from jaxdig.checkpoint_io import atomic_write
 
     points = spec.points()
-    manifest = {"sweep": spec.to_dict(),
-                "points": [{"name": point_name(p), "values": p} for p in points]}
-    atomic_write(out / MANIFEST, "sweep manifest",
-                 lambda tmp: Path(tmp).write_text(json.dumps(manifest, indent=1, default=str)))
     todo, reused = [], []
-    for p in points:
+    for p in points:   # (every file checked before the manifest is written)
         scene = spec.scene_at(p)
         path = out / f"{point_name(p)}.nc"
         if _done(path, scene, spec.realisations, spec.seed):
             reused.append(point_name(p))
         else:
             todo.append((p, scene, path))
+    manifest = {"sweep": spec.to_dict(),
+                "points": [{"name": point_name(p), "values": p} for p in points]}
+    atomic_write(out / MANIFEST, "sweep manifest",
+                 lambda tmp: Path(tmp).write_text(json.dumps(manifest, indent=1, default=str)))
     failed: dict[str, str] = {}
     computed: list[str] = []
     if todo:
@@ -423,8 +436,13 @@ def sweep_table(directory: str | os.PathLike, **options) -> xr.Dataset:
     present = [p for p in man["points"] if (directory / f"{p['name']}.nc").exists()]
     if not present:
         raise SweepError(f"{directory}: no point of the sweep has results yet")
-    tab = analysis.table({p["name"]: results.load(directory / f"{p['name']}.nc")
-                          for p in present}, **options)
+    spec = from_dict(man["sweep"], source=str(directory / MANIFEST))
+    loaded = {}
+    for p in present:
+        path = directory / f"{p['name']}.nc"
+        _done(path, spec.scene_at(p["values"]), spec.realisations, spec.seed)
+        loaded[p["name"]] = results.load(path)
+    tab = analysis.table(loaded, **options)
     for name in man["sweep"]["vary"]:
         values = [p["values"][name] for p in present]
         tab = tab.assign_coords({name: ("scene", np.asarray(values))})
@@ -467,7 +485,10 @@ def load_sweep(directory: str | os.PathLike, **options) -> xr.Dataset:
             out = out.assign_coords({name: ("point", [p["values"][name] for p in man["points"]])})
         out["complete"] = out["complete"].fillna(False).astype(bool)
     else:
-        out = tab.drop_vars("scene").set_index(scene=fields_).unstack("scene")
+        if len(fields_) == 1:
+            out = tab.drop_vars("scene").swap_dims(scene=fields_[0])
+        else:
+            out = tab.drop_vars("scene").set_index(scene=fields_).unstack("scene")
         out = out.reindex({name: list(values) for name, values in man["sweep"]["vary"].items()})
         out["complete"] = out["complete"].fillna(False).astype(bool)
     out.attrs = {"sweep_json": json.dumps(man["sweep"]), "sweep_mode": man["sweep"]["mode"],

@@ -74,7 +74,7 @@ def test_frames_are_every_kth_bump_and_every_ejection(framed):
                                           framed.final_positions.values[r])
 
 
-def test_frames_survive_a_checkpoint_and_many_chunks():
+def test_frames_survive_a_checkpoint_and_many_chunks(tmp_path):
     """More frames than a chunk's buffer holds (a full buffer ends the
     chunk), in short chunks: stopped after one chunk, saved, restored and
     driven on, the frames are those of the run that never stopped. (The
@@ -84,9 +84,11 @@ def test_frames_survive_a_checkpoint_and_many_chunks():
     scene = FRAMED.replace({"stop.max_bumps": 50, "numerics.chunk_steps": 2000})
     eng = Engine(scene, [0, 1], seed=5)
     whole = eng.record(drive(eng, eng.initial_state()))
+    from jaxdig.checkpoint_io import load_checkpoint, save_checkpoint
+
     first = eng.advance(eng.initial_state())
-    arrays, meta = eng.checkpoint_arrays(first)
-    again = eng.record(drive(eng, eng.restore(arrays, meta)))
+    path = save_checkpoint(tmp_path / "framed.ckpt", *eng.checkpoint_arrays(first))
+    again = eng.record(drive(eng, eng.restore(*load_checkpoint(path))))
     assert np.all(np.sum(whole["frame_bump"] >= 0, axis=1) > FRAME_CAPACITY)
     for name in ("frame_bump", "frame_positions", "frame_digger_position"):
         np.testing.assert_array_equal(again[name], whole[name])
@@ -193,6 +195,14 @@ def test_bad_initial_condition_files_are_one_line(tmp_path, framed):
         jaxdig.read_ic(good, denser)
     with pytest.raises(JaxdigError, match=r"no such initial-condition file"):
         jaxdig.read_ic(tmp_path / "none.dat", TINY)
+    # lengths in another unit than the radii's: the grains land outside the box
+    moved = lines[:2] + [" ".join([str(float(v) * 3) if k < 2 else v
+                                   for k, v in enumerate(line.split())]) for line in lines[2:]]
+    with pytest.raises(JaxdigError, match=r"outside the scene's 16 x 12 container"):
+        jaxdig.read_ic(_ic(tmp_path, "\n".join(moved)), TINY)
+    (tmp_path / "binary.dat").write_bytes(b"\xff\xfe\x00\x81")
+    with pytest.raises(JaxdigError, match=r"not a text file"):
+        jaxdig.read_ic(tmp_path / "binary.dat", TINY)
 
 
 def test_export_ic_command(results_file, tmp_path, capsys):
@@ -205,6 +215,8 @@ def test_export_ic_command(results_file, tmp_path, capsys):
     np.testing.assert_allclose(pk.positions[0], want.positions, rtol=0, atol=1e-12)
     assert "after bump 5" in out.read_text().splitlines()[0]
     capsys.readouterr()
+    assert cli.main(["export-ic", str(results_file), str(results_file), "--force"]) == 2
+    assert "is the input file" in capsys.readouterr().err
     assert cli.main(["export-ic", str(results_file), str(out), "--bump", "3"]) == 2
     assert "exists" in capsys.readouterr().err
     assert cli.main(["export-ic", str(results_file), str(out), "--bump", "3", "--force"]) == 2
@@ -255,3 +267,37 @@ def test_the_batched_loop_keeps_the_same_frames(framed):
     np.testing.assert_array_equal(vm.frame_bump.values, framed.frame_bump.values)
     np.testing.assert_allclose(vm.frame_positions.values, framed.frame_positions.values,
                                rtol=0, atol=1e-8)
+
+
+def test_a_realisation_still_running_has_no_final_state(framed):
+    """In the results so far (``jaxdig peek``) a running realisation's final
+    positions belong to a bump still relaxing: no state is made of them."""
+    from jaxdig.status import Status
+
+    peeked = framed.copy(deep=True)
+    peeked["status"].values[0] = Status.RUNNING
+    states = exchange.configurations(peeked, 0)
+    assert [c.bump for c in states] == [int(b) for b in framed.frame_bump.values[0] if b >= 0]
+    with pytest.raises(ArgumentError, match=r"still running"):
+        exchange.configuration(peeked, 0, "final")
+
+
+def test_periodic_frames_are_written_wrapped(framed, tmp_path):
+    import json
+
+    periodic = framed.copy(deep=True)
+    scene = FRAMED.replace({"container.boundary": "periodic"})
+    periodic.attrs["scene_json"] = json.dumps(scene.to_dict())
+    periodic["frame_positions"].values[0, 0, 0, 0] += TINY.container.length   # unwrapped in x
+    periodic["frame_digger_position"].values[0, 0, 0] += 2 * TINY.container.length
+    path = jaxdig.write_xyz(periodic, tmp_path / "p.xyz", realisation=0)
+    first = ase.io.read(path, index=0, format="extxyz")
+    assert first.pbc[0] and first.pbc[1] and not first.pbc[2]
+    np.testing.assert_allclose(first.positions[0, :2], framed.frame_positions.values[0, 0, 0],
+                               atol=1e-9)
+    np.testing.assert_allclose(first.positions[-1, :2], framed.frame_digger_position.values[0, 0],
+                               atol=1e-9)
+    unwrapped = first.info["digger_unwrapped"]
+    unwrapped = (np.array(unwrapped.split(), float) if isinstance(unwrapped, str)
+                 else np.asarray(unwrapped, float))
+    np.testing.assert_allclose(unwrapped, periodic.frame_digger_position.values[0, 0], atol=1e-9)

@@ -52,6 +52,9 @@ def test_points_in_product_and_zip_order():
     ({"base": "nowhere"}, r"base = 'nowhere': neither a preset"),
     ({"extra": 1}, r"extra: unknown entry"),
     ({"set": {"protocol.alpha_x": 3.0}}, r"set\.protocol\.alpha_x: also varied"),
+    ({"vary": {"digger.start": [[5.0, 6.0], [6.0, 6.0]]}}, r"vary\.digger\.start: a value must "
+                                                            r"be a number"),
+    ({"vary": {"protocol.alpha_x": [4, 4.0]}}, r"vary\.protocol\.alpha_x: repeats a value"),
 ])
 def test_a_bad_sweep_is_one_line_naming_the_entry(change, message):
     with pytest.raises(SweepError, match=message):
@@ -140,6 +143,19 @@ def test_a_failed_point_is_reported_and_the_others_run(cluster, tmp_path):
     report = jaxdig.sweep(spec, out, client=cluster, progress=False)
     assert list(report.failed) == [point_name(spec.points()[0])]
     assert report.computed == [point_name(spec.points()[1])]
+    # one varied field (product mode): its values are the one dimension
+    ds = jaxdig.load_sweep(out, n_boot=0)
+    assert ds["n_push_total_mean"].dims == ("protocol.alpha_x",)
+    assert list(ds.complete.values) == [False, True]
+
+
+def test_another_sweep_into_a_sweep_directory_is_refused_before_anything(swept):
+    spec, out, _ = swept
+    manifest = (out / "sweep.json").read_text()
+    other = from_dict({**SPEC, "seed": SPEC["seed"] + 1})
+    with pytest.raises(SweepError, match=r"results of another scene, seed or number"):
+        jaxdig.sweep(other, out, progress=False)
+    assert (out / "sweep.json").read_text() == manifest
 
 
 def test_load_sweep_has_the_swept_fields_as_dimensions(swept, tmp_path):
