@@ -19,7 +19,8 @@ paper's row.
 
 Runs are kept in ``--runs`` (default ``benchmarks/runs/fidelity``, not in
 git: one results file per variant, a few MB each); the table is made from
-them and committed.
+them and committed, and ``table`` keeps the committed row of a variant
+whose run is not on this machine.
 
 At low drag (mu below 1) the dynamics is underdamped and the default
 hybrid's overdamped creep does not describe it, so those variants relax
@@ -258,6 +259,13 @@ def write_table(runs: Path, names=None, *, partial: bool = False) -> None:
     from jaxdig import groups
     from jaxdig.analysis import PAPER_TABLE_I
 
+    # the committed rows stand for the variants whose runs are not on this
+    # machine (the runs themselves are not kept: results/fidelity_study.json
+    # is the study's record); a variant run here replaces its row
+    kept = {}
+    if (RESULTS / "fidelity_study.json").exists():
+        kept = {r["variant"]: r for r in
+                json.loads((RESULTS / "fidelity_study.json").read_text())["rows"]}
     rows = []
     for name in names or VARIANTS:
         path = runs / f"{name}.nc"
@@ -267,6 +275,9 @@ def write_table(runs: Path, names=None, *, partial: bool = False) -> None:
         elif partial and groups.checkpoints_of(runs / f"{name}.nc.ckpt"):
             rows.append(summarise(name, runs / f"{name}.nc.ckpt", partial=True))
             print(f"{name}: summarised from its checkpoints (still going)", flush=True)
+        elif name in kept and not kept[name].get("partial"):
+            rows.append(kept[name])
+            print(f"{name}: kept from {RESULTS / 'fidelity_study.json'}", flush=True)
     if not rows:
         raise SystemExit(f"no finished variant in {runs}")
     RESULTS.mkdir(parents=True, exist_ok=True)

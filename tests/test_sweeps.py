@@ -122,7 +122,8 @@ def test_a_rerun_computes_only_the_missing_point(swept, cluster):
     kept = {p.name: p.stat().st_mtime_ns for p in out.glob("*.nc") if p.stem != gone}
     before = results.load(out / f"{gone}.nc")
     (out / f"{gone}.nc").unlink()
-    report = jaxdig.sweep(spec, out, client=cluster, progress=False)
+    # through a running scheduler's address, as `jaxdig sweep --scheduler` does
+    report = jaxdig.sweep(spec, out, scheduler=cluster.scheduler.address, progress=False)
     assert report.computed == [gone] and len(report.reused) == 3
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.nc") if p.stem != gone} == kept
     again = results.load(out / f"{gone}.nc")
