@@ -25,12 +25,13 @@ __all__ = [
     "Scene", "SceneError", "preset", "preset_names", "load_scene",
     "make_packings", "Packings", "evaluate_forces", "potential_energy",
     "run", "peek", "load", "relax", "Status", "read_ic", "write_ic", "write_xyz",
-    "sweep", "load_sweep",
+    "sweep", "load_sweep", "SPEC_READING", "PAPER_PROGRAM",
 ]
 
 _LAZY = {
     "Scene": "jaxdig.scene", "SceneError": "jaxdig.scene", "preset": "jaxdig.scene",
     "preset_names": "jaxdig.scene", "load_scene": "jaxdig.scene",
+    "SPEC_READING": "jaxdig.scene", "PAPER_PROGRAM": "jaxdig.scene",
     "make_packings": "jaxdig.packing", "Packings": "jaxdig.packing",
     "evaluate_forces": "jaxdig.physics", "potential_energy": "jaxdig.physics",
     "relax": "jaxdig.relax", "Status": "jaxdig.status",

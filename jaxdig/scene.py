@@ -36,7 +36,7 @@ from typing import Any, Mapping
 __all__ = [
     "SceneError", "Container", "Grains", "Digger", "Contact", "Protocol",
     "Relax", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
-    "load_scene", "PRESETS", "AUTO", "FIELD_RULES", "FieldRule",
+    "load_scene", "PRESETS", "AUTO", "FIELD_RULES", "FieldRule", "PAPER_PROGRAM", "SPEC_READING",
 ]
 
 # Densest packing of equal disks (hexagonal); no bidisperse packing can exceed
@@ -1092,8 +1092,41 @@ def load_scene(path: str | Path) -> Scene:
 # presets
 # --------------------------------------------------------------------------
 
+#: What the paper presets change from SPEC's reading (the ``Scene``
+#: defaults): the paper's simulations as its authors' program ran them
+#: (SPEC deviation; README "Fidelity to the paper"). That program works in
+#: units of a square box of side 1: it rescales its time step and damping
+#: from small-grain units but uses the drag as read, so the paper's mu = 5
+#: was mu = 5 d_s / L in ours, 5/30 for a box 30 d_s across (run in its own
+#: units on a paper-0.762 packing scaled by 1/30 it gives the relaxed digger
+#: of this model at mu = 5/30 to 1e-7 d_s after each of four pushes), and
+#: its box is square (SPEC reads the experiment's 30 x 20.556 d_s; at mu =
+#: 5/30 in that box the walled digger cages against the far wall for ~90,000
+#: pushes, where the paper's rows end within 15,674 +- 5,450). At this drag
+#: the dynamics is underdamped (below the critical ``mu = 2 sqrt(eps m_s) /
+#: d_s``), where the hybrid's creep does not apply: the presets relax with
+#: damped velocity Verlet at dt 0.4 with the digger's free flights taken
+#: exactly, which lands the digger as close to a tight damped-Verlet
+#: reference as SPEC's dt 0.05 (benchmarks/results/accuracy_cost_lowdrag.md)
+#: and gives statistics indistinguishable from dt 0.2 (KS p >= 0.2 on 10 x
+#: 2,000 bumps). ``preset(name).replace(SPEC_READING)`` is the same row at
+#: SPEC's reading.
+PAPER_PROGRAM: dict[str, Any] = {
+    "contact.mu": 5.0 / 30.0, "container.width": 30.0,
+    "relax.method": "verlet", "relax.dt": 0.4, "relax.coast": True,
+}
+#: SPEC's reading of the paper's simulations (the ``Scene`` defaults) for
+#: the fields the paper presets change: ``contact.mu`` (SPEC's drag) and
+#: ``container.width`` (SPEC's box) are each one field, the relaxer follows
+#: the drag (the default hybrid at mu = 5).
+SPEC_READING: dict[str, Any] = {
+    "contact.mu": 5.0, "container.width": 20.556,
+    "relax.method": "hybrid", "relax.dt": 0.2, "relax.coast": False,
+}
+
+
 def _paper(name: str, **changes) -> Scene:
-    return Scene(name=name).replace(changes)
+    return Scene(name=name).replace({**PAPER_PROGRAM, **changes})
 
 
 def _tiny() -> Scene:
@@ -1125,7 +1158,8 @@ PRESETS: dict[str, Any] = {
 }
 
 PRESET_DESCRIPTIONS = {
-    "paper-0.762": "the paper's densest scene: 30 x 20.556 d_s box with walls, phi 0.762, N = 262",
+    "paper-0.762": ("the paper's densest scene as its authors' program ran it: 30 x 30 d_s box "
+                    "with walls, phi 0.762, N = 407, mu = 5/30 (SPEC_READING: SPEC's)"),
     "paper-0.686": "thinned by 10 % from a 0.762 packing, walls",
     "paper-0.610": "thinned by 20 % from a 0.762 packing, walls",
     "paper-0.762-pbc": "phi 0.762 with periodic boundaries instead of walls",

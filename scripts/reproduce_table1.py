@@ -27,7 +27,10 @@ an interrupted job continues where it stopped (each run checkpoints beside
 its results file) and the table is remade from saved runs: the committed
 rows in ``benchmarks/runs/table1`` rebuild it with
 ``python scripts/reproduce_table1.py --out benchmarks/runs/table1``.
-``--realisations 2 --max-bumps 200`` gives a short real run.
+``--realisations 2 --max-bumps 200`` gives a short real run. ``--reading
+spec`` runs the same rows at SPEC's reading (``jaxdig.SPEC_READING``: mu =
+5, the 30 x 20.556 box, the default hybrid relaxer); the committed ones
+rebuild with ``--reading spec --out benchmarks/runs/table1_spec``.
 
     python scripts/reproduce_table1.py --realisations 10 --workers 2 --out table1
     python scripts/reproduce_table1.py --realisations 2 --max-bumps 200 --out short
@@ -79,6 +82,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="how realisations share the device (default: %(default)s)")
     p.add_argument("--workers", type=_integer(1), default=1, metavar="W",
                    help="processes running realisations at once (default: %(default)s)")
+    p.add_argument("--reading", default="paper", choices=("paper", "spec"),
+                   help="the presets as they are, the authors' program's reading (paper), or "
+                        "SPEC's reading of the same rows (spec: jaxdig.SPEC_READING applied; "
+                        "default: %(default)s)")
     p.add_argument("--rerun", action="store_true", help="run scenes even if results exist")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
@@ -87,14 +94,25 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
+def scene_for(name: str, reading: str = "paper", max_bumps: int | None = None):
+    """The scene of one row: the preset, at SPEC's reading with ``reading =
+    "spec"``, with its bump limit replaced by ``max_bumps`` if given."""
+    import jaxdig
+
+    scene = jaxdig.preset(name)
+    if reading == "spec":
+        scene = scene.replace(jaxdig.SPEC_READING)
+    if max_bumps is not None:
+        scene = scene.replace({"stop.max_bumps": max_bumps})
+    return scene
+
+
 def _results_for(name: str, args, out: Path):
     """The results of one scene: reused from ``out`` when they match, else run."""
     import jaxdig
     from jaxdig import results
 
-    scene = jaxdig.preset(name)
-    if args.max_bumps is not None:
-        scene = scene.replace({"stop.max_bumps": args.max_bumps})
+    scene = scene_for(name, args.reading, args.max_bumps)
     path = out / f"{name}.nc"
     if path.exists() and not args.rerun:
         ds = results.load(path)
@@ -147,7 +165,10 @@ def main(argv=None) -> int:
         "# Table I: jaxdig beside the paper",
         "",
         f"Made with `{command}`: {args.realisations} realisations per scene, seed "
-        f"{args.seed}, {bumps}. Mean ± sample sd over realisations; the paper's pooled "
+        f"{args.seed}, {bumps}, "
+        + ("the presets (the authors' program's reading)" if args.reading == "paper"
+           else "SPEC's reading of the presets (jaxdig.SPEC_READING)")
+        + ". Mean ± sample sd over realisations; the paper's pooled "
         "slope (the realisations with the smallest and largest slopes fitted together) in "
         "parentheses; α are maximum-likelihood exponents of truncated power laws on all "
         f"realisations pooled, with {args.bootstrap}-resample bootstrap 95 % intervals "

@@ -173,3 +173,24 @@ def test_reproduce_table1_script_reuses_saved_runs(run_file, tmp_path):
                  "force_densities.png"):
         assert (out / "figures" / name).read_bytes().startswith(b"\x89PNG")
     assert sorted(p.name for p in (out / "figures" / "tiny").iterdir()) == sorted(plots.FIGURES)
+
+
+def test_reproduce_table1_reads_the_presets_or_spec():
+    """``--reading spec`` runs SPEC's reading of each row (the committed
+    benchmarks/runs/table1_spec), the default the presets themselves."""
+    import importlib.util
+    from pathlib import Path
+
+    import jaxdig
+    from jaxdig.scene import Scene
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "reproduce_table1.py"
+    spec = importlib.util.spec_from_file_location("reproduce_table1", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.scene_for("paper-0.762") == jaxdig.preset("paper-0.762")
+    spec_row = mod.scene_for("paper-0.762", "spec", 200)
+    assert spec_row.contact.mu == 5.0 and spec_row.container.width == 20.556
+    assert spec_row.relax.method == "hybrid" and spec_row.stop.max_bumps == 200
+    assert spec_row.replace({"stop.max_bumps": Scene().stop.max_bumps}) == Scene(name="paper-0.762")
+    assert mod.parse_args(["--reading", "spec"]).reading == "spec"

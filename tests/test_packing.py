@@ -15,7 +15,7 @@ import pytest
 
 from jaxdig import packing as P
 from jaxdig.packing import PackingOptions, make_packings, thinning_split
-from jaxdig.scene import preset
+from jaxdig.scene import SPEC_READING, preset
 
 TOL = 1e-6  # d_s: "numerically no overlaps"
 
@@ -232,11 +232,12 @@ def test_count_scene_and_dense_target_return(tiny):
 
 
 def test_paper_split():
-    # the removal closest to the target phi: 25 of 262 (9.5 %) and 51 (19.5 %)
-    assert thinning_split(preset("paper-0.686")) == (11, 14)
-    assert thinning_split(preset("paper-0.610")) == (24, 27)
+    # the removal closest to the target phi, in SPEC's box: 25 of 262 (9.5 %)
+    # and 51 (19.5 %)
+    assert thinning_split(preset("paper-0.686").replace(SPEC_READING)) == (11, 14)
+    assert thinning_split(preset("paper-0.610").replace(SPEC_READING)) == (24, 27)
     for name in ("paper-0.686", "paper-0.610"):
-        scene = preset(name)
+        scene = preset(name).replace(SPEC_READING)
         ks, kl = thinning_split(scene)
         phi = math.pi / 4 * ((131 - ks) + (131 - kl) * 1.6667 ** 2) / scene.free_area
         assert abs(phi - scene.grains.phi) < 1e-3
@@ -264,8 +265,11 @@ def test_options_validated():
 def _check_paper(name, p):
     scene = preset(name)
     assert p.positions.shape[1] == scene.n_grains
-    # the removal count is chosen so that phi lands within 1e-3 (SPEC 2)
-    assert np.all(np.abs(p.phi - scene.grains.phi) < 1e-3), p.phi
+    # the removal count is chosen so that phi lands within 1e-3 (SPEC 2); an
+    # unthinned packing's count within one large grain's area
+    tol = 1e-3 if scene.grains.thin_fraction else (
+        math.pi / 4 * scene.grains.size_ratio ** 2 / scene.free_area)
+    assert np.all(np.abs(p.phi - scene.grains.phi) < tol), p.phi
     assert np.all(p.max_overlap < 1e-6)
     assert p.converged.all()
     assert_valid(scene, p)

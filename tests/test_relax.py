@@ -882,13 +882,14 @@ def test_the_hybrid_leaves_out_its_creep_where_the_grains_are_underdamped():
     """The creep phase integrates the overdamped limit v = F / mu; below the
     critical drag of a small grain on one contact (mu < 2 sqrt(eps)) that
     premise fails and its explicit step would blow up, so the hybrid goes
-    from the damped dynamics straight to FIRE; the paper presets' mu = 5
-    keeps it. Changing mu across the edge changes the program's shape (its
-    static part), not within one side of it."""
+    from the damped dynamics straight to FIRE; SPEC's mu = 5 keeps it (the
+    paper presets' 5/30 relax by damped Verlet). Changing mu across the edge
+    changes the program's shape (its static part), not within one side of
+    it."""
     from jaxdig.engine import static_part
     from jaxdig.relax import make_relaxer
 
-    paper = jaxdig.preset("paper-0.762")
+    paper = jaxdig.preset("paper-0.762").replace(jaxdig.SPEC_READING)
     low = paper.replace({"contact.mu": 1 / 6})
     assert paper.creep_applies and not low.creep_applies
     assert not paper.replace({"relax.method": "verlet"}).creep_applies

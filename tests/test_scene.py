@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxdig.scene import (
-    PHI_MAX, PRESET_DESCRIPTIONS, SECTIONS, Container, Contact, Digger, Grains, Numerics,
+    PAPER_PROGRAM, PHI_MAX, PRESET_DESCRIPTIONS, SECTIONS, SPEC_READING, Container, Contact, Digger, Grains, Numerics,
     Protocol, Relax, Scene, SceneError, Stop, load_scene, preset, preset_names,
 )
 
@@ -101,8 +101,25 @@ def test_default_derived_quantities():
     assert scene.n_small == scene.n_grains // 2
 
 
-def test_default_scene_is_paper_0762():
-    assert Scene(name="paper-0.762") == preset("paper-0.762")
+def test_default_scene_is_paper_0762_at_spec_reading():
+    # the Scene defaults are SPEC's reading; the paper presets are the
+    # authors' program's, SPEC_READING away
+    assert Scene(name="paper-0.762") == preset("paper-0.762").replace(SPEC_READING)
+    assert Scene(name="paper-0.762").replace(PAPER_PROGRAM) == preset("paper-0.762")
+    assert set(SPEC_READING) == set(PAPER_PROGRAM)
+    assert all(Scene().flat()[k] == v for k, v in SPEC_READING.items())
+
+
+def test_paper_presets_drag_is_the_programs_in_box_units():
+    # SPEC 3: the authors' program reads mu = 5 in units of its square box of
+    # side 1, i.e. 5 d_s / L in ours
+    for name in ("paper-0.762", "paper-0.686", "paper-0.610", "paper-0.762-pbc"):
+        scene = preset(name)
+        assert scene.container.length == scene.container.width == 30.0
+        assert scene.contact.mu * scene.container.length == pytest.approx(5.0, rel=1e-15)
+        # underdamped there: the hybrid's creep would not apply, the presets
+        # relax by damped Verlet with coasting
+        assert not scene.overdamped and scene.relax.method == "verlet" and scene.relax.coast
 
 
 def test_default_effects():
@@ -143,11 +160,13 @@ def test_explicit_mass_overrides_area_rule():
 # presets
 # --------------------------------------------------------------------------
 
-def test_paper_0762_has_262_grains():
-    scene = preset("paper-0.762")
+def test_paper_0762_has_262_grains_in_spec_box_and_407_in_the_square():
+    scene = preset("paper-0.762").replace(SPEC_READING)
     assert scene.n_grains == 262
     assert scene.n_base_grains == 262
     assert scene.n_small == 131
+    # the square box of side 30 at the same phi
+    assert preset("paper-0.762").n_grains == 407
 
 
 @pytest.mark.parametrize("name,phi,count", [
@@ -155,18 +174,19 @@ def test_paper_0762_has_262_grains():
     ("paper-0.610", 0.610, 211),
 ])
 def test_thinned_presets(name, phi, count):
-    scene = preset(name)
+    scene = preset(name).replace(SPEC_READING)
     assert scene.n_base_grains == 262
     assert scene.n_grains == count
     actual_phi = scene.n_grains * scene.mean_grain_area / scene.free_area
     assert actual_phi == pytest.approx(phi, abs=0.005)
-    assert scene.container == preset("paper-0.762").container
-    assert scene.digger == preset("paper-0.762").digger
+    assert scene.container == preset("paper-0.762").replace(SPEC_READING).container
+    assert preset(name).container == preset("paper-0.762").container
+    assert preset(name).digger == preset("paper-0.762").digger
 
 
 def test_pbc_preset_differs_only_in_boundary():
     pbc, walls = preset("paper-0.762-pbc"), preset("paper-0.762")
-    assert pbc.periodic and pbc.n_grains == 262
+    assert pbc.periodic and pbc.n_grains == walls.n_grains == 407
     assert pbc.replace(name=walls.name, **{"container.boundary": "walls"}) == walls
 
 

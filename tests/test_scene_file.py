@@ -16,7 +16,7 @@ import tomllib
 import pytest
 
 from jaxdig.scene import (
-    AUTO, FIELD_RULES, SECTIONS, TOML_HEADER, Container, Contact, Digger, Grains, Numerics,
+    AUTO, FIELD_RULES, PAPER_PROGRAM, SECTIONS, TOML_HEADER, Container, Contact, Digger, Grains, Numerics,
     Protocol, Relax, Scene, SceneError, Stop, _bounds_text, load_scene, preset, preset_names,
 )
 
@@ -140,13 +140,14 @@ def test_header_says_what_the_file_is_and_its_units():
         assert words in header, words
 
 
-def test_empty_file_is_the_paper_0762_preset_but_for_its_name(tmp_path):
+def test_empty_file_is_spec_reading_of_paper_0762(tmp_path):
     """What the header and the README say: an empty file (every key left
-    out) is the paper-0.762 preset, with the default name "custom"."""
+    out) is SPEC's reading of the paper-0.762 scene, the preset but for its
+    name and ``PAPER_PROGRAM``, named "custom"."""
     empty = load_scene(_write(tmp_path, ""))
     assert empty == Scene() == Scene.from_toml("")
     assert empty.name == "custom" and preset("paper-0.762").name == "paper-0.762"
-    assert empty.replace(name="paper-0.762") == preset("paper-0.762")
+    assert empty.replace({"name": "paper-0.762", **PAPER_PROGRAM}) == preset("paper-0.762")
     assert empty.n_grains == 262
     assert 'named "custom"' in TOML_HEADER
 
