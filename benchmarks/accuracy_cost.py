@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _relaxbench as rb  # noqa: E402
-from _common import RESULTS, machine_info, parse_sets, write_tables  # noqa: E402
+from _common import bench_preset, RESULTS, machine_info, parse_sets, write_tables  # noqa: E402
 
 import jaxdig  # noqa: E402
 from jaxdig.packing import make_packings  # noqa: E402
@@ -186,7 +186,7 @@ def main(argv=None):
     ap.add_argument("--name", default=None, help="results/accuracy_cost_NAME.{json,md,png}")
     args = ap.parse_args(argv)
 
-    scene = jaxdig.preset(args.scene).replace(parse_sets(args.set))
+    scene = bench_preset(args.scene).replace(parse_sets(args.set))
     if args.reference == "tight":
         ref = scene.replace({"relax.method": "verlet", "relax.dt": args.ref_dt, "relax.tol_pe": args.ref_tol,
                              "relax.tol_ke": args.ref_tol, "relax.max_steps": 10_000_000})

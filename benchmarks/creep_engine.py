@@ -32,7 +32,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 from neighbor_format import engine_round  # noqa: E402
 
 
@@ -50,7 +50,7 @@ def main():
 
     import jaxdig
     from jaxdig.engine import Engine
-    base = jaxdig.preset(args.scene).replace({"stop.max_bumps": args.bumps})
+    base = bench_preset(args.scene).replace({"stop.max_bumps": args.bumps})
     n = args.realisations
     packings = jaxdig.make_packings(base, indices=list(range(n)), seed=0)
     stages = [int(x) for x in args.stages.split(",")]

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from _common import machine_info, write_tables
+from _common import bench_preset, machine_info, write_tables
 
 
 def measure(scene, indices, strategy, seconds, packings):
@@ -61,7 +61,7 @@ def main():
 
     import jaxdig
 
-    scene = jaxdig.preset(args.scene).replace({"numerics.chunk_steps": args.chunk_steps})
+    scene = bench_preset(args.scene).replace({"numerics.chunk_steps": args.chunk_steps})
     indices = list(range(args.realisations))
     t0 = time.perf_counter()
     packings = jaxdig.make_packings(scene, indices=indices, seed=0)

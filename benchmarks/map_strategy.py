@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 from neighbor_format import engine_round  # noqa: E402
 
 
@@ -43,7 +43,7 @@ def main():
     import jaxdig
     from jaxdig.engine import Engine
 
-    scene = jaxdig.preset(args.scene).replace({"stop.max_bumps": args.bumps})
+    scene = bench_preset(args.scene).replace({"stop.max_bumps": args.bumps})
     lanes = list(range(args.realisations))
     packings = jaxdig.make_packings(scene, indices=lanes, seed=0)
     engines = {"host loop": Engine(scene, lanes, 0, strategy="map", packings=packings),

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 from step_throughput import compile_bare_step, numba_rows  # noqa: E402
 
 
@@ -96,7 +96,7 @@ def main():
     import jax
     import jaxdig
 
-    base = jaxdig.preset(args.scene)
+    base = bench_preset(args.scene)
     n = args.realisations
     packings = jaxdig.make_packings(base, indices=list(range(n)), seed=0)
     rows = [numba_rows(base.replace({"relax.method": "verlet"}), packings, 20_000)]

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from _common import machine_info, write_tables
+from _common import bench_preset, machine_info, write_tables
 
 
 def main():
@@ -19,7 +19,7 @@ def main():
     import jaxdig
     import jaxdig.packing
 
-    scene = jaxdig.preset(args.scene)
+    scene = bench_preset(args.scene)
     rows = []
     for method in ("lbfgs", "fire"):
         opts = jaxdig.packing.PackingOptions(method=method)

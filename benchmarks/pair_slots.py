@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 
 
 def _slot_masks(idx, positions, diameters, skin):
@@ -76,7 +76,7 @@ def time_pruned(scene_name: str, steps: int, rounds: int, margins) -> list[dict]
     from jaxdig.physics import Bodies, allocate_neighbors, make_model, params_from_scene
     from jaxdig.relax import make_relaxer
 
-    scene = jaxdig.preset(scene_name).replace({"relax.method": "verlet",
+    scene = bench_preset(scene_name).replace({"relax.method": "verlet",
                                                 "numerics.neighbor_format": "half"})
     pk = jaxdig.make_packings(scene, indices=[0], seed=0)
     model = make_model(scene)
@@ -147,7 +147,7 @@ def main(argv=None) -> None:
         return
     rows = []
     for name in args.scenes:
-        scene = jaxdig.preset(name).replace({"numerics.neighbor_format": "half"})
+        scene = bench_preset(name).replace({"numerics.neighbor_format": "half"})
         pk = jaxdig.make_packings(scene, indices=list(range(args.packings)), seed=0)
         for k in range(args.packings):
             row = {"scene": name, "packing": k, "grains": int(pk.positions.shape[1]),

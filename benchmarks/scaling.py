@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 from engine_strategies import measure  # noqa: E402
 
 
@@ -40,7 +40,7 @@ def main():
     import jaxdig
     from jaxdig.engine import default_strategy
 
-    base = jaxdig.preset("paper-0.762").replace({"numerics.chunk_steps": 2000})
+    base = bench_preset("paper-0.762").replace({"numerics.chunk_steps": 2000})
     rows = []
     strategy = default_strategy()
     strategies = (args.strategies.split(",") if args.strategies

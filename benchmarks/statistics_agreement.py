@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, parse_sets, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, parse_sets, write_tables  # noqa: E402
 
 from jaxdig.analysis import permutation_ks, push_samples as observables  # noqa: E402
 
@@ -169,7 +169,7 @@ def main():
     import jaxdig
     from jaxdig.results import save
 
-    base = jaxdig.preset(args.scene).replace(parse_sets(args.set)).replace({
+    base = bench_preset(args.scene).replace(parse_sets(args.set)).replace({
         "relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": args.tol, "relax.tol_ke": args.tol,
         "stop.max_ejections": 10 ** 6, "stop.max_travel": 100.0, "relax.max_steps": args.max_steps})
     if args.baseline_scene_out is not None:

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 
 #: the variants: terms left out (empty: the full step)
 VARIANTS = {
@@ -66,7 +66,7 @@ def main():
     import jax
     import jaxdig
 
-    scene = jaxdig.preset(args.scene).replace({"relax.method": "verlet"})
+    scene = bench_preset(args.scene).replace({"relax.method": "verlet"})
     packings = jaxdig.make_packings(scene, indices=[0], seed=0)
     loops = {}
     for name, leave_out in VARIANTS.items():

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 
 
 def variants(scene, packings, steps: int, unrolls, copies, lanes):
@@ -148,7 +148,7 @@ def main():
     import jaxdig
     from step_throughput import numba_rows
 
-    scene = jaxdig.preset(args.scene).replace({"relax.method": "verlet"})
+    scene = bench_preset(args.scene).replace({"relax.method": "verlet"})
     packings = jaxdig.make_packings(scene, indices=[0], seed=0)
     numba = numba_rows(scene, packings, 20_000)
     print(numba, flush=True)

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 
 
 def main():
@@ -41,7 +41,7 @@ def main():
     from step_throughput import numba_rows
 
     # the dense list: this benchmark copies its [N, K] slots
-    scene = jaxdig.preset("paper-0.762").replace({"relax.method": "verlet",
+    scene = bench_preset("paper-0.762").replace({"relax.method": "verlet",
                                                   "numerics.neighbor_format": "dense"})
     pk = jaxdig.make_packings(scene, indices=[0], seed=0)
     rows = [numba_rows(scene, pk, 20_000)]

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 from engine_strategies import measure  # noqa: E402
 
 
@@ -146,7 +146,7 @@ def main():
     args = ap.parse_args()
 
     import jaxdig
-    base = jaxdig.preset(args.scene).replace({"numerics.chunk_steps": 4000})
+    base = bench_preset(args.scene).replace({"numerics.chunk_steps": 4000})
     packings = jaxdig.make_packings(base, indices=list(range(10)), seed=0)
     rows = [numba_rows(base.replace({"relax.method": "verlet"}), packings, args.numba_steps)]
     print(rows[-1], flush=True)

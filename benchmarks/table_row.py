@@ -38,7 +38,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import RESULTS, machine_info, write_tables  # noqa: E402
+from _common import bench_preset, RESULTS, machine_info, write_tables  # noqa: E402
 
 
 def main(argv=None):
@@ -63,7 +63,7 @@ def main(argv=None):
 
     names = ALL_ROWS if args.scene == "all" else args.scene.split(",")
     changes = dict(_field(text) for text in args.set)
-    scenes = {n: jaxdig.preset(n).replace(changes) if changes else jaxdig.preset(n)
+    scenes = {n: bench_preset(n).replace(changes) if changes else bench_preset(n)
               for n in names}
     yard = numba_rows(scenes[names[0]],
                       jaxdig.make_packings(scenes[names[0]], indices=[0], seed=args.seed),

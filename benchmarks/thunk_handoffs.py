@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 
 
 def context_switches() -> int:
@@ -111,7 +111,7 @@ def main(argv=None):
     os.sched_setaffinity(0, {args.core})
 
     import jaxdig
-    hybrid = jaxdig.preset(args.scene)
+    hybrid = bench_preset(args.scene)
     verlet = hybrid.replace({"relax.method": "verlet"})
     packings = jaxdig.make_packings(hybrid, indices=[0], seed=0)
     rows = loop_rows(verlet, packings, args.steps, args.repeats) + loop_rows(hybrid, packings, args.steps, args.repeats)

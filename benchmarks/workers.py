@@ -45,7 +45,7 @@ from pathlib import Path
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info, write_tables  # noqa: E402
+from _common import bench_preset, machine_info, write_tables  # noqa: E402
 
 
 def timed_run(scene, packings, n, bumps, workers):
@@ -76,7 +76,7 @@ def main():
     import jaxdig
     from jaxdig.engine import EXPECTED_BUMPS
     from step_throughput import numba_rows
-    scene = jaxdig.preset(args.scene)
+    scene = bench_preset(args.scene)
     if args.method == "verlet":
         scene = scene.replace({"relax.method": "verlet", "relax.dt": 0.05})
     packings = jaxdig.make_packings(scene, indices=list(range(args.realisations)), seed=0)

@@ -1,6 +1,7 @@
 """The fidelity study: the model's open choices against the paper's Table I.
 
-Each *variant* is a paper preset with some scene fields changed (the base
+Each *variant* is SPEC's reading of a paper row (``jaxdig.SPEC_READING``
+applied to its preset) with some scene fields changed (the base
 drag mu first, then the digger's room, the recess, where the capture check
 looks, the authors' stopping rule, the wall law, the stop rule's travel),
 run to SPEC 5's stop rule with R realisations. ``run`` runs variants (each
@@ -163,7 +164,10 @@ def scene_of(name: str):
     import jaxdig
 
     v = VARIANTS[name]
-    return jaxdig.preset(v["base"]).replace({"name": v["base"], **v["changes"]})
+    # each variant's changes are from SPEC's reading of its row (the paper
+    # presets are the authors' program's: the *-sq30 variants)
+    return jaxdig.preset(v["base"]).replace(
+        {"name": v["base"], **jaxdig.SPEC_READING, **v["changes"]})
 
 
 def run_variant(name: str, runs: Path, workers: int, realisations: int | None, seed: int) -> Path:
