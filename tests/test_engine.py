@@ -356,7 +356,8 @@ def test_pruned_neighbour_list_over_a_long_paper_run():
     pushes, ejections and which grain), the positions within the default
     relaxer's one-bump accuracy bound (1e-3 d_s, issue 4), the energies
     within the stopping tolerance, the step totals within 1%."""
-    scene = jaxdig.preset("paper-0.762")
+    # SPEC's reading, where the measurements below were made
+    scene = jaxdig.preset("paper-0.762").replace(jaxdig.SPEC_READING)
     assert scene.numerics.neighbor_format == "half-pruned"
     pruned = run(scene, 4, seed=3, max_bumps=150)
     half = run(scene.replace({"numerics.neighbor_format": "half"}), 4, seed=3, max_bumps=150)

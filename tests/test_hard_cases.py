@@ -555,7 +555,9 @@ def test_float32_tolerance_floor(base, reference):
 # the paper's scenes (slow)
 # --------------------------------------------------------------------------
 
-PAPER = jaxdig.preset("paper-0.762")
+# SPEC's reading of the paper's scene (mu = 5, the 30 x 20.556 box, the
+# hybrid), where these cases' edges (dt 0.4: 2 m_s / mu) were set
+PAPER = jaxdig.preset("paper-0.762").replace(jaxdig.SPEC_READING)
 # looser than the paper's 1e-12 so that a bump takes seconds, not minutes
 QUICK = {"relax.tol_pe": 1e-9, "relax.tol_ke": 1e-9, "relax.max_steps": 100_000}
 

@@ -666,7 +666,7 @@ def test_chebyshev_creep_halves_a_paper_push_and_lands_with_the_euler_creep():
     within 1e-4 d_s of the Euler creep's (measured 1.5e-5), a tenth of the
     accuracy target."""
     import jaxdig
-    base = jaxdig.preset("paper-0.762")
+    base = jaxdig.preset("paper-0.762").replace(jaxdig.SPEC_READING)   # mu = 5: the creep
     pk = jaxdig.make_packings(base, indices=[1], seed=0)
     start = pk.digger_position[0] + np.array([0.4, 0.05])
     euler = relax(base.replace({"relax.creep_stages": 1}), pk.positions[0], pk.diameters[0], start)
