@@ -16,9 +16,8 @@ run beside the paper's is written after the table.
 simulation rows, paper-0.762, paper-0.762-pbc, paper-0.686, paper-0.610),
 run one after another, each timed end to end; the ensemble rows then add
 the whole table's wall time. ``--set FIELD=VALUE`` (repeatable) changes a
-scene field of every row, e.g. the authors' reading: ``--set
-contact.mu=0.16667 --set container.width=30 --set relax.method=verlet
---set relax.dt=0.4 --set relax.coast=true``.
+scene field of every row, e.g. ``--set relax.dt=0.3``; a row named
+``NAME+spec`` (``paper-0.762+spec``) runs that preset at SPEC's reading.
 
 Writes ``results/table_row[_NAME].{json,md}``; ``--out FILE.nc`` keeps the
 results file (``jaxdig analyze FILE.nc`` prints the row again; with several
@@ -38,7 +37,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import bench_preset, RESULTS, machine_info, write_tables  # noqa: E402
+from _common import bench_preset, RESULTS, machine_info, parse_sets, write_tables  # noqa: E402
 
 
 def main(argv=None):
@@ -62,9 +61,8 @@ def main(argv=None):
     from step_throughput import numba_rows
 
     names = ALL_ROWS if args.scene == "all" else args.scene.split(",")
-    changes = dict(_field(text) for text in args.set)
-    scenes = {n: bench_preset(n).replace(changes) if changes else bench_preset(n)
-              for n in names}
+    changes = parse_sets(args.set)
+    scenes = {n: bench_preset(n).replace(changes) for n in names}
     yard = numba_rows(scenes[names[0]],
                       jaxdig.make_packings(scenes[names[0]], indices=[0], seed=args.seed),
                       args.numba_steps)
@@ -112,19 +110,6 @@ def main(argv=None):
 
 #: Table I's simulation rows
 ALL_ROWS = ["paper-0.762", "paper-0.762-pbc", "paper-0.686", "paper-0.610"]
-
-
-def _field(text: str):
-    """``FIELD=VALUE`` with VALUE read as TOML (numbers, true/false, strings)."""
-    import tomllib
-
-    key, _, value = text.partition("=")
-    if not key or not value:
-        raise SystemExit(f"--set {text!r}: expected FIELD=VALUE")
-    try:
-        return key, tomllib.loads(f"v = {value}")["v"]
-    except tomllib.TOMLDecodeError:
-        return key, value
 
 
 if __name__ == "__main__":

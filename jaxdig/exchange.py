@@ -353,7 +353,7 @@ def parse_ic(path: str | os.PathLike, scene: Scene) -> InitialCondition:
                           f"{box[0]:g} x {box[1]:g} container once centred and scaled (another "
                           f"container, or lengths in another unit than the radii's?)")
     return InitialCondition(
-        positions=rows[:n, :2] * scale + centre, diameters=diam, velocities=rows[:n, 2:4],
+        positions=pos, diameters=diam, velocities=rows[:n, 2:4],
         digger_position=rows[n, :2] * scale + centre, digger_velocity=rows[n, 2:4],
         digger_diameter=2 * rows[n, 4] * scale, phi=phi, scale=scale)
 

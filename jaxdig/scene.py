@@ -1108,8 +1108,8 @@ def load_scene(path: str | Path) -> Scene:
 #: damped velocity Verlet at dt 0.4 with the digger's free flights taken
 #: exactly, which lands the digger as close to a tight damped-Verlet
 #: reference as SPEC's dt 0.05 (benchmarks/results/accuracy_cost_lowdrag.md)
-#: and gives statistics indistinguishable from dt 0.2 (KS p >= 0.2 on 10 x
-#: 2,000 bumps). ``preset(name).replace(SPEC_READING)`` is the same row at
+#: and gives statistics indistinguishable from dt 0.2 (every KS p >= 0.19,
+#: pooled and permuted, on 10 x 2,000 bumps). ``preset(name).replace(SPEC_READING)`` is the same row at
 #: SPEC's reading.
 PAPER_PROGRAM: dict[str, Any] = {
     "contact.mu": 5.0 / 30.0, "container.width": 30.0,
