@@ -116,7 +116,7 @@ SETTINGS = [
     # the digger's free flights taken by their exact solution (relax.coast)
     (f"verlet dt={dt} tol=1e-12 coast", {"relax.method": "verlet", "relax.dt": dt, "relax.coast": True},
      1.0)
-    for dt in (0.05, 0.2, 0.3, 0.4, 0.5)
+    for dt in (0.05, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0)
 ] + [
     (f"hybrid dt={dt} switch={sw:.0e} no-creep",
      {"relax.method": "hybrid", "relax.dt": dt, "relax.switch": sw, "relax.creep_switch": 0.0}, 1.0)

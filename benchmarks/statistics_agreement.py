@@ -80,6 +80,9 @@ SETTINGS = {
     "verlet dt=0.2": {"relax.method": "verlet", "relax.dt": 0.2},
     # low drag (--set contact.mu=...): the digger's free flights taken exactly
     "verlet dt=0.4 coast": {"relax.method": "verlet", "relax.dt": 0.4, "relax.coast": True},
+    # the paper presets' relaxer (dt 0.6) against the same flights at dt 0.2
+    "verlet dt=0.2 coast": {"relax.method": "verlet", "relax.dt": 0.2, "relax.coast": True},
+    "verlet dt=0.6 coast": {"relax.method": "verlet", "relax.dt": 0.6, "relax.coast": True},
 }
 
 

@@ -13,7 +13,11 @@ project's 2-core machine) falls on all of them alike; the table gives the
 median over rounds of each variant's time per step over the full step's
 in the same round, and what that saves.
 
-Writes ``results/step_ablation.{json,md}``.
+On a periodic scene the container-wall variant is left out and one more is
+timed: the differences wrapped by jax-md's ``periodic_displacement`` (a
+remainder) instead of jaxdig's rounding (``minimum_image``).
+
+Writes ``results/step_ablation[_SCENE].{json,md}``.
 
     python benchmarks/step_ablation.py                 # about 2 minutes
 """
@@ -41,11 +45,36 @@ VARIANTS = {
 }
 
 
-def compiled_loop(scene, packings, steps: int, leave_out: tuple):
-    """``(compiled fori_loop of steps bare steps, its arguments, fusions)``."""
+#: the variant of a periodic scene that wraps differences as jax-md's
+#: ``space.periodic_displacement`` does (a remainder) instead of jaxdig's
+#: rounding (:func:`jaxdig.physics.terms.minimum_image`)
+MOD_WRAP = "jax-md's mod wrap"
+
+
+def _mod_wrap(dr, side):
+    import jax.numpy as jnp
+    from jax_md import space
+
+    return space.periodic_displacement(jnp.asarray(side, dr.dtype), dr)
+
+
+def compiled_loop(scene, packings, steps: int, leave_out: tuple, wrap=None):
+    """``(compiled fori_loop of steps bare steps, its arguments, fusions)``.
+    ``wrap``: a replacement for the minimum-image function, used while the
+    step is traced."""
+    import contextlib
+    from unittest import mock
+
     import jax
     from step_throughput import pushed_start
 
+    patch = (mock.patch("jaxdig.physics.terms.minimum_image", wrap) if wrap is not None
+             else contextlib.nullcontext())
+    with patch:
+        return _compiled_loop(scene, packings, steps, leave_out, jax, pushed_start)
+
+
+def _compiled_loop(scene, packings, steps, leave_out, jax, pushed_start):
     _, relaxer, p, dyn, nbrs, diam = pushed_start(scene, packings, leave_out)
     loop = jax.jit(lambda d, idx, diam: jax.lax.fori_loop(
         0, steps, lambda i, d: relaxer.step(d, diam, idx, p), d))
@@ -68,10 +97,17 @@ def main():
 
     scene = bench_preset(args.scene).replace({"relax.method": "verlet"})
     packings = jaxdig.make_packings(scene, indices=[0], seed=0)
+    from jaxdig.physics import make_model
+
+    terms = set(make_model(scene).term_names)
+    variants = {name: (leave_out, None) for name, leave_out in VARIANTS.items()
+                if set(leave_out) <= terms}
+    if scene.periodic:
+        variants[MOD_WRAP] = ((), _mod_wrap)
     loops = {}
-    for name, leave_out in VARIANTS.items():
+    for name, (leave_out, wrap) in variants.items():
         t0 = time.perf_counter()
-        compiled, call_args, fusions = compiled_loop(scene, packings, args.steps, leave_out)
+        compiled, call_args, fusions = compiled_loop(scene, packings, args.steps, leave_out, wrap)
         jax.block_until_ready(compiled(*call_args))
         loops[name] = (compiled, call_args, fusions, time.perf_counter() - t0)
     times = {name: [] for name in loops}
@@ -92,7 +128,8 @@ def main():
                      "share_of_step": 1.0 - ratio, "fusions_in_program": fusions,
                      "compile_s": compile_s})
         print(rows[-1], flush=True)
-    write_tables("step_ablation", rows, {
+    name = "step_ablation" + ("" if args.scene == "paper-0.762" else f"_{args.scene}")
+    write_tables(name, rows, {
         "scene": args.scene, "steps": args.steps, "rounds": args.rounds, "core": args.core,
         **machine_info(), "command": "python benchmarks/step_ablation.py " + " ".join(sys.argv[1:])})
 

@@ -23,14 +23,21 @@ Writes ``results/table_row[_NAME].{json,md}``; ``--out FILE.nc`` keeps the
 results file (``jaxdig analyze FILE.nc`` prints the row again; with several
 rows, ``FILE.nc`` becomes ``FILE.<scene>.nc``).
 
+``--together`` runs every row's realisations as tasks of one pool of
+``--workers`` processes (:func:`run_together`): no core waits for a row's
+slowest realisation, and each row reports when its last realisation
+ended.
+
     python benchmarks/table_row.py                       # paper-0.762 x 10, ~15-25 min
     python benchmarks/table_row.py --realisations 2 --max-bumps 200 --name short
     python benchmarks/table_row.py --scene all --name table1
+    python benchmarks/table_row.py --scene all --together --name table1_presets
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -52,6 +59,11 @@ def main(argv=None):
     ap.add_argument("--strategy", default="map")
     ap.add_argument("--max-bumps", type=int, default=None)
     ap.add_argument("--numba-steps", type=int, default=20_000)
+    ap.add_argument("--together", action="store_true",
+                    help="every row's realisations as tasks of one pool of --workers processes "
+                         "(rows in the order given, each started once the one before has handed "
+                         "over its tasks): a row's wall time is then from its start to its last "
+                         "realisation's end, and the rows overlap")
     ap.add_argument("--out", default=None, help="keep the results file here")
     ap.add_argument("--name", default=None, help="results/table_row_NAME.{json,md}")
     args = ap.parse_args(argv)
@@ -68,12 +80,21 @@ def main(argv=None):
                       args.numba_steps)
     print(yard, flush=True)
     rows, runs, total = [], {}, 0.0
+    run = lambda scene, executor=None: jaxdig.run(
+        scene, args.realisations, args.seed, strategy=args.strategy, max_bumps=args.max_bumps,
+        workers=args.workers, executor=executor)
+    if args.together:
+        t_all = time.perf_counter()
+        together = run_together(run, scenes, args.realisations, args.workers)
+        total = time.perf_counter() - t_all
     for name, scene in scenes.items():
-        t0 = time.perf_counter()
-        ds = jaxdig.run(scene, args.realisations, args.seed, strategy=args.strategy,
-                        max_bumps=args.max_bumps, workers=args.workers)
-        wall = time.perf_counter() - t0
-        total += wall
+        if args.together:
+            ds, wall = together[name]
+        else:
+            t0 = time.perf_counter()
+            ds = run(scene)
+            wall = time.perf_counter() - t0
+            total += wall
         runs[name] = ds
         if args.out:
             out = Path(args.out)
@@ -96,7 +117,8 @@ def main(argv=None):
                      "numba_us_per_step": yard["us_per_realisation_step"]})
         print(rows[-1], flush=True)
     if len(names) > 1:
-        rows.append({"what": f"the {len(names)} rows, one after another", "wall_s": total})
+        how = "on one pool" if args.together else "one after another"
+        rows.append({"what": f"the {len(names)} rows, {how}", "wall_s": total})
     name = "table_row" + (f"_{args.name}" if args.name else "")
     command = "python benchmarks/table_row.py " + " ".join(sys.argv[1:] if argv is None else argv)
     write_tables(name, rows, {"scenes": ",".join(names), "changes": str(changes),
@@ -106,6 +128,79 @@ def main(argv=None):
     with open(RESULTS / f"{name}.md", "a") as fh:
         fh.write("\nTable I of this run (`jaxdig.analysis`), beside the paper's:\n\n" + table + "\n")
     print(table)
+
+
+class _Handover:
+    """A pool's ``submit`` that counts the tasks handed over, so that the
+    next row starts only after this one's are queued (the pool takes its
+    tasks first come, first served)."""
+
+    def __init__(self, pool, expected: int):
+        import threading
+        self.pool, self.expected, self.count = pool, expected, 0
+        self.queued = threading.Event()
+
+    def submit(self, *a, **k):
+        future = self.pool.submit(*a, **k)
+        self.count += 1
+        if self.count >= self.expected:
+            self.queued.set()
+        return future
+
+
+def run_together(run, scenes: dict, realisations: int, workers: int) -> dict:
+    """Every row's realisations as tasks on one pool of ``workers`` spawned
+    processes (``realisations`` tasks a row), the rows handed over in
+    order (the longest first, as in :data:`ALL_ROWS`), each row's
+    ``jaxdig.run`` waiting in a thread of its own. A worker whose row is
+    done goes on with the next row's tasks instead of waiting for the
+    slowest realisation. The workers share a persistent compilation cache
+    in a fresh temporary folder (:mod:`jaxdig._compile_cache`), so a scene
+    one has compiled is loaded by the other when it comes to that scene;
+    nothing is kept from an earlier run. Returns ``{name: (dataset,
+    seconds from the start of the table to the row's last result)}``."""
+    import multiprocessing
+    import tempfile
+    import threading
+    from concurrent.futures import ProcessPoolExecutor
+
+    from jaxdig import _compile_cache
+
+    out, errors, threads = {}, {}, []
+    cache = tempfile.TemporaryDirectory(prefix="jaxdig-table-xla-")
+    saved = {k: os.environ.get(k) for k in ("JAXDIG_COMPILE_CACHE", "JAX_COMPILATION_CACHE_DIR")}
+    os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
+    os.environ["JAXDIG_COMPILE_CACHE"] = cache.name
+    _compile_cache.enable()  # (the spawned workers read it from the environment)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def one(name, scene, handover):
+        t0 = time.perf_counter()
+        try:
+            ds = run(scene, executor=handover)
+            out[name] = (ds, time.perf_counter() - t0)
+        except BaseException as err:  # noqa: BLE001 (reported below, with the row's name)
+            errors[name] = err
+            handover.queued.set()
+
+    try:
+        for name, scene in scenes.items():
+            handover = _Handover(pool, realisations)
+            t = threading.Thread(target=one, args=(name, scene, handover))
+            t.start()
+            threads.append(t)
+            handover.queued.wait()
+        for t in threads:
+            t.join()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        for k, v in saved.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+        cache.cleanup()
+    if errors:
+        name, err = next(iter(errors.items()))
+        raise SystemExit(f"--together: row {name} failed: {err}")
+    return out
 
 
 #: Table I's simulation rows

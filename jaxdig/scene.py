@@ -892,6 +892,25 @@ class Scene:
                 f"on their step limit; set relax.tol_pe >= {enough:.2g} or numerics.dtype = "
                 f"\"float64\"")
 
+    def stability_problem(self) -> str | None:
+        """A one-line message if the damped dynamics' explicit step is past
+        the base drag's stability edge, else None: with ``relax.scheme``
+        ``one-eval`` or ``reference`` (``verlet``, and the hybrid's damped
+        phase) a grain's velocity is multiplied by about ``1 - mu dt / m``
+        each step, which grows for ``mu dt / m_s >= 2`` (``m_s = 1``, the
+        small grain), and the run ends ``diverged``. A paper preset (dt 0.6,
+        made for its mu = 5/30) given SPEC's mu = 5 alone is such a scene.
+        ``jaxdig.run`` and ``jaxdig run`` warn (the reliability tests run
+        past the edge on purpose, to see the ``diverged`` status)."""
+        rx, mu = self.relax, self.contact.mu
+        if rx.method == "fire" or rx.scheme == "exact-drag" or mu * rx.dt < 2.0:
+            return None
+        return (f"relax.dt = {rx.dt:g} with contact.mu = {mu:g}: the explicit damped step is "
+                f"unstable for mu dt / m_s >= 2 (here {mu * rx.dt:.3g}, m_s = 1 the small grain's "
+                f"mass), so the run will end diverged; take relax.dt < {2.0 / mu:.3g} or "
+                f"relax.scheme = \"exact-drag\" (with SPEC's drag on a paper preset: the relax "
+                f"fields of jaxdig.SPEC_READING)")
+
     # --- changing and serialising ------------------------------------------
     def replace(self, changes: Mapping[str, Any] | None = None, /, **kwargs) -> "Scene":
         """A copy with some fields changed, validated again.
@@ -1105,15 +1124,20 @@ def load_scene(path: str | Path) -> Scene:
 #: pushes, where the paper's rows end within 15,674 +- 5,450). At this drag
 #: the dynamics is underdamped (below the critical ``mu = 2 sqrt(eps m_s) /
 #: d_s``), where the hybrid's creep does not apply: the presets relax with
-#: damped velocity Verlet at dt 0.4 with the digger's free flights taken
-#: exactly, which lands the digger as close to a tight damped-Verlet
-#: reference as SPEC's dt 0.05 (benchmarks/results/accuracy_cost_lowdrag.md)
-#: and gives statistics indistinguishable from dt 0.2 (every KS p >= 0.19,
-#: pooled and permuted, on 10 x 2,000 bumps). ``preset(name).replace(SPEC_READING)`` is the same row at
-#: SPEC's reading.
+#: damped velocity Verlet at dt 0.6 with the digger's free flights taken
+#: exactly. From the same 100 paper-0.762 pushes it lands the digger
+#: 1.19e-3 d_s (mean) from a tight damped-Verlet reference (dt 0.05, tol
+#: 1e-16), where SPEC's own dt 0.05 lands 1.18e-3 (at tol 1e-12 the digger
+#: still creeps when the energies meet the tolerance: that, not the step,
+#: is the error), in 1,651 steps a push against SPEC's 19,767; dt 0.7 is
+#: 1.24e-3 mean and 4.5e-3 max, dt 0.8 1.6e-3 and 1.3e-2
+#: (benchmarks/results/accuracy_cost_presets.md). Its statistics are
+#: those of damped Verlet at dt 0.2 (benchmarks/README.md, "The relaxer
+#: at the paper's drag"). ``preset(name).replace(SPEC_READING)`` is the
+#: same row at SPEC's reading.
 PAPER_PROGRAM: dict[str, Any] = {
     "contact.mu": 5.0 / 30.0, "container.width": 30.0,
-    "relax.method": "verlet", "relax.dt": 0.4, "relax.coast": True,
+    "relax.method": "verlet", "relax.dt": 0.6, "relax.coast": True,
 }
 #: SPEC's reading of the paper's simulations (the ``Scene`` defaults) for
 #: the fields the paper presets change: ``contact.mu`` (SPEC's drag) and

@@ -135,10 +135,19 @@ def _results_for(name: str, args, out: Path):
 
 def _wall_times(runs) -> str:
     lines = ["| scene | realisations | bumps | wall time |", "|---|---|---|---|"]
+    pooled = None
     for name, ds in runs.items():
         wall = ds.attrs.get("row_wall_s", ds.attrs.get("fidelity_wall_s"))
         text = "-" if wall is None else f"{float(wall) / 60:.1f} min"
+        if wall is None and "table_wall_s" in ds.attrs:
+            # a row run beside the others on one pool (table_row.py --together)
+            text = f"done after {float(ds.attrs['together_row_end_s']) / 60:.1f} min of the table"
+            pooled = float(ds.attrs["table_wall_s"])
         lines.append(f"| {name} | {ds.sizes['realisation']} | {int(ds.n_bumps.sum())} | {text} |")
+    if pooled is not None:
+        lines.append(f"\nThe rows ran together, every realisation a task on one pool of worker "
+                     f"processes (`python benchmarks/table_row.py --scene all --together`): "
+                     f"{pooled / 60:.1f} min for the table.")
     return "\n".join(lines) + "\n"
 
 

@@ -26,8 +26,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
+import jaxdig
 from jaxdig import cli, results
-from jaxdig.scene import preset
+from jaxdig.scene import preset, preset_names
 from jaxdig.status import Status
 
 TINY = preset("tiny")
@@ -401,6 +402,38 @@ def test_resume_of_a_finished_run_is_accepted(tmp_path, capsys, no_engine):
     assert cli.main([*RUN, "--out", str(tmp_path / OUT), "--resume"]) == 0
     assert "already complete" in capsys.readouterr().err
     assert _snapshot(tmp_path) == before
+
+
+def test_stability_check_names_the_step_and_the_drag():
+    """The explicit damped step's drag edge, mu dt / m_s = 2: every preset
+    is inside it, a paper preset given SPEC's mu = 5 alone (its dt 0.6 made
+    for mu = 5/30) is past it, with one line naming both fields and the
+    largest stable step; the exact-drag scheme, FIRE and SPEC's reading
+    are not flagged."""
+    for name in preset_names():
+        assert preset(name).stability_problem() is None, name
+    paper = preset("paper-0.762")
+    message = paper.replace({"contact.mu": 5.0}).stability_problem()
+    assert message is not None and "\n" not in message
+    assert message.startswith("relax.dt = 0.6 with contact.mu = 5")
+    assert "relax.dt < 0.4" in message and "SPEC_READING" in message
+    assert paper.replace({"contact.mu": 5.0, "relax.scheme": "exact-drag"}).stability_problem() is None
+    assert paper.replace(jaxdig.SPEC_READING).stability_problem() is None
+    edge = TINY.replace({"relax.dt": 2.0 / TINY.contact.mu})
+    assert edge.stability_problem() is not None
+    assert edge.replace({"relax.method": "fire"}).stability_problem() is None
+
+
+def test_cli_warns_of_a_step_past_the_drag_edge(tmp_path, monkeypatch, capsys, no_engine):
+    """``jaxdig run`` on a scene past the edge says so on stderr, in one
+    line naming the fields, before it starts the run (here the stub)."""
+    scene = tmp_path / "edge.toml"
+    scene.write_text(TINY.replace({"relax.dt": 0.5}).to_toml())
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(AssertionError, match="started a run"):
+        cli.main(["run", "--scene", str(scene), "--realisations", "2", "--quiet"])
+    err = [line for line in capsys.readouterr().err.splitlines() if "relax.dt" in line]
+    assert len(err) == 1 and err[0].startswith("jaxdig: warning: relax.dt = 0.5 with contact.mu = 5")
 
 
 def test_float32_tolerance_check_matches_the_preset():

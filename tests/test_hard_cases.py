@@ -312,14 +312,17 @@ def test_digger_pushed_into_a_wall(base, where, heading):
 # --------------------------------------------------------------------------
 
 def test_hard_cases_at_the_papers_drag(base):
-    """At mu = 5/30 (underdamped: the digger rebounds and flies) with damped
-    Verlet at dt 0.4 and the flights taken exactly (``relax.coast``): two
+    """At mu = 5/30 (underdamped: the digger rebounds and flies) with the
+    paper presets' relaxer (``PAPER_PROGRAM``'s relax fields: damped Verlet
+    at dt 0.6, the flights taken exactly, ``relax.coast``): two
     coincident grains and a grain at the digger's centre (first run), grains
     up to 3 d_s beyond the walls (second), and the digger pushed into the
     left wall (third) all end at the bump limit with no NaN, the grains
     pushed apart, the digger reaching the wall and never through it. The three runs differ in
     traced values only: one program."""
-    low = BASE.replace({"contact.mu": 1 / 6, "relax.dt": 0.4, "relax.coast": True,
+    presets_relaxer = {k: v for k, v in jaxdig.PAPER_PROGRAM.items() if k.startswith("relax.")}
+    assert presets_relaxer["relax.coast"] and presets_relaxer["relax.method"] == "verlet"
+    low = BASE.replace({"contact.mu": 1 / 6, **presets_relaxer,
                         "relax.tol_pe": 1e-10, "relax.tol_ke": 1e-10,
                         "relax.max_steps": 400_000})
     pos, diam, dpos = (a.copy() for a in base)
@@ -410,6 +413,7 @@ def test_results_converge_as_dt_shrinks(base):
         assert dt < DT_EDGE
         scene = BASE.replace({"relax.dt": dt, "relax.tol_pe": 1e-12, "relax.tol_ke": 1e-12,
                               "stop.max_bumps": 2})
+        assert scene.stability_problem() is None
         ds = run(scene, LANES, packings=pk)
         assert_clean(ds)
         assert np.all(ds.status.values == Status.MAX_BUMPS)
@@ -450,7 +454,9 @@ def test_dt_beyond_the_edge_stops_only_that_lane(base, reference, bad_dt):
 def test_whole_ensemble_beyond_the_edge(base):
     """Every lane at dt = 0.5 from the start: bump 0 (already relaxed)
     converges, the first push diverges; status diverged, all finite."""
-    ds = run(BASE.replace({"relax.dt": 0.5}), LANES, packings=_packings(*base))
+    # the run warns up front that the step is past the edge (Scene.stability_problem)
+    with pytest.warns(RuntimeWarning, match=r"relax.dt = 0.5 with contact.mu = 5: .* 2.5"):
+        ds = run(BASE.replace({"relax.dt": 0.5}), LANES, packings=_packings(*base))
     assert_clean(ds)
     assert np.all(ds.status.values == Status.DIVERGED)
     assert np.all(ds.relax_status.values[:, 0] == Status.RUNNING)

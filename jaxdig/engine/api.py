@@ -138,10 +138,10 @@ def run_records(scene: Scene, realisations: int | Sequence[int] = 10, seed: int 
     seed = int(seed)
     if max_bumps is not None:
         scene = scene.replace({"stop.max_bumps": max_bumps})
-    problem = scene.precision_problem()
-    if problem is not None:
-        import warnings
-        warnings.warn(f"jaxdig: {problem}", RuntimeWarning, stacklevel=3)
+    import warnings
+    for problem in (scene.precision_problem(), scene.stability_problem()):
+        if problem is not None:
+            warnings.warn(f"jaxdig: {problem}", RuntimeWarning, stacklevel=3)
     kwargs = dict(strategy=strategy, progress=progress, push_table=push_table, packings=packings,
                   checkpoint=checkpoint, resume=resume, checkpoint_every=checkpoint_every,
                   capacity=capacity)

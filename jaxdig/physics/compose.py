@@ -98,12 +98,11 @@ def make_space(scene: Scene):
     """
     box = np.asarray(scene.box, dtype=np.float64)
     if scene.periodic:
-        # jax-md's periodic displacement, with the side in the positions'
-        # dtype: a float64 side (a strongly typed array under x64) would
-        # promote a float32 run's digger forces and energies to float64
+        # the minimum image of the difference, with the side in the
+        # positions' dtype: a float64 side (a strongly typed array under x64)
+        # would promote a float32 run's digger forces and energies to float64
         def displacement(ra, rb, **unused):
-            return space.periodic_displacement(jnp.asarray(box, ra.dtype),
-                                               space.pairwise_displacement(ra, rb))
+            return T.minimum_image(space.pairwise_displacement(ra, rb), box)
 
         to_cells = lambda pos: jnp.mod(pos, jnp.asarray(box, pos.dtype))
         cell_box = box

@@ -130,6 +130,19 @@ class PairLayout(NamedTuple):
     energy: Callable
 
 
+def minimum_image(dr: jax.Array, side) -> jax.Array:
+    """A periodic difference wrapped to its minimum image, ``dr - side
+    round(dr / side)``: within ``[-side/2, side/2]``, and equal to jax-md's
+    ``space.periodic_displacement`` (``mod(dr + side/2, side) - side/2``)
+    to rounding, except at exactly half a side, where either image is the
+    nearest. The same wrap without the remainder, which XLA's CPU backend
+    computes far more slowly than a rounding: with jax-md's wrap the
+    paper-0.762-pbc step measured 1.37x this one's
+    (``benchmarks/step_ablation.py --scene paper-0.762-pbc``)."""
+    side = jnp.asarray(side, dr.dtype)
+    return dr - side * jnp.round(dr * (1 / side))
+
+
 def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False,
                   complex_update: bool | None = None) -> PairLayout:
     """Geometry of every candidate pair in a jax-md neighbour list.
@@ -150,13 +163,11 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False,
 
     Each neighbour's position, diameter and (with ``velocities``) velocity is
     gathered once per evaluation. Differences ``r_i - r_j`` are taken per
-    component; in a periodic box each is wrapped to its minimum image with
-    jax-md's ``space.periodic_displacement``. Padding entries (index N) are
+    component; in a periodic box each is wrapped to its minimum image
+    (:func:`minimum_image`). Padding entries (index N) are
     masked. Coincident centres get the normal +x for i > j and -x for i < j
     (antisymmetric, so forces stay equal and opposite).
     """
-    from jax_md import space
-
     lx, ly = float(box[0]), float(box[1])
 
     def contacts(b: Bodies, i, j, real) -> PairGeometry:
@@ -169,8 +180,8 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False,
         dx = own(px) - px[j]
         dy = own(py) - py[j]
         if periodic:
-            dx = space.periodic_displacement(jnp.asarray(lx, dx.dtype), dx)
-            dy = space.periodic_displacement(jnp.asarray(ly, dy.dtype), dy)
+            dx = minimum_image(dx, lx)
+            dy = minimum_image(dy, ly)
         r2 = dx * dx + dy * dy
         apart = r2 > 0
         inv_r = jnp.where(apart, jax.lax.rsqrt(jnp.where(apart, r2, 1.0)), 0.0)
