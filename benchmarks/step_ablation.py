@@ -15,9 +15,11 @@ in the same round, and what that saves.
 
 On a periodic scene the container-wall variant is left out and one more is
 timed: the differences wrapped by jax-md's ``periodic_displacement`` (a
-remainder) instead of jaxdig's rounding (``minimum_image``).
+remainder) instead of jaxdig's rounding (``minimum_image``). On a coasting
+scene (the paper presets) one more: the step without the check for a free
+flight (``relax.coast`` off).
 
-Writes ``results/step_ablation[_SCENE].{json,md}``.
+Writes ``results/step_ablation[_SCENE].{json,md}`` (``--name``: ``_NAME``).
 
     python benchmarks/step_ablation.py                 # about 2 minutes
 """
@@ -49,6 +51,12 @@ VARIANTS = {
 #: ``space.periodic_displacement`` does (a remainder) instead of jaxdig's
 #: rounding (:func:`jaxdig.physics.terms.minimum_image`)
 MOD_WRAP = "jax-md's mod wrap"
+
+
+#: the variant of a coasting scene (``relax.coast``) without the check for a
+#: free flight after each step (the damped step alone; from the benchmark's
+#: start, a pushed digger in contact, no flight is taken in either)
+NO_COAST = "without the coast check"
 
 
 def _mod_wrap(dr, side):
@@ -89,6 +97,7 @@ def main():
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--rounds", type=int, default=30)
     ap.add_argument("--core", type=int, default=0, help="the CPU this process is pinned to")
+    ap.add_argument("--name", default=None, help="results/step_ablation_NAME.{json,md}")
     args = ap.parse_args()
     os.sched_setaffinity(0, {args.core})
 
@@ -104,10 +113,13 @@ def main():
                 if set(leave_out) <= terms}
     if scene.periodic:
         variants[MOD_WRAP] = ((), _mod_wrap)
+    if scene.relax.coast:
+        variants[NO_COAST] = ((), None)
     loops = {}
     for name, (leave_out, wrap) in variants.items():
         t0 = time.perf_counter()
-        compiled, call_args, fusions = compiled_loop(scene, packings, args.steps, leave_out, wrap)
+        s = scene.replace({"relax.coast": False}) if name == NO_COAST else scene
+        compiled, call_args, fusions = compiled_loop(s, packings, args.steps, leave_out, wrap)
         jax.block_until_ready(compiled(*call_args))
         loops[name] = (compiled, call_args, fusions, time.perf_counter() - t0)
     times = {name: [] for name in loops}
@@ -128,7 +140,8 @@ def main():
                      "share_of_step": 1.0 - ratio, "fusions_in_program": fusions,
                      "compile_s": compile_s})
         print(rows[-1], flush=True)
-    name = "step_ablation" + ("" if args.scene == "paper-0.762" else f"_{args.scene}")
+    name = "step_ablation" + (f"_{args.name}" if args.name else
+                              "" if args.scene == "paper-0.762" else f"_{args.scene}")
     write_tables(name, rows, {
         "scene": args.scene, "steps": args.steps, "rounds": args.rounds, "core": args.core,
         **machine_info(), "command": "python benchmarks/step_ablation.py " + " ".join(sys.argv[1:])})

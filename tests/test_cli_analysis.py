@@ -175,6 +175,27 @@ def test_reproduce_table1_script_reuses_saved_runs(run_file, tmp_path):
     assert sorted(p.name for p in (out / "figures" / "tiny").iterdir()) == sorted(plots.FIGURES)
 
 
+def test_reproduce_table1_wall_times_of_a_pooled_table(run_file):
+    """Rows run together on one pool (``table_row.py --together``) have no
+    wall time of their own: the table says when each row ended and how long
+    the whole table took; a row run alone gives its own time."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "reproduce_table1.py"
+    spec = importlib.util.spec_from_file_location("reproduce_table1", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    pooled = results.load(run_file)
+    pooled.attrs.update({"together_row_end_s": 120.0, "table_wall_s": 300.0})
+    alone = results.load(run_file)
+    alone.attrs["row_wall_s"] = 90.0
+    text = mod._wall_times({"pooled": pooled, "alone": alone})
+    assert "| pooled | " in text and "done after 2.0 min of the table |" in text
+    assert "| alone | " in text and "| 1.5 min |" in text
+    assert "5.0 min for the table" in text
+
+
 def test_reproduce_table1_reads_the_presets_or_spec():
     """``--reading spec`` runs SPEC's reading of each row (the committed
     benchmarks/runs/table1_spec), the default the presets themselves."""
