@@ -79,15 +79,11 @@ def compiled_loop(scene, packings, steps: int, leave_out: tuple, wrap=None):
     patch = (mock.patch("jaxdig.physics.terms.minimum_image", wrap) if wrap is not None
              else contextlib.nullcontext())
     with patch:
-        return _compiled_loop(scene, packings, steps, leave_out, jax, pushed_start)
-
-
-def _compiled_loop(scene, packings, steps, leave_out, jax, pushed_start):
-    _, relaxer, p, dyn, nbrs, diam = pushed_start(scene, packings, leave_out)
-    loop = jax.jit(lambda d, idx, diam: jax.lax.fori_loop(
-        0, steps, lambda i, d: relaxer.step(d, diam, idx, p), d))
-    args = (dyn, nbrs.idx, diam)
-    compiled = loop.lower(*args).compile()
+        _, relaxer, p, dyn, nbrs, diam = pushed_start(scene, packings, leave_out)
+        loop = jax.jit(lambda d, idx, diam: jax.lax.fori_loop(
+            0, steps, lambda i, d: relaxer.step(d, diam, idx, p), d))
+        args = (dyn, nbrs.idx, diam)
+        compiled = loop.lower(*args).compile()
     return compiled, args, compiled.as_text().count(" fusion(")
 
 
@@ -109,17 +105,17 @@ def main():
     from jaxdig.physics import make_model
 
     terms = set(make_model(scene).term_names)
-    variants = {name: (leave_out, None) for name, leave_out in VARIANTS.items()
+    # name: (scene, terms left out, minimum-image replacement)
+    variants = {name: (scene, leave_out, None) for name, leave_out in VARIANTS.items()
                 if set(leave_out) <= terms}
     if scene.periodic:
-        variants[MOD_WRAP] = ((), _mod_wrap)
+        variants[MOD_WRAP] = (scene, (), _mod_wrap)
     if scene.relax.coast:
-        variants[NO_COAST] = ((), None)
+        variants[NO_COAST] = (scene.replace({"relax.coast": False}), (), None)
     loops = {}
-    for name, (leave_out, wrap) in variants.items():
+    for name, (variant, leave_out, wrap) in variants.items():
         t0 = time.perf_counter()
-        s = scene.replace({"relax.coast": False}) if name == NO_COAST else scene
-        compiled, call_args, fusions = compiled_loop(s, packings, args.steps, leave_out, wrap)
+        compiled, call_args, fusions = compiled_loop(variant, packings, args.steps, leave_out, wrap)
         jax.block_until_ready(compiled(*call_args))
         loops[name] = (compiled, call_args, fusions, time.perf_counter() - t0)
     times = {name: [] for name in loops}

@@ -195,7 +195,10 @@ def run_together(run, scenes: dict, realisations: int, workers: int) -> dict:
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         for k, v in saved.items():
-            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
         cache.cleanup()
     if errors:
         name, err = next(iter(errors.items()))

@@ -166,9 +166,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     problem = scene.precision_problem()
     if problem:
         raise SceneError(problem)
-    unstable = scene.stability_problem()
-    if unstable:
-        print(f"jaxdig: warning: {unstable}", file=sys.stderr)
     _check_run_numbers(args)
     out = Path(args.out)
     ckpt = out.with_name(out.name + ".ckpt")

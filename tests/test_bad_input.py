@@ -424,16 +424,24 @@ def test_stability_check_names_the_step_and_the_drag():
     assert edge.replace({"relax.method": "fire"}).stability_problem() is None
 
 
-def test_cli_warns_of_a_step_past_the_drag_edge(tmp_path, monkeypatch, capsys, no_engine):
-    """``jaxdig run`` on a scene past the edge says so on stderr, in one
-    line naming the fields, before it starts the run (here the stub)."""
+def test_cli_warns_of_a_step_past_the_drag_edge(tmp_path, monkeypatch):
+    """``jaxdig run`` on a scene past the edge warns, once, in one line
+    naming the fields, before the run starts (here a stub): the warning of
+    ``jaxdig.run``, which the command calls."""
+    from jaxdig.engine import api
+
+    def run_here(*args, **kwargs):
+        raise AssertionError("the command got past its checks and started a run")
+
+    monkeypatch.setattr(api, "run_here", run_here)
     scene = tmp_path / "edge.toml"
     scene.write_text(TINY.replace({"relax.dt": 0.5}).to_toml())
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(AssertionError, match="started a run"):
-        cli.main(["run", "--scene", str(scene), "--realisations", "2", "--quiet"])
-    err = [line for line in capsys.readouterr().err.splitlines() if "relax.dt" in line]
-    assert len(err) == 1 and err[0].startswith("jaxdig: warning: relax.dt = 0.5 with contact.mu = 5")
+    with pytest.warns(RuntimeWarning) as caught, pytest.raises(AssertionError, match="started a run"):
+        cli.main(["run", "--scene", str(scene), "--realisations", "2", "--workers", "1", "--quiet"])
+    lines = [str(w.message) for w in caught if "relax.dt" in str(w.message)]
+    assert len(lines) == 1 and "\n" not in lines[0]
+    assert lines[0].startswith("jaxdig: relax.dt = 0.5 with contact.mu = 5")
 
 
 def test_float32_tolerance_check_matches_the_preset():
