@@ -4,12 +4,14 @@ results dataset (packings, compiles and set-up included).
 
 The run is ``jaxdig.run(scene, R, seed, strategy=..., workers=W)``, the same
 as ``jaxdig run --scene SCENE --realisations R --workers W --strategy map``.
-The numba loop of ``step_throughput`` runs first, in the same process, as a
-yardstick of the machine's speed at the time (this machine's speed has
-drifted by up to ~8x between days). Rows: one per realisation (bumps,
+The numba loop of ``step_throughput`` runs first and again after the last
+row, in the same process, as a yardstick of the machine's speed at either
+end (this machine's speed has drifted by up to ~8x between days, and by
+~1.5x within minutes). Rows: one per realisation (bumps,
 pushes, ejections, travel along the heading in d_s, steps, why it stopped) and one for the ensemble
 (wall time, the dataset's own compute time, realisation-steps, us per
-realisation-step of wall time, the numba yardstick); the Table I row of the
+realisation-step of wall time, the numba yardstick at the start and at
+the end); the Table I row of the
 run beside the paper's is written after the table.
 
 ``--scene`` takes a comma-separated list (``--scene all``: the four
@@ -116,6 +118,14 @@ def main(argv=None):
                      "us_per_realisation_step_wall": 1e6 * wall / max(1, steps),
                      "numba_us_per_step": yard["us_per_realisation_step"]})
         print(rows[-1], flush=True)
+    # the yardstick again once the rows are done: the machine's speed drifts
+    # within a run, so the record has it at both ends
+    yard_end = numba_rows(scenes[names[0]],
+                          jaxdig.make_packings(scenes[names[0]], indices=[0], seed=args.seed),
+                          args.numba_steps)
+    for row in rows:
+        if "numba_us_per_step" in row:
+            row["numba_us_per_step_end"] = yard_end["us_per_realisation_step"]
     if len(names) > 1:
         how = "on one pool" if args.together else "one after another"
         rows.append({"what": f"the {len(names)} rows, {how}", "wall_s": total})
