@@ -55,7 +55,7 @@ def replay(scene, bump: int, seed: int = 0, max_steps: int = 200_000) -> dict:
     from jaxdig.physics.compose import allocate_neighbors, default_capacity, make_model, \
         params_from_scene, update_neighbors
     from jaxdig.physics.terms import Bodies
-    from jaxdig.relax import COAST_QUIET, converged, make_relaxer
+    from jaxdig.relax import coast_quiet, converged, make_relaxer
 
     before = jaxdig.run(scene, [0], seed, max_bumps=bump, workers=1)
     pos = before.final_positions.values[0]
@@ -70,14 +70,11 @@ def replay(scene, bump: int, seed: int = 0, max_steps: int = 200_000) -> dict:
     b = Bodies(jnp.asarray(pos1[0]), jnp.zeros_like(jnp.asarray(pos1[0])), D,
                jnp.asarray(dpos1[0]), jnp.zeros(2))
     nbrs = allocate_neighbors(model, b.pos, int(default_capacity(scene) * 1.5), D, b.dpos)
-    n = diam.shape[0]
-    m = D ** 2
 
     @jax.jit
     def step(dyn, nbrs):
         new = relaxer.step(dyn, D, nbrs.idx, p)
-        ke_g = 0.5 * jnp.sum(m[:, None] * new.vel ** 2) / (n + 1)
-        quiet = (new.pe < COAST_QUIET * p.tol_pe) & (ke_g < COAST_QUIET * p.tol_ke)
+        quiet = coast_quiet(new, D, p, scene.relax.stop_rule)
         touch = jnp.sum(model.digger_contacts(Bodies(new.pos, new.vel, D, new.dpos, new.dvel), p)[1]) > 0
         before = jnp.sqrt(jnp.sum(dyn.dvel ** 2))
         flew = jnp.sqrt(jnp.sum((new.dpos - dyn.dpos) ** 2)) > 10 * before * p.dt + 1e-12

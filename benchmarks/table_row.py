@@ -77,9 +77,8 @@ def main(argv=None):
     names = ALL_ROWS if args.scene == "all" else args.scene.split(",")
     changes = parse_sets(args.set)
     scenes = {n: bench_preset(n).replace(changes) for n in names}
-    yard = numba_rows(scenes[names[0]],
-                      jaxdig.make_packings(scenes[names[0]], indices=[0], seed=args.seed),
-                      args.numba_steps)
+    yard_packing = jaxdig.make_packings(scenes[names[0]], indices=[0], seed=args.seed)
+    yard = numba_rows(scenes[names[0]], yard_packing, args.numba_steps)
     print(yard, flush=True)
     rows, runs, total = [], {}, 0.0
     run = lambda scene, executor=None: jaxdig.run(
@@ -120,9 +119,7 @@ def main(argv=None):
         print(rows[-1], flush=True)
     # the yardstick again once the rows are done: the machine's speed drifts
     # within a run, so the record has it at both ends
-    yard_end = numba_rows(scenes[names[0]],
-                          jaxdig.make_packings(scenes[names[0]], indices=[0], seed=args.seed),
-                          args.numba_steps)
+    yard_end = numba_rows(scenes[names[0]], yard_packing, args.numba_steps)
     for row in rows:
         if "numba_us_per_step" in row:
             row["numba_us_per_step_end"] = yard_end["us_per_realisation_step"]

@@ -640,6 +640,17 @@ COAST_MIN_STEPS = 4.0
 COAST_MAX_FRACTION = 0.5
 
 
+def coast_quiet(dyn: Dynamics, diam, p: Params, rule: str = "mean") -> jax.Array:
+    """Where the coasting relaxer looks for a free flight (:func:`coasting`):
+    the potential measure and the grains' kinetic measure (``rule``, the
+    ``relax.stop_rule``; the digger's own left out) both below
+    ``COAST_QUIET`` times their tolerances."""
+    n = diam.shape[0]
+    m, _ = _masses(diam, p)
+    ke_g = 0.5 * jnp.sum(m[:, None] * dyn.vel ** 2) / (n if rule == "authors" else n + 1)
+    return (dyn.pe < COAST_QUIET * p.tol_pe) & (ke_g < COAST_QUIET * p.tol_ke)
+
+
 def coasting(relaxer: Relaxer, model: Model, *, scheme: str, walls, recess: bool = True,
              rule: str = "mean") -> Relaxer:
     """Damped dynamics whose free flights of the digger are taken in one step
@@ -784,11 +795,8 @@ def coasting(relaxer: Relaxer, model: Model, *, scheme: str, walls, recess: bool
 
     def step(dyn: Dynamics, diam, nbr_idx, p: Params) -> Dynamics:
         dyn = relaxer.step(dyn, diam, nbr_idx, p)
-        n = diam.shape[0]
-        m, _ = _masses(diam, p)
-        ke_g = 0.5 * jnp.sum(m[:, None] * dyn.vel ** 2) / (n if rule == "authors" else n + 1)
-        quiet = (dyn.pe < COAST_QUIET * p.tol_pe) & (ke_g < COAST_QUIET * p.tol_ke)
-        return jax.lax.cond(quiet, lambda d: jump(d, diam, p), lambda d: d, dyn)
+        return jax.lax.cond(coast_quiet(dyn, diam, p, rule), lambda d: jump(d, diam, p),
+                            lambda d: d, dyn)
 
     return Relaxer(relaxer.init, step)
 
