@@ -13,6 +13,22 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
+def cpu_model() -> str:
+    """The CPU's model name and whether it has AVX-512 (Linux; "n/a"
+    elsewhere): XLA compiles for the host's instruction set, so the
+    rounding, and with it a chaotic run's realisations, can differ from
+    one CPU to another."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return "n/a"
+    name = next((line.split(":", 1)[1].strip() for line in text.splitlines()
+                 if line.startswith("model name")), "n/a")
+    flags = next((line.split(":", 1)[1].split() for line in text.splitlines()
+                  if line.startswith("flags")), [])
+    return f"{name}{', AVX-512' if 'avx512f' in flags else ''}"
+
+
 def machine_info() -> dict:
     def v(name):
         try:
@@ -23,6 +39,7 @@ def machine_info() -> dict:
     return {
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "machine": platform.machine(), "processor": platform.processor() or platform.machine(),
+        "cpu": cpu_model(),
         "cpus": os.cpu_count(), "python": platform.python_version(),
         "backend": jax.default_backend(), "devices": len(jax.devices()),
         "jax": v("jax"), "jax-md": v("jax-md"), "jaxdig": v("jaxdig"),
