@@ -22,11 +22,13 @@ def cpu_model() -> str:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
         return "n/a"
-    name = next((line.split(":", 1)[1].strip() for line in text.splitlines()
-                 if line.startswith("model name")), "n/a")
-    flags = next((line.split(":", 1)[1].split() for line in text.splitlines()
-                  if line.startswith("flags")), [])
-    return f"{name}{', AVX-512' if 'avx512f' in flags else ''}"
+    first = {}  # each key's first value (the first core's)
+    for line in text.splitlines():
+        key, sep, value = line.partition(":")
+        if sep:
+            first.setdefault(key.strip(), value.strip())
+    avx512 = "avx512f" in first.get("flags", "").split()
+    return first.get("model name", "n/a") + (", AVX-512" if avx512 else "")
 
 
 def machine_info() -> dict:
