@@ -22,12 +22,12 @@ def main():
     scene = bench_preset(args.scene)
     rows = []
     for method in ("lbfgs", "fire"):
-        opts = jaxdig.packing.PackingOptions(method=method)
+        grown = scene.replace({"grains.minimizer": method})
         t0 = time.perf_counter()
-        jaxdig.make_packings(scene, 1, seed=99, options=opts)
+        jaxdig.make_packings(grown, 1, seed=99)
         first = time.perf_counter() - t0
         t0 = time.perf_counter()
-        p = jaxdig.make_packings(scene, args.n, seed=0, options=opts)
+        p = jaxdig.make_packings(grown, args.n, seed=0)
         run = time.perf_counter() - t0
         rows.append({"method": method, "n": args.n, "first_call_s (compile + 1 packing)": first,
                      "run_s": run, "phi_mean": float(np.mean(p.phi)),

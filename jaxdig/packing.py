@@ -11,10 +11,12 @@ realisation of a scene, following SPEC section 2:
    diameter 1), then large (diameter ``size_ratio``); the centres are
    independent draws, so the order carries no spatial information.
 2. **Growth.** Every diameter is scaled by a common factor ``s`` that grows in
-   ``growth_steps`` stages from ``phi(s) = phi_start`` to ``s = 1``, linearly in
-   ``phi``. After each growth step the elastic energy (SPEC 3: grain-grain and
-   grain-digger ``eps/2 (1 - r/d)^2``, walls ``eps/2 (1 - 2h/d)^2``) is
-   minimised with the digger held fixed, by L-BFGS (default) or FIRE. An
+   ``grains.growth_steps`` stages from ``phi(s) = grains.phi_start`` to
+   ``s = 1``, linearly in ``phi`` (one stage: ``s = 1`` at once). After each growth step the elastic energy
+   (SPEC 3: grain-grain and grain-digger ``eps/2 (1 - r/d)^2``, walls
+   ``eps/2 (1 - 2h/d)^2``) is minimised with the digger held fixed, by
+   ``grains.minimizer``: L-BFGS (default) or FIRE. These three are scene
+   fields, since they decide what the packing is. An
    intermediate stage ends when the largest force is below
    ``stage_force_tol``, the last one when it is below ``final_force_tol``;
    below jamming that is a state with (numerically) no overlap at all.
@@ -72,20 +74,17 @@ __all__ = ["Packings", "PackingOptions", "make_packings", "packing_key", "packin
 
 #: The random stream of the seed that packings draw from.
 PACKING_STREAM = 1
-METHODS = ("fire", "lbfgs")
 STRATEGIES = ("map", "vmap")
 NEIGHBORS = ("list", "all-pairs")
 
 
 @dataclass(frozen=True)
 class PackingOptions:
-    """How packings are computed (not what they are). Changing any field
-    recompiles.
+    """How packings are computed (not what they are: the growth's stages
+    and minimiser are the scene's, ``grains.growth_steps``, ``phi_start``
+    and ``minimizer``). Changing any field recompiles.
 
     Attributes:
-      method: ``"lbfgs"`` (optax L-BFGS with a zoom line search; the
-        default, about 3 times faster here) or ``"fire"`` (jax-md's FIRE, unit
-        masses).
       strategy: how realisations share the compiled call: ``"map"`` (one after
         the other, one compiled program for any count; each stops when it is
         done, and a realisation is bit for bit the same whatever else is in
@@ -95,8 +94,6 @@ class PackingOptions:
         the minimisation amplifies that into a different packing).
       neighbors: ``"list"`` (the scene's dense jax-md neighbour list, rebuilt
         by the skin rule) or ``"all-pairs"``.
-      growth_steps: growth stages from ``phi_start`` to the final diameters.
-      phi_start: area fraction of the first stage (capped at the final one).
       stage_force_tol: an intermediate stage ends when every grain's force
         (``|grad E|``, eps/d_s) is below this.
       final_force_tol: the same for the last stage; below jamming the energy
@@ -107,11 +104,8 @@ class PackingOptions:
       capacity: neighbour slots per grain; 0 chooses from the scene
         (:func:`packing_capacity`). It grows by half on an overflow.
     """
-    method: str = "lbfgs"
     strategy: str = "map"
     neighbors: str = "list"
-    growth_steps: int = 10
-    phi_start: float = 0.3
     stage_force_tol: float = 1e-2
     final_force_tol: float = 1e-12
     max_stage_steps: int = 2_000
@@ -120,7 +114,7 @@ class PackingOptions:
     capacity: int = 0
 
     def __post_init__(self):
-        for name, allowed in (("method", METHODS), ("strategy", STRATEGIES),
+        for name, allowed in (("strategy", STRATEGIES),
                               ("neighbors", NEIGHBORS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be one of "
@@ -136,8 +130,6 @@ class PackingOptions:
                 where = f"{'>' if lo_open else '>='} {lo:g}" + ("" if hi is None else f" and < {hi:g}")
                 raise ValueError(f"{name} = {value!r}: must be {kind} {where}")
 
-        number("growth_steps", 1, integer=True)
-        number("phi_start", 0.0, lo_open=True, hi=1.0)
         number("stage_force_tol", 0.0, lo_open=True)
         number("final_force_tol", 0.0, lo_open=True)
         number("max_stage_steps", 1, integer=True)
@@ -160,7 +152,7 @@ class Packings(NamedTuple):
       indices: realisation indices [n].
       converged: [n] True where the last stage met ``final_force_tol``.
       steps: minimiser iterations [n], all stages together.
-      stage_steps: iterations of each growth stage [n, growth_steps].
+      stage_steps: iterations of each growth stage [n, grains.growth_steps].
       base_positions: the packing before thinning [n, N_base, 2], or None.
       base_diameters: its diameters [n, N_base], or None.
       base_phi: its ``phi_2D`` [n], or None.
@@ -324,7 +316,8 @@ def _growth_scene(scene: Scene) -> Scene:
     return Scene(
         name="packing", container=c,
         grains=Grains(size_ratio=g.size_ratio, small_fraction=g.small_fraction,
-                      count=scene.n_base_grains),
+                      count=scene.n_base_grains, growth_steps=g.growth_steps,
+                      phi_start=g.phi_start, minimizer=g.minimizer),
         digger=Digger(diameter=scene.digger.diameter, recess=0.0, start=scene.digger_start),
         contact=Contact(eps=scene.contact.eps, b_n=0.0, b_t=0.0, mu=0.0),
         # the dense list: the growth's packings do not depend on the engine's
@@ -391,8 +384,12 @@ def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
     n_base = d_final_np.shape[0]
     d_final = jnp.asarray(d_final_np, dtype)
     phi_base = float(phi_2d(gscene, d_final_np))
-    n_stages = opts.growth_steps
-    scales = np.sqrt(np.linspace(min(opts.phi_start, phi_base) / phi_base, 1.0, n_stages))
+    growth = gscene.grains
+    n_stages = growth.growth_steps
+    # evenly spaced in phi, the first at phi_start and the last at the
+    # targets (one stage: the targets at once)
+    first = min(growth.phi_start, phi_base) / phi_base if n_stages > 1 else 1.0
+    scales = np.sqrt(np.linspace(first, 1.0, n_stages))
     scales = jnp.asarray(scales, dtype)
     zeros = jnp.zeros((n_base, 2), dtype)
     dzero = jnp.zeros(2, dtype)
@@ -400,7 +397,8 @@ def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
     def energy(pos, diam, nbr_idx):
         return model.forces(Bodies(pos, zeros, diam, dpos, dzero), nbr_idx, params).energy
 
-    start, step, restart = (_fire if opts.method == "fire" else _lbfgs)(energy, opts)
+    fire = growth.minimizer == "fire"
+    start, step, restart = (_fire if fire else _lbfgs)(energy, opts)
 
     def place(key):
         """Uniform centres, each its final radius clear of the digger disk
@@ -468,7 +466,7 @@ def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
               jnp.int32(0), jnp.zeros(n_stages, jnp.int32), jnp.bool_(False), jnp.bool_(False))
         state, nbrs, _, _, stage_steps, _, converged = jax.lax.while_loop(
             lambda c: ~c[5], body, c0)
-        pos = state.position if opts.method == "fire" else state[0]
+        pos = state.position if fire else state[0]
         return pos, stage_steps, converged, overflow(nbrs)
 
     max_overlap = _overlap_fn(gscene)

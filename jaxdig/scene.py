@@ -292,6 +292,14 @@ _rules(
                     derived=0, auto_doc="from phi", note=f'0: also "{AUTO}"'),
     thin_fraction=FieldRule("share removed at random from a packing at phi / (1 - this)",
                             lo=0.0, hi=0.9, note="0: no thinning"),
+    growth_steps=FieldRule("packing: growth stages, each minimised", kind="integer",
+                           lo=1, hi=10_000, note="1: straight to the final sizes"),
+    phi_start=FieldRule("packing: area fraction of the first growth stage",
+                        lo=0.0, hi=1.0, lo_open=True, hi_open=True,
+                        note="capped at the packing's phi"),
+    minimizer=FieldRule("packing: the minimiser of each growth stage",
+                        kind="choice", choices=("lbfgs", "fire"),
+                        means={"lbfgs": "L-BFGS", "fire": "FIRE, unit masses"}),
 )
 
 
@@ -305,12 +313,23 @@ class Grains:
     ``"auto"``, means: from ``phi``). ``thin_fraction`` > 0 makes the
     packing by removing that share of grains at random from a denser packing
     at ``phi / (1 - thin_fraction)`` (the paper's 0.686 and 0.610 scenes
-    come from its 0.762 packing)."""
+    come from its 0.762 packing).
+
+    The preparation (SPEC 2's "random points, quasi-static growth, energy
+    minimisation", whose rate the paper does not give): the diameters grow
+    from those at area fraction ``phi_start`` to their targets in
+    ``growth_steps`` stages, evenly spaced in phi, the elastic energy
+    minimised after each by ``minimizer`` (``jaxdig.packing``). Fewer
+    stages is a faster, less quasi-static compression; one stage places
+    the grains at their final sizes and minimises once."""
     size_ratio: float = 1.6667
     small_fraction: float = 0.5
     phi: float = 0.762
     count: int = 0
     thin_fraction: float = 0.0
+    growth_steps: int = 10
+    phi_start: float = 0.3
+    minimizer: str = "lbfgs"
 
     def __post_init__(self):
         _validate(self, "grains")

@@ -28,6 +28,20 @@ A sweep file (TOML)::
     [set]                           # optional: fields fixed for every point
     "stop.max_bumps" = 5000
 
+    [derive]                        # optional: fields computed from each point's scene
+    "container.width" = "container.length"
+    "contact.mu" = "5 / container.length"
+
+A derived field is an arithmetic expression (numbers, ``+ - * / **``,
+parentheses, ``min``, ``max``, ``sqrt``) of the point's numeric scene
+fields by their dotted names (a point field such as ``digger.start``: a
+list of two, ``["0.4 * container.length", "container.width / 2"]``),
+evaluated in the order given on the scene
+with the fixed and varied fields applied (and the derived ones before it):
+the authors' program reads its drag in units of its box, so a sweep over
+the box side ties the drag to it as above. Derived fields are not part of
+a point's name, which its varied values make unique.
+
 Results: ``DIR/<point>.nc``, one results file per point (atomic; it holds
 its scene and seed), named by its values (``grains.phi=0.7,digger.recess=2.nc``),
 and ``DIR/sweep.json``, the sweep itself. Run again, a sweep computes only
@@ -39,8 +53,10 @@ with the swept fields as dimensions.
 
 from __future__ import annotations
 
+import ast
 import json
 import math
+import operator
 import os
 import sys
 import time
@@ -62,7 +78,7 @@ __all__ = ["Sweep", "SweepError", "SweepReport", "load_spec", "sweep", "run_swee
 MANIFEST = "sweep.json"
 #: how the varied fields combine
 MODES = ("product", "zip")
-_KEYS = ("base", "realisations", "seed", "mode", "vary", "set", "name")
+_KEYS = ("base", "realisations", "seed", "mode", "vary", "set", "derive", "name")
 
 
 class SweepError(JaxdigError):
@@ -85,6 +101,7 @@ class Sweep:
     fixed: dict[str, Any] = field(default_factory=dict)
     name: str = "sweep"
     source: str = "sweep"
+    derived: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
         src = self.source
@@ -114,6 +131,11 @@ class Sweep:
             _check_field(src, "set", name)
             if name in self.vary:
                 raise SweepError(f"{src}: set.{name}: also varied")
+        for name, expr in self.derived.items():
+            _check_field(src, "derive", name)
+            if name in self.vary or name in self.fixed:
+                raise SweepError(f"{src}: derive.{name}: also {'varied' if name in self.vary else 'set'}")
+            _expressions(src, name, expr)
         if self.mode == "zip":
             counts = {name: len(v) for name, v in self.vary.items()}
             if len(set(counts.values())) > 1:
@@ -137,14 +159,102 @@ class Sweep:
         return out
 
     def scene_at(self, point: Mapping[str, Any]) -> Scene:
-        """The scene of one point: the base with the fixed and the point's fields."""
-        return self.base.replace({**self.fixed, **point},
-                                 name=f"{self.base.name} {point_name(point)}")
+        """The scene of one point: the base with the fixed and the point's
+        fields, then the derived ones computed from it in order."""
+        changes = {**self.fixed, **point}
+        for name, expr in self.derived.items():
+            changes[name] = _evaluate(self.source, name, expr, {**self.base.flat(), **changes})
+        return self.base.replace(changes, name=f"{self.base.name} {point_name(point)}")
 
     def to_dict(self) -> dict:
         return {"name": self.name, "base": self.base.to_dict(),
                 "vary": {k: list(v) for k, v in self.vary.items()}, "mode": self.mode,
-                "realisations": self.realisations, "seed": self.seed, "set": dict(self.fixed)}
+                "realisations": self.realisations, "seed": self.seed, "set": dict(self.fixed),
+                "derive": dict(self.derived)}
+
+
+#: what a derived field's expression may use besides numbers and fields
+_OPERATORS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+              ast.Div: operator.truediv, ast.Pow: operator.pow, ast.USub: operator.neg,
+              ast.UAdd: operator.pos}
+_FUNCTIONS = {"min": min, "max": max, "sqrt": math.sqrt}
+
+
+def _expression(src: str, name: str, expr: Any) -> ast.expr:
+    """The parsed expression of derived field ``name``, checked: arithmetic
+    of numbers and scene fields only (one-line :class:`SweepError` else)."""
+    where = f"{src}: derive.{name}"
+    if not isinstance(expr, str) or not expr.strip():
+        raise SweepError(f"{where}: must be an expression in a string, e.g. \"5 / container.length\"")
+    try:
+        tree = ast.parse(expr.strip(), mode="eval").body
+    except SyntaxError:
+        raise SweepError(f"{where} = {expr!r}: not an arithmetic expression") from None
+
+    def check(node):
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) \
+                and not isinstance(node.value, bool):
+            return
+        if isinstance(node, ast.BinOp) and type(node.op) in _OPERATORS:
+            check(node.left), check(node.right)
+            return
+        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPERATORS:
+            check(node.operand)
+            return
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) \
+                and node.func.id in _FUNCTIONS and node.args and not node.keywords:
+            for a in node.args:
+                check(a)
+            return
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+            field_name = f"{node.value.id}.{node.attr}"
+            if field_name in FIELD_RULES and FIELD_RULES[field_name].kind in ("number", "integer"):
+                return
+            raise SweepError(f"{where} = {expr!r}: {field_name} is not a numeric scene field")
+        raise SweepError(f"{where} = {expr!r}: only numbers, numeric scene fields, "
+                         f"+ - * / **, min, max and sqrt are allowed")
+
+    check(tree)
+    return tree
+
+
+def _expressions(src: str, name: str, expr: Any) -> list[ast.expr]:
+    """The parsed expressions of derived field ``name``: one, or ``[x, y]``
+    for a point field (``digger.start``)."""
+    if FIELD_RULES[name].kind == "point":
+        if not isinstance(expr, list) or len(expr) != 2:
+            raise SweepError(f"{src}: derive.{name}: a point is derived from two expressions "
+                             f"[\"x\", \"y\"], got {expr!r}")
+        return [_expression(src, f"{name}[{i}]", e) for i, e in enumerate(expr)]
+    if FIELD_RULES[name].kind not in ("number", "integer"):
+        raise SweepError(f"{src}: derive.{name}: not a numeric field (set it instead)")
+    return [_expression(src, name, expr)]
+
+
+def _evaluate(src: str, name: str, expr: Any, values: Mapping[str, Any]) -> Any:
+    """Derived field ``name``'s value from the fields ``values`` (dotted
+    name -> value: the base scene's, with the point's changes)."""
+
+    def value(node):
+        if isinstance(node, ast.Constant):
+            return node.value
+        if isinstance(node, ast.BinOp):
+            return _OPERATORS[type(node.op)](value(node.left), value(node.right))
+        if isinstance(node, ast.UnaryOp):
+            return _OPERATORS[type(node.op)](value(node.operand))
+        if isinstance(node, ast.Call):
+            return _FUNCTIONS[node.func.id](*(value(a) for a in node.args))
+        return values[f"{node.value.id}.{node.attr}"]
+
+    try:
+        result = [float(value(tree)) for tree in _expressions(src, name, expr)]
+    except (ArithmeticError, ValueError, TypeError) as exc:
+        raise SweepError(f"{src}: derive.{name} = {expr!r}: {exc}") from None
+    if FIELD_RULES[name].kind == "point":
+        return result
+    if FIELD_RULES[name].kind == "integer":
+        return int(round(result[0]))
+    return result[0]
 
 
 def _check_field(src: str, table: str, name: str) -> None:
@@ -218,9 +328,12 @@ def from_dict(data: Mapping[str, Any], *, source: str = "sweep",
     fixed = data.get("set", {})
     if not isinstance(fixed, Mapping):
         raise SweepError(f"{source}: set: must be a table of 'section.field' = value")
+    derived = data.get("derive", {})
+    if not isinstance(derived, Mapping):
+        raise SweepError(f"{source}: derive: must be a table of 'section.field' = \"expression\"")
     return Sweep(base=scene, vary={k: _values(source, k, v) for k, v in vary.items()},
                  mode=data.get("mode", "product"), realisations=data.get("realisations", 4),
-                 seed=data.get("seed", 0), fixed=dict(fixed),
+                 seed=data.get("seed", 0), fixed=dict(fixed), derived=dict(derived),
                  name=str(data.get("name", "sweep")), source=source)
 
 

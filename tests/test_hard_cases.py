@@ -35,7 +35,7 @@ from jaxdig import results
 import jax
 from jaxdig.api import run
 from jaxdig.engine import Engine
-from jaxdig.packing import PackingOptions, Packings, make_packings
+from jaxdig.packing import Packings, make_packings
 from jaxdig.physics import overflowed
 from jaxdig.physics.compose import grow_capacity
 from jaxdig.relax import relax
@@ -211,7 +211,7 @@ def test_packing_fraction(phi, max_steps, made, expected):
     (status step_limit) with the mean energy above tolerance, finite."""
     scene = TINY.replace({"grains.phi": phi, "relax.max_steps": max_steps})
     if made == "grown":
-        pk = make_packings(scene, indices=[0], options=PackingOptions(method="fire"))
+        pk = make_packings(scene.replace({"grains.minimizer": "fire"}), indices=[0])
         pos, diam, dpos = pk.positions[0], pk.diameters[0], pk.digger_position[0]
     else:
         pos, diam = _placement(scene, 0)

@@ -101,7 +101,7 @@ def test_shapes_and_counts(tiny, packs):
     assert packs.diameters.shape == (n, N)
     assert packs.digger_position.shape == (n, 2)
     assert packs.phi.shape == packs.max_overlap.shape == packs.steps.shape == (n,)
-    assert packs.stage_steps.shape == (n, PackingOptions().growth_steps)
+    assert packs.stage_steps.shape == (n, tiny.grains.growth_steps)
     np.testing.assert_array_equal(packs.indices, [0, 1, 2])
     np.testing.assert_array_equal(packs.digger_position, np.tile(tiny.digger_start, (n, 1)))
     assert packs.positions.dtype == np.float64
@@ -243,14 +243,35 @@ def test_paper_split():
         assert abs(phi - scene.grains.phi) < 1e-3
 
 
+def test_growth_protocol_is_a_scene_field(tiny, packs):
+    """The preparation's rate (grains.growth_steps, phi_start) and its
+    minimiser decide the packing: the final sizes at once (one stage), or
+    three stages from phi 0.5 minimised by FIRE, are other packings of the
+    same grains from the same random placement, just as free of overlaps at
+    the same phi, each stage's iterations recorded."""
+    for changes, stages in (({"grains.growth_steps": 1}, 1),
+                            ({"grains.growth_steps": 3, "grains.phi_start": 0.5,
+                              "grains.minimizer": "fire"}, 3)):
+        _other_packing(tiny.replace(changes), stages, packs)
+
+
+def _other_packing(fast, stages, packs):
+    p = make_packings(fast, 3, seed=0)
+    assert p.stage_steps.shape == (3, stages)
+    np.testing.assert_array_equal(p.diameters, packs.diameters)
+    np.testing.assert_allclose(p.phi, packs.phi, rtol=0, atol=1e-12)
+    assert_valid(fast, p)
+    moved = np.abs(p.positions - packs.positions).max(axis=(1, 2))
+    assert np.all(moved > 0.1), moved       # another packing, not the default's rounded
+    assert p.converged.all()
+
+
 def test_options_validated():
-    with pytest.raises(ValueError, match="method"):
-        PackingOptions(method="newton")
-    with pytest.raises(ValueError, match="growth_steps"):
-        PackingOptions(growth_steps=0)
-    for bad in [dict(growth_steps=1.5), dict(growth_steps="10"), dict(capacity=2.5),
+    with pytest.raises(ValueError, match="strategy"):
+        PackingOptions(strategy="newton")
+    for bad in [dict(capacity=2.5), dict(capacity="10"),
                 dict(final_force_tol=-1.0), dict(stage_force_tol=math.inf),
-                dict(dt_max=math.nan), dict(phi_start=1.0), dict(max_final_steps=0)]:
+                dict(dt_max=math.nan), dict(max_stage_steps=1.5), dict(max_final_steps=0)]:
         [(name, value)] = bad.items()
         with pytest.raises(ValueError, match=f"^{name} = .*: must be "):
             PackingOptions(**bad)
@@ -289,7 +310,8 @@ def test_paper_scenes(name):
 @pytest.mark.parametrize("method", ["fire", "lbfgs"])
 @pytest.mark.parametrize("neighbors", ["list", "all-pairs"])
 def test_methods_and_neighbour_modes(tiny, method, neighbors):
-    p = make_packings(tiny, 2, seed=3, options=PackingOptions(method=method, neighbors=neighbors))
+    p = make_packings(tiny.replace({"grains.minimizer": method}), 2, seed=3,
+                      options=PackingOptions(neighbors=neighbors))
     assert p.converged.all()
     assert_valid(tiny, p)
 

@@ -40,6 +40,44 @@ def test_points_in_product_and_zip_order():
     assert point_name(s.points()[1]) == "protocol.alpha_x=4,protocol.alpha_y=3"
 
 
+def test_derived_fields_follow_each_point():
+    """The authors' drag in units of their box: a sweep over the square
+    box's side ties mu = 5 / L and the width to it; the point's name keeps
+    the varied field only."""
+    s = from_dict({"base": "paper-0.762", "realisations": 1,
+                   "vary": {"container.length": [24.0, 36.0]},
+                   "derive": {"container.width": "container.length",
+                              "contact.mu": "5 / container.length",
+                              "stop.max_bumps": "max(100, 10 * container.length)",
+                              "digger.start": ["0.4 * container.length",
+                                               "container.width / 2"]}})
+    for p, side in zip(s.points(), (24.0, 36.0)):
+        scene = s.scene_at(p)
+        assert scene.container.width == side
+        assert scene.contact.mu == pytest.approx(5.0 / side, rel=1e-15)
+        assert scene.stop.max_bumps == int(10 * side)
+        assert scene.digger_start == pytest.approx((0.4 * side, 0.5 * side))
+    assert point_name(s.points()[0]) == "container.length=24"
+    assert s.to_dict()["derive"]["contact.mu"] == "5 / container.length"
+
+
+@pytest.mark.parametrize("derive, message", [
+    ({"contact.mu": "5 / container.nope"}, r"derive\.contact\.mu = .*container\.nope is not a "
+                                           r"numeric scene field"),
+    ({"contact.mu": "__import__('os')"}, r"derive\.contact\.mu = .*only numbers"),
+    ({"contact.mu": "5 /"}, r"derive\.contact\.mu = '5 /': not an arithmetic expression"),
+    ({"contact.mu": 5.0}, r"derive\.contact\.mu: must be an expression in a string"),
+    ({"protocol.alpha_x": "2"}, r"derive\.protocol\.alpha_x: also varied"),
+    ({"contact.mu": "1 / (container.length - 16)"}, r"derive\.contact\.mu = .*division by zero"),
+    ({"contact.mu": "container.boundary"}, r"container\.boundary is not a numeric scene field"),
+    ({"digger.start": "3"}, r"derive\.digger\.start: a point is derived from two expressions"),
+    ({"relax.method": "2"}, r"derive\.relax\.method: not a numeric field"),
+])
+def test_a_bad_derived_field_is_one_line(derive, message):
+    with pytest.raises(SweepError, match=message):
+        from_dict({**SPEC, "derive": derive})
+
+
 @pytest.mark.parametrize("change, message", [
     ({"vary": {"grains.nope": [1]}}, r"vary\.grains\.nope: unknown scene field"),
     ({"vary": {"grains.phi": []}}, r"vary\.grains\.phi: empty list of values"),
