@@ -77,20 +77,3 @@ def parse_sets(items) -> dict:
         except tomllib.TOMLDecodeError:
             out[key] = text
     return out
-
-
-#: a scene name's suffix for SPEC's reading of a paper preset
-#: (``jaxdig.SPEC_READING``: mu = 5, the 30 x 20.556 box, the default
-#: hybrid): ``paper-0.762+spec``. The results in ``results/`` whose scene
-#: has mu = 5 and a 20.556 box were made at that reading.
-SPEC_SUFFIX = "+spec"
-
-
-def bench_preset(name: str):
-    """``jaxdig.preset(name)``, or with the ``+spec`` suffix that preset at
-    SPEC's reading."""
-    import jaxdig
-
-    if name.endswith(SPEC_SUFFIX):
-        return jaxdig.preset(name[: -len(SPEC_SUFFIX)]).replace(jaxdig.SPEC_READING)
-    return jaxdig.preset(name)

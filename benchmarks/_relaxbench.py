@@ -18,9 +18,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdig.engine import MAX_CAPTURE_IDS, static_part
-from jaxdig.physics.compose import (allocate_neighbors, default_capacity, make_model,
-                                    params_from_scene)
+from jaxdig._engine.records import MAX_CAPTURE_IDS
+from jaxdig._params import static_part
+from jaxdig.physics.compose import make_model, params_from_scene
+from jaxdig.physics.neighbors import allocate_neighbors, default_capacity
 from jaxdig.physics.terms import Bodies, digger_geometry
 from jaxdig.protocol import STREAM_PUSH, capture, draw_push, push_digger, realisation_key
 from jaxdig.relax import make_relaxer, relax_loop
@@ -45,7 +46,7 @@ class State:
 @functools.lru_cache(maxsize=None)
 def bump_fn(scene):
     """``jit(vmap(bump))(pos, vel, diam, dpos, dvel, key, n_push, params)``:
-    SPEC 5 steps 2-3 from a relaxed state (capture and eject, or push with
+    docs/model.md §5 steps 2-3 from a relaxed state (capture and eject, or push with
     the push draw ``fold_in(key, n_push)``). Returns the new grain and digger
     positions and whether it was a capture."""
     model = make_model(scene)

@@ -2,7 +2,7 @@
 pre-bump states, against a tight reference (issue 4, benchmark 2).
 
 1. A reference trajectory: ``--realisations`` packings of the scene, each
-   relaxed and then bumped ``--bumps`` times (SPEC 5: capture and eject, or
+   relaxed and then bumped ``--bumps`` times (docs/model.md §5: capture and eject, or
    push with the realisation's own push stream), every relaxation by damped
    velocity Verlet at ``--ref-dt`` to mean PE and KE per body below
    ``--ref-tol``. This gives >= 200 (pre-bump state, bump) pairs and the
@@ -33,7 +33,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _relaxbench as rb  # noqa: E402
-from _common import bench_preset, RESULTS, machine_info, parse_sets, write_tables  # noqa: E402
+from _common import RESULTS, machine_info, parse_sets, write_tables  # noqa: E402
+from jaxdig.scene import preset  # noqa: E402  (NAME, or NAME+spec: SPEC's reading)
 
 import jaxdig  # noqa: E402
 from jaxdig.packing import make_packings  # noqa: E402
@@ -107,7 +108,7 @@ SETTINGS = [
      {"relax.method": "verlet", "relax.dt": 0.2, "relax.tol_pe": 1e-6, "relax.tol_ke": 1e-6,
       "numerics.dtype": "float32", "relax.max_steps": 50_000}, 1.0),
 ] + [
-    # low drag (the paper's mu ~ 5 d_s / L, SPEC 3): the dynamics is underdamped,
+    # low drag (the paper's mu ~ 5 d_s / L, docs/model.md §3): the dynamics is underdamped,
     # so the candidates are damped Verlet at larger steps and the damped phase
     # handing over to FIRE without the overdamped creep
     (f"verlet dt={dt} tol=1e-12", {"relax.method": "verlet", "relax.dt": dt}, 1.0)
@@ -186,7 +187,7 @@ def main(argv=None):
     ap.add_argument("--name", default=None, help="results/accuracy_cost_NAME.{json,md,png}")
     args = ap.parse_args(argv)
 
-    scene = bench_preset(args.scene).replace(parse_sets(args.set))
+    scene = preset(args.scene).replace(parse_sets(args.set))
     if args.reference == "tight":
         ref = scene.replace({"relax.method": "verlet", "relax.dt": args.ref_dt, "relax.tol_pe": args.ref_tol,
                              "relax.tol_ke": args.ref_tol, "relax.max_steps": 10_000_000})

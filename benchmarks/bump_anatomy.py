@@ -28,7 +28,8 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import bench_preset, machine_info, write_tables  # noqa: E402
+from _common import machine_info, write_tables  # noqa: E402
+from jaxdig.scene import preset  # noqa: E402  (NAME, or NAME+spec: SPEC's reading)
 
 
 def distribution(steps) -> dict:
@@ -52,8 +53,8 @@ def replay(scene, bump: int, seed: int = 0, max_steps: int = 200_000) -> dict:
 
     import jaxdig
     import _relaxbench as rb
-    from jaxdig.physics.compose import allocate_neighbors, default_capacity, make_model, \
-        params_from_scene, update_neighbors
+    from jaxdig.physics.compose import make_model, params_from_scene
+    from jaxdig.physics.neighbors import allocate_neighbors, default_capacity, update_neighbors
     from jaxdig.physics.terms import Bodies
     from jaxdig.relax import coast_quiet, converged, make_relaxer
 
@@ -111,7 +112,7 @@ def main(argv=None):
     import numpy as np
     import jaxdig
 
-    scene = bench_preset(args.scene)
+    scene = preset(args.scene)
     ds = jaxdig.run(scene, [0], args.seed, max_bumps=args.bumps, workers=1)
     steps = ds.relax_steps.values[0]
     steps = steps[steps >= 0]

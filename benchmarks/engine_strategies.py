@@ -15,13 +15,14 @@ import time
 
 import numpy as np
 
-from _common import bench_preset, machine_info, write_tables
+from _common import machine_info, write_tables
+from jaxdig.scene import preset  # noqa: E402  (NAME, or NAME+spec: SPEC's reading)
 
 
 def measure(scene, indices, strategy, seconds, packings):
     import jax
 
-    from jaxdig.engine import Engine
+    from jaxdig._engine.driver import Engine
 
     t0 = time.perf_counter()
     engine = Engine(scene, indices, seed=0, strategy=strategy, packings=packings)
@@ -61,7 +62,7 @@ def main():
 
     import jaxdig
 
-    scene = bench_preset(args.scene).replace({"numerics.chunk_steps": args.chunk_steps})
+    scene = preset(args.scene).replace({"numerics.chunk_steps": args.chunk_steps})
     indices = list(range(args.realisations))
     t0 = time.perf_counter()
     packings = jaxdig.make_packings(scene, indices=indices, seed=0)

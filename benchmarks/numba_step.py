@@ -1,7 +1,7 @@
 """A hand-written, single-core numba version of jaxdig's damped dynamics:
 the yardstick of ``step_throughput.py`` (issue 4).
 
-The same model (SPEC 3-4: linear elastic grain contacts with normal and
+The same model (docs/model.md §3-4: linear elastic grain contacts with normal and
 tangential damping, the digger disk with its recess strip and recess walls,
 mirror-image container walls on grains and digger, base drag; no
 grain-digger damping, the SPEC default) and the same one-eval kick-drift-kick
@@ -132,7 +132,7 @@ def forces(pos, vel, diam, dpos, dvel, pi, pj, box, c, fg, fd):
                     fg[i, 1] += eps * gap / d2 * wy
                     fd[0] -= eps * gap / d2 * wx
                     fd[1] -= eps * gap / d2 * wy
-    # container walls (force = eps (d - 2h)/d^2, SPEC 3)
+    # container walls (force = eps (d - 2h)/d^2, docs/model.md §3)
     for i in range(n + 1):
         if i < n:
             x, y, d = pos[i, 0], pos[i, 1], diam[i]

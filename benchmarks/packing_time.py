@@ -1,4 +1,4 @@
-"""Time to prepare paper packings (SPEC 2): compile apart from run.
+"""Time to prepare paper packings (docs/model.md §2): compile apart from run.
 
     python benchmarks/packing_time.py --scene paper-0.762 --n 10
 """
@@ -8,7 +8,8 @@ import time
 
 import numpy as np
 
-from _common import bench_preset, machine_info, write_tables
+from _common import machine_info, write_tables
+from jaxdig.scene import preset  # noqa: E402  (NAME, or NAME+spec: SPEC's reading)
 
 
 def main():
@@ -19,7 +20,7 @@ def main():
     import jaxdig
     import jaxdig.packing
 
-    scene = bench_preset(args.scene)
+    scene = preset(args.scene)
     rows = []
     for method in ("lbfgs", "fire"):
         grown = scene.replace({"grains.minimizer": method})

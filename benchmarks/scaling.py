@@ -25,7 +25,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import bench_preset, machine_info, write_tables  # noqa: E402
+from _common import machine_info, write_tables  # noqa: E402
+from jaxdig.scene import preset  # noqa: E402  (NAME, or NAME+spec: SPEC's reading)
 from engine_strategies import measure  # noqa: E402
 
 
@@ -38,9 +39,9 @@ def main():
     args = ap.parse_args()
 
     import jaxdig
-    from jaxdig.engine import default_strategy
+    from jaxdig._groups import default_strategy
 
-    base = bench_preset("paper-0.762").replace({"numerics.chunk_steps": 2000})
+    base = preset("paper-0.762").replace({"numerics.chunk_steps": 2000})
     rows = []
     strategy = default_strategy()
     strategies = (args.strategies.split(",") if args.strategies

@@ -2,18 +2,18 @@
 fixed-budget part).
 
 Runs the same realisations (same packings, same push streams) with the
-SPEC 5 damped Verlet (``relax.method = verlet``, dt 0.05) and with each
+docs/model.md §5 damped Verlet (``relax.method = verlet``, dt 0.05) and with each
 relaxer setting in ``--settings``, on a fixed budget of realisations x bumps,
 and compares with two-sample Kolmogorov-Smirnov tests:
 
 - the digger's advance along the heading per push (relaxed position after
   the push minus before it), every push of every realisation;
-- Delta N_push, the pushes between consecutive ejection events (SPEC 6);
+- Delta N_push, the pushes between consecutive ejection events (docs/model.md §6);
 - ejections per 1,000 pushes (reported, with its Poisson error).
 
 Each KS test is reported twice: on the pooled samples (which treats every
 push as independent), and with whole realisations permuted between the two
-runs (:func:`jaxdig.analysis.permutation_ks`), which allows for the pushes of one
+runs (:func:`jaxdig.analysis.compare.permutation_ks`), which allows for the pushes of one
 realisation being correlated.
 
 Trajectories of different relaxers drift apart after a few bumps (the
@@ -53,9 +53,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import bench_preset, machine_info, parse_sets, write_tables  # noqa: E402
+from _common import machine_info, parse_sets, write_tables  # noqa: E402
+from jaxdig.scene import preset  # noqa: E402  (NAME, or NAME+spec: SPEC's reading)
 
-from jaxdig.analysis import permutation_ks, push_samples as observables  # noqa: E402
+from jaxdig.analysis.compare import permutation_ks, push_samples as observables  # noqa: E402
 
 SETTINGS = {
     "hybrid dt=0.2 switch=1e-9": {"relax.method": "hybrid", "relax.dt": 0.2, "relax.switch": 1e-9,
@@ -172,7 +173,7 @@ def main():
     import jaxdig
     from jaxdig.results import save
 
-    base = bench_preset(args.scene).replace(parse_sets(args.set)).replace({
+    base = preset(args.scene).replace(parse_sets(args.set)).replace({
         "relax.method": "verlet", "relax.dt": 0.05, "relax.tol_pe": args.tol, "relax.tol_ke": args.tol,
         "stop.max_ejections": 10 ** 6, "stop.max_travel": 100.0, "relax.max_steps": args.max_steps})
     if args.baseline_scene_out is not None:

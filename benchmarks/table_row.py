@@ -1,5 +1,5 @@
 """One Table I row end to end (issue 4): a paper scene's ensemble with the
-default relaxer, run to SPEC 5's stop rules, timed from the call to the
+default relaxer, run to docs/model.md §5's stop rules, timed from the call to the
 results dataset (packings, compiles and set-up included).
 
 The run is ``jaxdig.run(scene, R, seed, strategy=..., workers=W)``, the same
@@ -46,7 +46,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import bench_preset, RESULTS, machine_info, parse_sets, write_tables  # noqa: E402
+from _common import RESULTS, machine_info, parse_sets, write_tables  # noqa: E402
+from jaxdig.scene import preset  # noqa: E402  (NAME, or NAME+spec: SPEC's reading)
 
 
 def main(argv=None):
@@ -72,11 +73,11 @@ def main(argv=None):
 
     import jaxdig
     from jaxdig import analysis
-    from step_throughput import numba_rows
+    from _steps import numba_rows
 
     names = ALL_ROWS if args.scene == "all" else args.scene.split(",")
     changes = parse_sets(args.set)
-    scenes = {n: bench_preset(n).replace(changes) for n in names}
+    scenes = {n: preset(n).replace(changes) for n in names}
     yard_packing = jaxdig.make_packings(scenes[names[0]], indices=[0], seed=args.seed)
     yard = numba_rows(scenes[names[0]], yard_packing, args.numba_steps)
     print(yard, flush=True)

@@ -4,7 +4,7 @@ process, on the default relaxer of a paper scene (issue 4).
 On the CPU backend one process runs one compiled loop at a time, so an
 ensemble in one process uses one core whatever the strategy; ``workers``
 runs the realisations as tasks on that many processes at once
-(:func:`jaxdig.engine.run_groups`). For each worker count the ensemble is
+(:func:`jaxdig._engine.run_groups`). For each worker count the ensemble is
 run twice, to ``--bumps`` and to ``--bumps + --extra`` bumps, from the same
 packings; the difference of the two wall times over the difference of
 their realisation-steps is the cost of a step with compile, start-up and
@@ -45,11 +45,12 @@ from pathlib import Path
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import bench_preset, machine_info, write_tables  # noqa: E402
+from _common import machine_info, write_tables  # noqa: E402
+from jaxdig.scene import preset  # noqa: E402  (NAME, or NAME+spec: SPEC's reading)
 
 
 def timed_run(scene, packings, n, bumps, workers):
-    from jaxdig.engine import run
+    from jaxdig import run
     t0 = time.perf_counter()
     ds = run(scene, n, seed=0, max_bumps=bumps, packings=packings, workers=workers)
     wall = time.perf_counter() - t0
@@ -74,9 +75,9 @@ def main():
     args = ap.parse_args()
 
     import jaxdig
-    from jaxdig.engine import EXPECTED_BUMPS
-    from step_throughput import numba_rows
-    scene = bench_preset(args.scene)
+    from jaxdig._engine.progress import EXPECTED_BUMPS
+    from _steps import numba_rows
+    scene = preset(args.scene)
     if args.method == "verlet":
         scene = scene.replace({"relax.method": "verlet", "relax.dt": 0.05})
     packings = jaxdig.make_packings(scene, indices=list(range(args.realisations)), seed=0)

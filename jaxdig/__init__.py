@@ -3,9 +3,13 @@ through a dense two-dimensional packing of coarse frictional grains.
 
 The model is that of Gao, Yang, Holcomb and Blawzdziewicz, "Digging through
 two-dimensional densely-packed coarse granular media as a critical
-phenomenon", as specified in SPEC.md. The data flows one way::
+phenomenon", as written down in the repository's ``docs/model.md``. The
+data flows one way::
 
     Scene -> make_packings -> run (engine) -> xarray.Dataset -> analysis -> plots
+
+What a user calls is named here (``__all__``) and in the public modules
+(``_SUBMODULES``); the rest is internal.
 
 Public names are loaded lazily, so ``import jaxdig.scene`` (and the command
 line's ``--help``) does not import JAX.
@@ -22,29 +26,35 @@ import importlib
 from jaxdig import _xla_flags  # noqa: F401  (XLA CPU flags, before anything imports JAX)
 
 __all__ = [
-    "Scene", "SceneError", "preset", "preset_names", "load_scene",
-    "make_packings", "Packings", "evaluate_forces", "potential_energy",
-    "run", "peek", "load", "relax", "Status", "read_ic", "write_ic", "write_xyz",
-    "sweep", "load_sweep", "SPEC_READING", "PAPER_PROGRAM",
+    # scenes
+    "Scene", "SceneError", "preset", "preset_names", "load_scene", "SPEC_READING",
+    "PAPER_PROGRAM",
+    # running
+    "run", "peek", "sweep", "load_sweep", "make_packings", "Packings", "Status",
+    # results, and the files other tools read
+    "load", "save", "read_ic", "write_ic", "write_xyz",
+    # the physics, for checks by hand
+    "evaluate_forces", "potential_energy",
 ]
 
 _LAZY = {
     "Scene": "jaxdig.scene", "SceneError": "jaxdig.scene", "preset": "jaxdig.scene",
     "preset_names": "jaxdig.scene", "load_scene": "jaxdig.scene",
     "SPEC_READING": "jaxdig.scene", "PAPER_PROGRAM": "jaxdig.scene",
-    "make_packings": "jaxdig.packing", "Packings": "jaxdig.packing",
-    "evaluate_forces": "jaxdig.physics", "potential_energy": "jaxdig.physics",
-    "relax": "jaxdig.relax", "Status": "jaxdig.status",
-    "run": "jaxdig.api", "peek": "jaxdig.api", "load": "jaxdig.results",
+    "run": "jaxdig.api", "peek": "jaxdig.api",
     "sweep": "jaxdig.sweeps", "load_sweep": "jaxdig.sweeps",
+    "make_packings": "jaxdig.packing", "Packings": "jaxdig.packing", "Status": "jaxdig.status",
+    "load": "jaxdig.results", "save": "jaxdig.results",
     "read_ic": "jaxdig.exchange", "write_ic": "jaxdig.exchange", "write_xyz": "jaxdig.exchange",
+    "evaluate_forces": "jaxdig.physics", "potential_energy": "jaxdig.physics",
 }
 
-# Submodules reachable as attributes without an explicit import
-# (``jaxdig.results.save(ds, path)``, ``jaxdig.analysis.analyze(ds)``).
-_SUBMODULES = {"scene", "params", "packing", "physics", "relax", "engine", "results", "analysis",
-               "plots", "status", "errors", "protocol", "cli", "worked_case", "api",
-               "checkpoint_io", "groups", "exchange", "sweeps"}
+#: the public modules, reachable as attributes without an explicit import
+#: (``jaxdig.analysis.analyze(ds)``, ``jaxdig.plots.trajectory(ds, 0)``); the
+#: modules whose names start with an underscore (``jaxdig._engine``, the
+#: compiled program and its host loop) are internal and may change
+_SUBMODULES = {"scene", "packing", "physics", "relax", "protocol", "results", "analysis",
+               "plots", "exchange", "sweeps", "status", "errors", "worked_case", "cli", "api"}
 
 try:
     from importlib.metadata import version as _version

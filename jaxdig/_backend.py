@@ -1,6 +1,6 @@
 """JAX set-up shared by the numerical core: 64-bit mode and dtypes.
 
-The model's default tolerances (mean energies below 1e-12 per body, SPEC 5)
+The model's default tolerances (mean energies below 1e-12 per body, docs/model.md §5)
 are out of reach of single precision, so the core enables JAX's x64 mode when
 it is imported; a scene asks for ``float32`` explicitly through
 ``numerics.dtype``.

@@ -9,8 +9,8 @@ import os
 from typing import Sequence
 
 from jaxdig import results
-from jaxdig.engine.api import run_records
-from jaxdig.engine.checkpoints import peek_records
+from jaxdig._engine.api import run_records
+from jaxdig._engine.checkpoints import peek_records
 from jaxdig.errors import RealisationError
 from jaxdig.packing import Packings
 from jaxdig.scene import Scene
@@ -22,7 +22,7 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
         checkpoint: str | os.PathLike | None = None, resume: bool = False,
         checkpoint_every: float = 30.0, capacity: int | None = None,
         workers: int | str = "auto", executor=None):
-    """Run realisations of the bump protocol of ``scene`` (SPEC 5).
+    """Run realisations of the bump protocol of ``scene`` (docs/model.md §5).
 
     Args:
       scene: the scene.
@@ -45,7 +45,7 @@ def run(scene: Scene, realisations: int | Sequence[int] = 10, seed: int = 0, *,
         list (``numerics.neighbor_format``); an overflow grows it and
         repeats the chunk.
       workers: run the realisations as tasks on this many processes at
-        once (:func:`jaxdig.engine.pool.run_groups`); each member is that of
+        once (:func:`jaxdig._engine.pool.run_groups`); each member is that of
         a run of its realisation alone, bit for bit with ``map``. 1: run
         here, in this process. ``"auto"`` (:func:`auto_workers`): one
         process per core on a CPU, capped by the realisations; 1 on an
@@ -76,7 +76,7 @@ def peek(checkpoint: str | os.PathLike, *, loaded: list | None = None):
     """The results so far of a run that is still running, or was stopped:
     what its checkpoints hold, as the dataset :func:`run` would return, over
     the realisations that have one, in index order
-    (:func:`jaxdig.engine.checkpoints.peek_records` says how a realisation
+    (:func:`jaxdig._engine.checkpoints.peek_records` says how a realisation
     still running is read). ``loaded``: the files as
     :func:`jaxdig.results.load_run_checkpoints` read them, if the caller has.
 

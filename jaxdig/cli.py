@@ -32,7 +32,8 @@ from pathlib import Path
 from typing import Sequence
 
 from jaxdig.errors import JaxdigError
-from jaxdig.scene import PRESET_DESCRIPTIONS, Scene, SceneError, load_scene, preset, preset_names
+from jaxdig.scene import (PRESET_DESCRIPTIONS, Scene, SceneError, is_preset, load_scene, preset,
+                          preset_names)
 
 __all__ = ["main", "build_parser", "load_scene_arg"]
 
@@ -62,7 +63,7 @@ def load_scene_arg(text: str) -> Scene:
       SceneError: the file is missing, unreadable, not TOML, or holds an
         invalid scene; the one-line message names the file.
     """
-    if text in preset_names():
+    if is_preset(text):
         return preset(text)
     path = Path(text)
     if not path.exists():
@@ -121,7 +122,7 @@ def _check_run_numbers(args: argparse.Namespace) -> None:
     if not every >= 0 or every == float("inf"):
         raise JaxdigError(f"--checkpoint-every = {every!r}: must be a finite number of "
                           f"seconds >= 0")
-    from jaxdig.groups import INDEX_LIMIT, SEED_LIMIT
+    from jaxdig._groups import INDEX_LIMIT, SEED_LIMIT
 
     if args.seed >= SEED_LIMIT:
         raise JaxdigError(f"--seed = {args.seed}: must be below 2**63")
@@ -130,8 +131,8 @@ def _check_run_numbers(args: argparse.Namespace) -> None:
 
 
 def _probe_writable(out: Path, directory: Path) -> None:
-    """Refuse an output directory the run could not write (:func:`jaxdig.groups.unwritable`)."""
-    from jaxdig.groups import unwritable
+    """Refuse an output directory the run could not write (:func:`jaxdig._groups.unwritable`)."""
+    from jaxdig._groups import unwritable
 
     reason = unwritable(directory, out.name)
     if reason is not None:
@@ -181,7 +182,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if out.exists() and not args.resume and not args.force:
         raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
     from jaxdig import _compile_cache
-    from jaxdig.groups import auto_workers, checkpoint_files
+    from jaxdig._groups import auto_workers, checkpoint_files
 
     _compile_cache.enable()  # before JAX starts (JAXDIG_COMPILE_CACHE=0 turns it off)
     if args.workers == "auto":
@@ -234,7 +235,7 @@ def _cmd_peek(args: argparse.Namespace) -> int:
         if out.exists() and not args.force:
             raise JaxdigError(f"{out}: exists; pass --force to overwrite it or choose another --out")
     from jaxdig import results
-    from jaxdig.groups import checkpoints_of
+    from jaxdig._groups import checkpoints_of
 
     ckpt = run_out.with_name(run_out.name + ".ckpt")
     files = checkpoints_of(ckpt)
@@ -338,7 +339,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         tab = sweep.sweep_table(source, **_analysis_options(args))
         print(analysis.render_table(tab, markdown=args.markdown, paper=False), end="")
         ds = sweep.load_sweep(source, **_analysis_options(args))
-        from jaxdig.checkpoint_io import atomic_write
+        from jaxdig._checkpoint_io import atomic_write
 
         atomic_write(out, "sweep analysis", lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"))
         print(f"jaxdig: sweep dataset written to {out}", file=sys.stderr)
@@ -505,7 +506,7 @@ def _add_analysis_options(parser: argparse.ArgumentParser) -> None:
 
 def _add_analysis_parsers(sub) -> None:
     analyze = sub.add_parser("analyze", help="statistics and fits of a results file",
-                             description="Analyse a results file (SPEC 6): Delta L, Delta N, "
+                             description="Analyse a results file (docs/model.md §6): Delta L, Delta N, "
                                          "the paper's slopes, MLE power-law exponents, "
                                          "resistance-force slopes. Prints the Table I row "
                                          "and writes the analysis as netCDF.")
@@ -530,7 +531,7 @@ def _add_analysis_parsers(sub) -> None:
     plot.set_defaults(handler=_cmd_plot)
 
     tab = sub.add_parser("table", help="Table I for several results files",
-                         description="Table I (SPEC 7) for results or analysis files, one "
+                         description="Table I (docs/model.md §7) for results or analysis files, one "
                                      "row per file, beside the paper's values.")
     tab.add_argument("files", nargs="+", metavar="FILE.nc", help="results or analysis files")
     tab.add_argument("--markdown", action="store_true", help="print the table as Markdown")
@@ -682,9 +683,9 @@ def run_ensemble(args, scene, out: Path, ckpt: Path) -> int:
     """
     from jaxdig import results
     from jaxdig.api import run
-    from jaxdig.engine.progress import Interrupted
+    from jaxdig._engine.progress import Interrupted
     from jaxdig.errors import RealisationError
-    from jaxdig.groups import checkpoint_files
+    from jaxdig._groups import checkpoint_files
 
     if not args.quiet:
         print(f"jaxdig: {scene.name}, {args.realisations} realisations, seed {args.seed}, "

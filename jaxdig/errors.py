@@ -25,7 +25,7 @@ class ArgumentError(JaxdigError, ValueError):
 
 class RealisationError(RuntimeError):
     """A realisation's task failed in a run with worker processes or an
-    executor (:func:`jaxdig.engine.pool.run_groups`). The run stopped as soon as
+    executor (:func:`jaxdig._engine.pool.run_groups`). The run stopped as soon as
     the failure was seen: tasks not started were cancelled, and on the local
     pool the running ones saved their checkpoints (if the run has any) after
     their chunk in flight and stopped. The task's own error is the
@@ -37,7 +37,7 @@ class RealisationError(RuntimeError):
       headline: what failed, in one line.
       finished: the indices of the realisations that had run to their stop
         rule, in the run's order.
-      records: their plain records (:func:`jaxdig.engine.records.join_records`),
+      records: their plain records (:func:`jaxdig._engine.records.join_records`),
         ``None`` if none had finished.
       partial: the same as an ``xarray.Dataset`` (set by :func:`jaxdig.run`;
         ``None`` if none had finished).

@@ -234,7 +234,7 @@ def write_ic(path: str | os.PathLike, positions, diameters, digger_position, sce
         unit, a box of side 1) or ``"d_s"``.
       comment: text for the comment line.
     """
-    from jaxdig.checkpoint_io import atomic_write
+    from jaxdig._checkpoint_io import atomic_write
 
     if unit not in IC_UNITS:
         raise ArgumentError(f"unit = {unit!r}: must be one of {', '.join(IC_UNITS)}")
@@ -405,7 +405,7 @@ def write_xyz(ds: xr.Dataset, path: str | os.PathLike, *, realisation: int = 0,
     ``digger_unwrapped``); ``pbc="T T F"``.
     """
     from jaxdig import results
-    from jaxdig.checkpoint_io import atomic_write
+    from jaxdig._checkpoint_io import atomic_write
 
     scene = results.scene_of(ds)
     states = configurations(ds, realisation, every)

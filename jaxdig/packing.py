@@ -1,7 +1,7 @@
-"""Bidisperse packings: random placement, quasi-static growth, thinning (SPEC 2).
+"""Bidisperse packings: random placement, quasi-static growth, thinning (docs/model.md §2).
 
 :func:`make_packings` prepares the initial grain configuration of every
-realisation of a scene, following SPEC section 2:
+realisation of a scene, following docs/model.md §2:
 
 1. **Placement.** ``N_base`` grain centres are drawn uniformly at random in the
    container, each at least its final radius away from the walls (walled
@@ -13,7 +13,7 @@ realisation of a scene, following SPEC section 2:
 2. **Growth.** Every diameter is scaled by a common factor ``s`` that grows in
    ``grains.growth_steps`` stages from ``phi(s) = grains.phi_start`` to
    ``s = 1``, linearly in ``phi`` (one stage: ``s = 1`` at once). After each growth step the elastic energy
-   (SPEC 3: grain-grain and grain-digger ``eps/2 (1 - r/d)^2``, walls
+   (docs/model.md §3: grain-grain and grain-digger ``eps/2 (1 - r/d)^2``, walls
    ``eps/2 (1 - 2h/d)^2``) is minimised with the digger held fixed, by
    ``grains.minimizer``: L-BFGS (default) or FIRE. These three are scene
    fields, since they decide what the packing is. An
@@ -33,7 +33,7 @@ realisation of a scene, following SPEC section 2:
    brings ``phi_2D`` closest to ``grains.phi`` (the proportional split when the
    scene fixes ``grains.count``). Which grains go is random.
 
-The area fraction is SPEC 2's ``phi_2D = sum_i pi d_i^2 / 4 / (L_c W_c - pi D_d^2/4)``.
+The area fraction is docs/model.md §2's ``phi_2D = sum_i pi d_i^2 / 4 / (L_c W_c - pi D_d^2/4)``.
 With fixed diameters it moves in steps of one grain's area, so the achieved
 ``phi`` is the one of ``N`` grains closest to the target, not the target
 itself (``paper-0.610``: 0.6112 for a target of 0.610).
@@ -63,13 +63,14 @@ import optax
 from jax_md import minimize, space
 
 from jaxdig import _backend
-from jaxdig.physics.compose import (all_pairs, allocate_neighbors, make_model, make_space,
-                                    needs_rebuild, params_from_scene, rebuild_neighbors,
-                                    update_neighbors)
+from jaxdig.physics.compose import make_model, make_space, params_from_scene
+from jaxdig.physics.neighbors import (all_pairs, allocate_neighbors, needs_rebuild,
+                                      rebuild_neighbors, update_neighbors)
 from jaxdig.physics.terms import Bodies
 from jaxdig.scene import Contact, Digger, Grains, Numerics, Scene
 
 __all__ = ["Packings", "PackingOptions", "make_packings", "packing_key", "packing_capacity",
+           "growth_scene", "compiled_growth",
            "thinning_split", "phi_2d", "PACKING_STREAM"]
 
 #: The random stream of the seed that packings draw from.
@@ -145,7 +146,7 @@ class Packings(NamedTuple):
       positions: grain centres [n, N, 2] (wrapped into the box if periodic).
       diameters: grain diameters [n, N]; small grains first.
       digger_position: the digger centre [n, 2] (``scene.digger_start``).
-      phi: achieved ``phi_2D`` [n] (SPEC 2, digger area excluded).
+      phi: achieved ``phi_2D`` [n] (docs/model.md §2, digger area excluded).
       max_overlap: largest overlap [n] over grain-grain (``d_ij - r_ij``),
         grain-digger (``D_d/2 + d_i/2 - r``, the full disk) and grain-wall
         (``d_i/2 - h``) contacts; 0 if none.
@@ -230,7 +231,7 @@ def packing_key(seed: int, index) -> jax.Array:
 
 
 def phi_2d(scene: Scene, diameters) -> np.ndarray:
-    """SPEC 2's area fraction of each row of ``diameters`` [..., N]."""
+    """docs/model.md §2's area fraction of each row of ``diameters`` [..., N]."""
     d = np.asarray(diameters, np.float64)
     return np.sum(np.pi * d ** 2 / 4, axis=-1) / scene.free_area
 
@@ -303,7 +304,7 @@ def _lbfgs(energy, opts: PackingOptions):
 # the compiled preparation
 # --------------------------------------------------------------------------
 
-def _growth_scene(scene: Scene) -> Scene:
+def growth_scene(scene: Scene) -> Scene:
     """The scene of the base packing, with everything the growth does not
     read set to defaults: scenes that share a base packing (``paper-0.762``,
     ``-0.686``, ``-0.610``) share one compiled growth. Its energy has the
@@ -367,7 +368,7 @@ def _overlap_fn(scene: Scene):
 
 
 @functools.lru_cache(maxsize=16)
-def _grower(gscene: Scene, opts: PackingOptions, capacity: int):
+def compiled_growth(gscene: Scene, opts: PackingOptions, capacity: int):
     """``keys [n] -> dict of [n, ...] arrays``: placement and growth of the
     base packing of each key, jitted (for ``map``, the one-key program,
     called for each key in turn)."""
@@ -521,7 +522,7 @@ def _thinner(scene: Scene):
 def make_packings(scene: Scene, n: int | None = None, seed: int = 0, *,
                   indices: Sequence[int] | None = None,
                   options: PackingOptions | None = None) -> Packings:
-    """Prepare the initial packings of realisations of ``scene`` (SPEC 2).
+    """Prepare the initial packings of realisations of ``scene`` (docs/model.md §2).
 
     Args:
       scene: the scene (container, grains, digger start, boundary). Packings
@@ -554,10 +555,10 @@ def make_packings(scene: Scene, n: int | None = None, seed: int = 0, *,
     options = options or PackingOptions()
     keys = jax.vmap(lambda i: packing_key(seed, i))(jnp.asarray(idx, jnp.uint32))
 
-    gscene = _growth_scene(scene)
+    gscene = growth_scene(scene)
     capacity = options.capacity or packing_capacity(gscene)
     for _ in range(6):
-        grown = jax.device_get(_grower(gscene, options, capacity)(keys))
+        grown = jax.device_get(compiled_growth(gscene, options, capacity)(keys))
         if not np.any(grown["overflow"]):
             break
         capacity = int(math.ceil(1.5 * capacity))

@@ -1,4 +1,4 @@
-"""The bump protocol (SPEC 5) as pure per-realisation functions.
+"""The bump protocol (docs/model.md §5) as pure per-realisation functions.
 
 One bump: if any grain's centre lies in the recess square, capture every
 such grain and move it back along the heading by ``D_d/2 + eject_offset``
@@ -40,7 +40,7 @@ class Capture(NamedTuple):
 
 
 def capture(digger_geometry, max_ids: int):
-    """The capture check of SPEC 5 step 2.
+    """The capture check of docs/model.md §5 step 2.
 
     ``digger_geometry`` is :func:`jaxdig.physics.terms.digger_geometry` built
     with the recess; a grain is captured when its centre satisfies
@@ -70,7 +70,7 @@ def push_digger(dpos: jax.Array, draw: jax.Array, p: Params) -> jax.Array:
 
 def travel(dpos: jax.Array, start: jax.Array, p: Params, measure: str = "heading") -> jax.Array:
     """How far the digger has moved since the start (unwrapped), as the stop
-    rule measures it (``stop.travel``): ``heading`` (SPEC 5), along the
+    rule measures it (``stop.travel``): ``heading`` (docs/model.md §5), along the
     heading; ``distance``, the straight-line distance."""
     if measure == "distance":
         d = dpos - start
@@ -79,7 +79,7 @@ def travel(dpos: jax.Array, start: jax.Array, p: Params, measure: str = "heading
 
 
 def stop_status(n_eject, travelled, bumps_done, p: Params) -> jax.Array:
-    """SPEC 5 stop rule after a relaxed bump: the first of ``max_ejections``
+    """docs/model.md §5 stop rule after a relaxed bump: the first of ``max_ejections``
     grains ejected, ``max_travel`` along the heading, ``max_bumps`` bumps
     (bump 0 counted). RUNNING if none applies."""
     return jnp.where(n_eject >= p.max_ejections, Status.MAX_EJECTIONS,

@@ -1,5 +1,5 @@
 """Results: the ensemble record as an :class:`xarray.Dataset`, netCDF in and
-out (the engine's checkpoints: :mod:`jaxdig.checkpoint_io`, re-exported here).
+out (the engine's checkpoints: :mod:`jaxdig._checkpoint_io`, re-exported here).
 
 This is the only module where the engine meets xarray (STYLE 5): the engine
 hands over a plain dict of numpy arrays, :func:`to_dataset` turns it into a
@@ -15,7 +15,7 @@ most grains captured at one bump) and ``xy`` (``"x"``, ``"y"``: lab-frame
 components, except ``push_displacement``, whose x and y are along and across
 the digger's heading).
 
-Per bump (``realisation, bump[, ...]``), SPEC 5-6: ``digger_position``,
+Per bump (``realisation, bump[, ...]``), docs/model.md §5-6: ``digger_position``,
 ``bump_kind``, ``n_ejected``, ``ejected_grains`` (``slot``), ``n_push``,
 ``relax_steps``, ``pe``, ``ke``, ``resistance_force``, ``resistance_abs``,
 ``push_displacement``, ``relax_status``.
@@ -60,7 +60,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import xarray as xr
 
-from jaxdig.checkpoint_io import (CHECKPOINT_VERSION, RUN_CHECKPOINT_KEYS,  # noqa: F401
+from jaxdig._checkpoint_io import (CHECKPOINT_VERSION, RUN_CHECKPOINT_KEYS,  # noqa: F401
                                   atomic_write, load_checkpoint, load_run_checkpoints, reason,
                                   save_checkpoint)
 from jaxdig.errors import JaxdigError

@@ -1,6 +1,6 @@
 """Scenes: the validated, immutable description of one digging experiment.
 
-A :class:`Scene` holds everything that defines a simulation (SPEC.md sections
+A :class:`Scene` holds everything that defines a simulation (docs/model.md sections
 1-5): the container, the grains, the digger and its recess, the contact law,
 the bump protocol, the relaxation and the stop rule, plus the numerics that do
 not change the physics (precision, neighbour-list skin, chunk sizes).
@@ -37,6 +37,7 @@ __all__ = [
     "SceneError", "Container", "Grains", "Digger", "Contact", "Protocol",
     "Relax", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
     "load_scene", "PRESETS", "AUTO", "FIELD_RULES", "FieldRule", "PAPER_PROGRAM", "SPEC_READING",
+    "SPEC_SUFFIX", "is_preset",
 ]
 
 # Densest packing of equal disks (hexagonal); no bidisperse packing can exceed
@@ -271,8 +272,8 @@ _rules(
 
 @dataclass(frozen=True)
 class Container:
-    """The box (SPEC 1): ``length`` along x (the digging direction), ``width``
-    along y, in d_s. ``boundary`` is ``"walls"`` (mirror-image walls, SPEC 3)
+    """The box (docs/model.md §1): ``length`` along x (the digging direction), ``width``
+    along y, in d_s. ``boundary`` is ``"walls"`` (mirror-image walls, docs/model.md §3)
     or ``"periodic"`` (periodic in x and y, no walls)."""
     length: float = 30.0
     width: float = 20.556
@@ -305,7 +306,7 @@ _rules(
 
 @dataclass(frozen=True)
 class Grains:
-    """The bidisperse grains (SPEC 2).
+    """The bidisperse grains (docs/model.md §2).
 
     ``size_ratio`` d_L/d_s; ``small_fraction`` the share of small grains by
     number; ``phi`` the target area fraction phi_2D with the digger's area
@@ -315,7 +316,7 @@ class Grains:
     at ``phi / (1 - thin_fraction)`` (the paper's 0.686 and 0.610 scenes
     come from its 0.762 packing).
 
-    The preparation (SPEC 2's "random points, quasi-static growth, energy
+    The preparation (docs/model.md §2's "random points, quasi-static growth, energy
     minimisation", whose rate the paper does not give): the diameters grow
     from those at area fraction ``phi_start`` to their targets in
     ``growth_steps`` stages, evenly spaced in phi, the elastic energy
@@ -352,7 +353,7 @@ _rules(
 
 @dataclass(frozen=True)
 class Digger:
-    """The digger disk and its recess (SPEC 4).
+    """The digger disk and its recess (docs/model.md §4).
 
     ``diameter`` D_d; ``recess`` the side s of the square recess at the front
     (0: no recess); ``start`` the centre at bump 0, ``()`` (written
@@ -386,19 +387,19 @@ _rules(
     digger_damping=FieldRule("the grain-grain damping on grain-digger contacts too",
                              kind="bool"),
     wall_law=FieldRule("the walls' law", kind="choice", choices=WALL_LAWS,
-                       means={"mirror": "SPEC 3", "radius": "not SPEC, 4x stiffer"}),
+                       means={"mirror": "§3", "radius": "4x stiffer"}),
 )
 
 
 @dataclass(frozen=True)
 class Contact:
-    """The contact law (SPEC 3): stiffness ``eps``, grain-grain normal and
+    """The contact law (docs/model.md §3): stiffness ``eps``, grain-grain normal and
     tangential damping ``b_n``, ``b_t`` (sqrt(m_s eps)/d_s), base-plate drag
     ``mu`` (on every body), and ``digger_damping`` to put the grain-grain
     damping on grain-digger contacts too (off in the reference program).
 
     ``wall_law``, for the container walls and the recess walls: ``mirror``
-    (SPEC 3, the default) is the disk against its mirror image, force
+    (docs/model.md §3, the default) is the disk against its mirror image, force
     ``eps (d - 2h) / d^2``; ``radius`` (not SPEC) reads the paper's
     ``eps^W = 2 eps`` with ``d_ij`` the disk's own radius against its
     overlap with the wall, a wall four times stiffer, ``4 eps (d - 2h) /
@@ -427,19 +428,19 @@ _rules(
                            lo=0.0, hi=1e4),
     capture_check=FieldRule("when to look in the recess", kind="choice",
                             choices=CAPTURE_CHECKS,
-                            means={"relaxed": "SPEC 5, after relaxing",
+                            means={"relaxed": "§5, after relaxing",
                                    "pushed": "after each push"}),
 )
 
 
 @dataclass(frozen=True)
 class Protocol:
-    """The bump protocol (SPEC 5): a push moves the digger by
+    """The bump protocol (docs/model.md §5): a push moves the digger by
     |N(0, alpha_x sigma)| along the heading and N(0, alpha_y sigma) sideways,
     with ``sigma`` given as a fraction of D_d; a captured grain is moved back by
     D_d/2 + ``eject_offset`` (d_s).
 
-    ``capture_check``: ``relaxed`` (SPEC 5, the default) looks for grains in
+    ``capture_check``: ``relaxed`` (docs/model.md §5, the default) looks for grains in
     the recess in the relaxed state, and a bump that captures makes no push;
     ``pushed`` (not SPEC: a reading of the paper's text, "during the course
     of quasi-static movement, the digger relocates granular particles whose
@@ -482,7 +483,7 @@ _rules(
     creep_stages=FieldRule("hybrid: creep stages, 1 Euler, s > 1 Runge-Kutta-Chebyshev",
                            kind="integer", lo=1, hi=64),
     stop_rule=FieldRule("what tol_pe and tol_ke measure", kind="choice", choices=STOP_RULES,
-                        means={"mean": "SPEC 5, per body", "authors": "their program's"}),
+                        means={"mean": "§5, per body", "authors": "their program's"}),
     coast=FieldRule("the digger's free flights in one exact step", kind="bool",
                     note='needs method = "verlet"'),
 )
@@ -490,7 +491,7 @@ _rules(
 
 @dataclass(frozen=True)
 class Relax:
-    """The relaxation after each bump (SPEC 5).
+    """The relaxation after each bump (docs/model.md §5).
 
     ``method``: ``verlet`` (damped velocity Verlet, the physical dynamics),
     ``fire`` (FIRE energy minimisation with physical masses; a different path
@@ -516,26 +517,15 @@ class Relax:
     drag time m_d / mu, so it pays off for heavy diggers (m_d / mu = 27 on
     the paper scenes).
 
-    Defaults (a deviation from SPEC 5's ``verlet`` at dt 0.05, chosen from
-    ``benchmarks/accuracy_cost.py`` and ``statistics_agreement.py``, see the
-    README): ``hybrid`` with dt 0.2, creep from 1e-7 at creep_dt 1.5 and
-    the FIRE switch at 1e-10 relaxes a paper-0.762 push in 1/45 of the
-    steps with the Euler creep (1,945 against 87,770 per push), with a
-    one-bump digger error of 8.0e-5 d_s mean and 5.3e-4 max against a tight
-    damped-Verlet reference (the SPEC settings themselves are 5.7e-5 mean
-    from it); the 3-stage Chebyshev creep (default ``creep_stages``) takes
-    1.7x fewer steps than the Euler creep, landing 3.2e-5 mean and 2.8e-4
-    max from it (``benchmarks/accuracy_cost.py --reference euler-creep``).
-    With the digger's midpoint force in the Chebyshev creep
-    (``jaxdig.relax.hybrid``) the creep starts at 1e-6 (the default
-    ``creep_switch``): 748 force evaluations per push against 1,090 from
-    1e-7, with a one-bump digger error of 1.7e-4 d_s mean and 6.5e-4 max
-    against the tight reference (100 paper-0.762 pushes; from 1e-7: 8.0e-5
-    and 4.6e-4).
-    ``method = "verlet"``, ``dt = 0.05`` is SPEC 5's relaxation exactly.
+    Defaults (a deviation from docs/model.md §5's ``verlet`` at dt 0.05,
+    §10.2): ``hybrid`` with dt 0.2, the creep from 1e-6 at creep_dt 1.5 in
+    3 Chebyshev stages and the FIRE switch at 1e-10, chosen for what their
+    accuracy costs and for statistics not distinguishable from dt 0.05's
+    (``benchmarks/accuracy_cost.py``, ``statistics_agreement.py``).
+    ``method = "verlet"``, ``dt = 0.05`` is docs/model.md §5's relaxation exactly.
 
     ``stop_rule``: what ``tol_pe`` and ``tol_ke`` are compared with.
-    ``mean`` (SPEC 5, the default): the mean potential and kinetic energy
+    ``mean`` (docs/model.md §5, the default): the mean potential and kinetic energy
     per body, every contact and the digger included. ``authors`` (not
     SPEC; the authors' program): the grain-grain elastic energy summed
     over pairs plus the container- and recess-wall energies divided by the
@@ -579,17 +569,17 @@ _rules(
     max_bumps=FieldRule("end after this many bumps, bump 0 included", kind="integer",
                         lo=1, hi=10**8),
     travel=FieldRule("how max_travel is measured", kind="choice", choices=TRAVEL_MEASURES,
-                     means={"heading": "SPEC 5", "distance": "straight line"}),
+                     means={"heading": "§5", "distance": "straight line"}),
 )
 
 
 @dataclass(frozen=True)
 class Stop:
-    """When a realisation ends (SPEC 5): at ``max_ejections`` grains ejected,
+    """When a realisation ends (docs/model.md §5): at ``max_ejections`` grains ejected,
     after ``max_travel`` (in units of D_d) from the start, or after
     ``max_bumps`` bumps (bump 0, the initial relaxation, included).
 
-    ``travel``: how ``max_travel`` is measured: ``heading`` (SPEC 5, the
+    ``travel``: how ``max_travel`` is measured: ``heading`` (docs/model.md §5, the
     default), the displacement along the heading; ``distance`` (not SPEC),
     the straight-line distance from the start. (The results' ``travel`` is
     along the heading either way.)"""
@@ -637,7 +627,7 @@ class Numerics:
     default) runs the force loop over jax-md's half list pruned at each
     rebuild to the pairs within their own contact distance plus the skin
     (jax-md lists every pair out to the large-large one), in fewer slots
-    (:class:`jaxdig.physics.compose.PrunedNeighbors`); ``half`` over that
+    (:class:`jaxdig.physics.neighbors.PrunedNeighbors`); ``half`` over that
     list as built (each grain pair once, in jax-md's ``OrderedSparse``
     list; the pair arithmetic is done once and the force added to both
     grains by scatter-adds); ``dense`` over each pair twice, in per-grain
@@ -675,7 +665,7 @@ SECTIONS: dict[str, type] = {
 @dataclass(frozen=True)
 class Effects:
     """Which force terms exist in a scene: the static switches the force
-    composer reads (SPEC 3-4). A term that is False is absent from the
+    composer reads (docs/model.md §3-4). A term that is False is absent from the
     compiled program."""
     walls: bool
     periodic: bool
@@ -771,7 +761,7 @@ class Scene:
 
     def thinning_split(self) -> tuple[int, int]:
         """How many (small, large) grains thinning removes from the base
-        packing (SPEC 2: the paper removes grains at random).
+        packing (docs/model.md §2: the paper removes grains at random).
 
         With ``grains.count`` set: ``N_base - count`` grains, split in
         proportion. Otherwise the total is ``round(thin_fraction * N_base)``
@@ -1050,12 +1040,14 @@ class Scene:
 
 #: the header of :meth:`Scene.to_toml`
 TOML_HEADER = f"""\
-# A jaxdig scene file: one digging experiment (SPEC.md sections 1-5), for
-# `jaxdig run --scene FILE.toml`; `jaxdig show-scene NAME|FILE.toml` prints one.
-# Any key or table may be left out and then takes its default: SPEC's value
-# where SPEC gives one, except the relaxer (hybrid at dt 0.2 in place of
-# SPEC 5's verlet at 0.05, see the README). An empty file is thus the
-# paper-0.762 preset, named "custom".
+# A jaxdig scene file: one digging experiment (docs/model.md §1-5; the §
+# below are its sections), for `jaxdig run --scene FILE.toml`;
+# `jaxdig show-scene NAME|FILE.toml` prints one.
+# Any key or table may be left out and then takes its default, SPEC's
+# reading of the paper (docs/model.md): mu = 5, the 30 x 20.556 box, the
+# hybrid relaxer (§10.2). An empty file is that reading of the paper's 0.762
+# scene, named "custom"; the paper presets (`jaxdig show-scene paper-0.762`)
+# differ from it in contact.mu, container.width and the relax fields.
 # "{AUTO}", like leaving the key out, derives a value: grains.count from phi,
 # digger.start and digger.mass from the box and the digger diameter (an old
 # file's 0 or [] there means the same).
@@ -1132,28 +1124,13 @@ def load_scene(path: str | Path) -> Scene:
 
 #: What the paper presets change from SPEC's reading (the ``Scene``
 #: defaults): the paper's simulations as its authors' program ran them
-#: (SPEC deviation; README "Fidelity to the paper"). That program works in
-#: units of a square box of side 1: it rescales its time step and damping
-#: from small-grain units but uses the drag as read, so the paper's mu = 5
-#: was mu = 5 d_s / L in ours, 5/30 for a box 30 d_s across (run in its own
-#: units on a paper-0.762 packing scaled by 1/30 it gives the relaxed digger
-#: of this model at mu = 5/30 to 1e-7 d_s after each of four pushes), and
-#: its box is square (SPEC reads the experiment's 30 x 20.556 d_s; at mu =
-#: 5/30 in that box the walled digger cages against the far wall for ~90,000
-#: pushes, where the paper's rows end within 15,674 +- 5,450). At this drag
-#: the dynamics is underdamped (below the critical ``mu = 2 sqrt(eps m_s) /
-#: d_s``), where the hybrid's creep does not apply: the presets relax with
-#: damped velocity Verlet at dt 0.6 with the digger's free flights taken
-#: exactly. From the same 100 paper-0.762 pushes it lands the digger
-#: 1.19e-3 d_s (mean) from a tight damped-Verlet reference (dt 0.05, tol
-#: 1e-16), where SPEC's own dt 0.05 lands 1.18e-3 (at tol 1e-12 the digger
-#: still creeps when the energies meet the tolerance: that, not the step,
-#: is the error), in 1,651 steps a push against SPEC's 19,767; dt 0.7 is
-#: 1.24e-3 mean and 4.5e-3 max, dt 0.8 1.6e-3 and 1.3e-2
-#: (benchmarks/results/accuracy_cost_presets.md). Its statistics are
-#: those of damped Verlet at dt 0.2 (benchmarks/README.md, "At the
-#: presets"). ``preset(name).replace(SPEC_READING)`` is the
-#: same row at SPEC's reading.
+#: (docs/model.md §10.1). That program works in units of a square box of
+#: side 1 and uses the drag as read, so the paper's mu = 5 was 5 d_s / L
+#: in ours (5/30 for a box of side 30), and its box is square. At that drag
+#: the dynamics is underdamped, so the presets relax by damped Verlet with
+#: the digger's free flights taken exactly, at the largest step as accurate
+#: as dt 0.05 (§10.2; the measurements are in benchmarks/README.md).
+#: ``preset(name).replace(SPEC_READING)`` is the same row at SPEC's reading.
 PAPER_PROGRAM: dict[str, Any] = {
     "contact.mu": 5.0 / 30.0, "container.width": 30.0,
     "relax.method": "verlet", "relax.dt": 0.6, "relax.coast": True,
@@ -1181,7 +1158,7 @@ def _tiny() -> Scene:
         grains=Grains(phi=0.65),
         digger=Digger(diameter=6.0, recess=2.0, start=(5.6, 6.0)),
         # eject_offset 1: a captured grain lands in the digger's rear half
-        # (at x' = -2 of R = 3), as SPEC 5 intends; the paper's 3 d_s would put
+        # (at x' = -2 of R = 3), as docs/model.md §5 intends; the paper's 3 d_s would put
         # it behind this small digger, into the grains there
         protocol=Protocol(sigma=0.02, eject_offset=1.0),
         # plain damped Verlet: at tolerance 1e-7 the hybrid's switch (1e-10)
@@ -1210,13 +1187,31 @@ PRESET_DESCRIPTIONS = {
 }
 
 
+#: a paper preset's name with this suffix is the same row at SPEC's reading
+#: (``preset("paper-0.762+spec")``: :data:`SPEC_READING` applied)
+SPEC_SUFFIX = "+spec"
+
+
 def preset_names() -> list[str]:
     return list(PRESETS)
 
 
+def is_preset(name: str) -> bool:
+    """Whether ``name`` names a preset (a paper preset may carry
+    :data:`SPEC_SUFFIX`)."""
+    base = name[: -len(SPEC_SUFFIX)] if name.endswith(SPEC_SUFFIX) else name
+    return base in PRESETS and (base == name or base.startswith("paper-"))
+
+
 def preset(name: str) -> Scene:
     """A named scene: ``paper-0.762``, ``paper-0.686``, ``paper-0.610``,
-    ``paper-0.762-pbc`` or ``tiny``."""
-    if name not in PRESETS:
-        raise SceneError(f"scene {name!r}: unknown preset, allowed: {', '.join(PRESETS)}")
+    ``paper-0.762-pbc`` or ``tiny``; a paper preset's name followed by
+    ``+spec`` (``paper-0.762+spec``) is the same row at SPEC's reading
+    (docs/model.md §10), under the preset's own name."""
+    if not isinstance(name, str) or not is_preset(name):
+        allowed = ", ".join(PRESETS)
+        raise SceneError(f"scene {name!r}: unknown preset, allowed: {allowed} (a paper "
+                         f"preset with {SPEC_SUFFIX} for SPEC's reading)")
+    if name.endswith(SPEC_SUFFIX):
+        return PRESETS[name[: -len(SPEC_SUFFIX)]]().replace(SPEC_READING)
     return PRESETS[name]()

@@ -42,9 +42,9 @@ STOP_REASONS = {s.value: s.name.lower() for s in Status}
 class BumpKind(enum.IntEnum):
     """What a recorded bump was (the ``bump_kind`` of the results); the
     engine writes these codes, the results and the analysis read them."""
-    #: the digger was pushed (SPEC 5 step 3)
+    #: the digger was pushed (docs/model.md §5 step 3)
     PUSH = 0
-    #: grains in the recess were captured and ejected (SPEC 5 step 2)
+    #: grains in the recess were captured and ejected (docs/model.md §5 step 2)
     EJECTION = 1
     #: bump 0: the relaxation of the packing as made
     INITIAL = 2

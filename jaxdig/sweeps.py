@@ -10,7 +10,7 @@ strategy on a CPU), so its results are, bit for bit, those of ``jaxdig
 run --workers 1`` on the point's scene with the same realisations and seed
 (and those of a run on worker processes, whose members are the same unless
 a realisation had to grow its neighbour list, when they agree to rounding:
-:func:`jaxdig.engine.pool.run_groups`). Call :func:`sweep` from a script
+:func:`jaxdig._engine.pool.run_groups`). Call :func:`sweep` from a script
 under ``if __name__ == "__main__":``: Dask starts its local workers afresh,
 and they import the script's main module.
 
@@ -69,7 +69,7 @@ import numpy as np
 import xarray as xr
 
 from jaxdig.errors import JaxdigError
-from jaxdig.scene import FIELD_RULES, Scene, SceneError, load_scene, preset, preset_names
+from jaxdig.scene import FIELD_RULES, Scene, SceneError, is_preset, load_scene, preset, preset_names
 
 __all__ = ["Sweep", "SweepError", "SweepReport", "load_spec", "sweep", "run_sweep", "load_sweep",
            "sweep_table", "MANIFEST", "MODES"]
@@ -310,7 +310,7 @@ def from_dict(data: Mapping[str, Any], *, source: str = "sweep",
     if isinstance(base, Mapping):
         scene = Scene.from_dict(base, source=f"{source}: base")
     elif isinstance(base, str):
-        if base in preset_names():
+        if is_preset(base):
             scene = preset(base)
         else:
             path = Path(base)
@@ -433,7 +433,7 @@ def run_sweep(spec: Sweep, out: str | os.PathLike, *, client=None, scheduler: st
     if out.exists() and not out.is_dir():
         raise SweepError(f"{out}: exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
-    from jaxdig.checkpoint_io import atomic_write
+    from jaxdig._checkpoint_io import atomic_write
 
     points = spec.points()
     todo, reused = [], []

@@ -1,6 +1,6 @@
-"""The worked case of SPEC 9 (``shared/reference/small_walled_case.json``).
+"""The worked case of ``docs/model.md`` §9 (``jaxdig/data/small_walled_case.json``).
 
-An independent implementation of SPEC.md relaxed a small walled scene (80
+An independent implementation of the model relaxed a small walled scene (80
 grains, digger of diameter 6, recess 1.5) from a given overlapping placement
 and ran 30 more bumps with given push draws, at a tolerance of 1e-20 on the
 mean PE and KE per body. :func:`load` turns the file into what
@@ -20,14 +20,8 @@ from jaxdig.scene import Container, Digger, Grains, Numerics, Relax, Scene, Stop
 #: expected-result keys in the file, by ``relax.scheme``
 SCHEMES = {"reference": "reference_scheme", "one-eval": "one_evaluation_scheme"}
 
-#: the project's reference file, beside the repository (``../shared``)
-SHARED_PATH = Path(__file__).resolve().parents[2] / "shared" / "reference" / "small_walled_case.json"
-#: the copy shipped with the package (a clone or an install without
-#: ``../shared``); tests/test_reference_case.py checks it equals the shared one
-#: wherever both exist
-PACKAGED_PATH = Path(__file__).resolve().parent / "data" / "small_walled_case.json"
-#: the shared file where it exists, else the packaged copy
-DEFAULT_PATH = SHARED_PATH if SHARED_PATH.exists() else PACKAGED_PATH
+#: the worked case, shipped with the package
+DEFAULT_PATH = Path(__file__).resolve().parent / "data" / "small_walled_case.json"
 
 
 class WorkedCase(NamedTuple):

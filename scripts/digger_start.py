@@ -1,5 +1,5 @@
 """How the walled digger's pace changes on its way to the far wall, for a
-start of its own (SPEC 5's default start, x = 0.35 L_c, is a [choice]: the
+start of its own (docs/model.md §5's default start, x = 0.35 L_c, is a [choice]: the
 paper gives none).
 
 Runs paper-0.762 with the digger's centre starting at ``--start`` x L_c
@@ -9,7 +9,7 @@ which the digger's relaxed position first reached each fifth of D_d of
 travel, the gap left between its front and the far wall at the start, and
 the ejections before it first came within 1e-3 D_d of its furthest point.
 The paper's walled digger "slows down while approaching the wall of the
-container perpendicular to its moving direction" (SPEC 7: after about
+container perpendicular to its moving direction" (docs/model.md §7: after about
 0.6 D_d, reaching at most about 0.9 D_d after 50 ejections).
 
     python scripts/digger_start.py --start 0.5 --realisations 4 --max-bumps 9000 --out start.nc
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxdig.analysis import milestones
+from jaxdig.analysis.compare import milestones
 
 
 def main(argv=None) -> int:

@@ -4,7 +4,7 @@ Each *variant* is SPEC's reading of a paper row (``jaxdig.SPEC_READING``
 applied to its preset) with some scene fields changed (the base
 drag mu first, then the digger's room, the recess, where the capture check
 looks, the authors' stopping rule, the wall law, the stop rule's travel),
-run to SPEC 5's stop rule with R realisations. ``run`` runs variants (each
+run to docs/model.md §5's stop rule with R realisations. ``run`` runs variants (each
 resumable from its checkpoints: run it again after an interruption);
 ``table`` summarises every finished variant into
 ``benchmarks/results/fidelity_study.{md,json}``: N_eject^tot, N_push^tot,
@@ -47,7 +47,7 @@ RUNS = ROOT / "benchmarks" / "runs" / "fidelity"
 RESULTS = ROOT / "benchmarks" / "results"
 
 #: the paper's drag read in its program's box units: mu = 5 d_s / L for a box
-#: of side L (SPEC 3)
+#: of side L (docs/model.md §3)
 MU_BOX = 5.0 / 30.0
 #: the low-drag relaxer of the study (module docstring)
 LOW_DRAG_RELAX = {"relax.method": "verlet", "relax.dt": 0.4, "relax.coast": True}
@@ -162,12 +162,12 @@ VARIANTS = _variants()
 
 def scene_of(name: str):
     import jaxdig
+    from jaxdig.scene import SPEC_SUFFIX
 
     v = VARIANTS[name]
     # each variant's changes are from SPEC's reading of its row (the paper
     # presets are the authors' program's: the *-sq30 variants)
-    return jaxdig.preset(v["base"]).replace(
-        {"name": v["base"], **jaxdig.SPEC_READING, **v["changes"]})
+    return jaxdig.preset(v["base"] + SPEC_SUFFIX).replace(v["changes"])
 
 
 def run_variant(name: str, runs: Path, workers: int, realisations: int | None, seed: int) -> Path:
@@ -204,6 +204,7 @@ def summarise(name: str, path: Path, *, partial: bool = False) -> dict:
 
     import jaxdig
     from jaxdig import analysis, results
+    from jaxdig.analysis import compare
 
     ds = jaxdig.peek(path) if partial else jaxdig.load(path)
     scene = results.scene_of(ds)
@@ -214,7 +215,7 @@ def summarise(name: str, path: Path, *, partial: bool = False) -> dict:
     n_ej = ds.n_eject_total.values.astype(float)
     travel = ds.travel.values / d_d
     steps = float(ds.total_steps.sum()) / max(1, int(ds.n_bumps.sum()))
-    per, slow_at = analysis.pace(ds)
+    per, slow_at = compare.pace(ds)
     per = [p.tolist() for p in per]
     ms = lambda x: (float(np.mean(x)), float(np.std(x, ddof=1)) if len(x) > 1 else math.nan)
     reasons = {str(k): int(np.sum(ds.stop_reason.values == k)) for k in np.unique(ds.stop_reason.values)}
@@ -260,7 +261,7 @@ def _cell(v, digits=1):
 
 
 def write_table(runs: Path, names=None, *, partial: bool = False) -> None:
-    from jaxdig import groups
+    from jaxdig import _groups as groups
     from jaxdig.analysis import PAPER_TABLE_I
 
     # the committed rows stand for the variants whose runs are not on this
@@ -291,11 +292,11 @@ def write_table(runs: Path, names=None, *, partial: bool = False) -> None:
             "first 0.3 / last 0.3 | slows at (D_d) | stop reasons | steps / bump |")
     lines = ["# The fidelity study", "",
              "Each variant: a paper preset with the fields of its description changed, run to "
-             "SPEC 5's stop rule; made by `python scripts/fidelity_study.py table` from the runs "
+             "docs/model.md §5's stop rule; made by `python scripts/fidelity_study.py table` from the runs "
              "of `python scripts/fidelity_study.py run VARIANT`. Mean ± sample sd over the "
              "realisations; slopes: mean ± sd (pooled). 'slows at': per realisation, the travel "
              "at which its pushes per 0.1 D_d first exceed twice those of its first 0.3 D_d "
-             "(jaxdig.analysis.pace). A screening variant stops at 40,000 bumps (max_bumps; "
+             "(jaxdig.analysis.compare.pace). A screening variant stops at 40,000 bumps (max_bumps; "
              "25,000 for those likely to cage, as its description says): "
              "its N_push^tot is then a lower bound. A variant marked part-way is still running: "
              "its realisations so far, read from their checkpoints (stop reason 'running'), "

@@ -98,10 +98,9 @@ def scene_for(name: str, reading: str = "paper", max_bumps: int | None = None):
     """The scene of one row: the preset, at SPEC's reading with ``reading =
     "spec"``, with its bump limit replaced by ``max_bumps`` if given."""
     import jaxdig
+    from jaxdig.scene import SPEC_SUFFIX
 
-    scene = jaxdig.preset(name)
-    if reading == "spec":
-        scene = scene.replace(jaxdig.SPEC_READING)
+    scene = jaxdig.preset(name + SPEC_SUFFIX if reading == "spec" else name)
     if max_bumps is not None:
         scene = scene.replace({"stop.max_bumps": max_bumps})
     return scene
@@ -133,7 +132,7 @@ def _results_for(name: str, args, out: Path):
     return ds
 
 
-def _wall_times(runs) -> str:
+def wall_times(runs) -> str:
     lines = ["| scene | realisations | bumps | wall time |", "|---|---|---|---|"]
     pooled = None
     for name, ds in runs.items():
@@ -194,7 +193,7 @@ def main(argv=None) -> int:
         "included), where the results file records it.",
         "",
         analysis.render_comparison(analysis.paper_comparison(tab)),
-        _wall_times(runs),
+        wall_times(runs),
     ])
     (out / "table1.md").write_text(text)
     tab.to_netcdf(out / "table1.nc")

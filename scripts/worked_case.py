@@ -1,4 +1,4 @@
-"""Reproduce the SPEC 9 worked case and print how far jaxdig lands from it.
+"""Reproduce the docs/model.md §9 worked case and print how far jaxdig lands from it.
 
     python scripts/worked_case.py                 # both schemes, tolerance 1e-20 (minutes)
     python scripts/worked_case.py --tol 1e-12     # quicker, looser

@@ -5,14 +5,14 @@ import jax
 import jax.extend
 import jax.numpy as jnp
 
-from jaxdig.physics import Bodies, compose, params_from_scene
+from jaxdig.physics import Bodies, params_from_scene, neighbors
 
 
 def scope_counts(model, scene, n: int = 5) -> dict[str, int]:
     """Equations per top-level named scope of ``model.forces`` traced on
     ``n`` grains with every pair listed."""
     b = Bodies(jnp.zeros((n, 2)), jnp.zeros((n, 2)), jnp.ones(n), jnp.zeros(2), jnp.zeros(2))
-    jaxpr = jax.make_jaxpr(model.forces)(b, compose.all_pairs(model, n), params_from_scene(scene))
+    jaxpr = jax.make_jaxpr(model.forces)(b, neighbors.all_pairs(model, n), params_from_scene(scene))
     counts: dict[str, int] = {}
 
     def walk(jp, prefix):

@@ -46,11 +46,8 @@ from jaxdig import _backend  # noqa: E402,F401  (x64)
 
 
 # The test files' measured cost (seconds of worker time, compiles included,
-# `pytest -n 2 --dist loadfile` on 2026-12-16 with the unbounded cache, test_engine and
-# test_cli_run plus their tests of 2026-12-17, test_cli_run again on 2026-12-20
-# (its tiny run now compiles into a cache folder of its own); the model-choice,
-# coasting and low-drag relaxation tests measured alone; runs
-# of one tree differ by up to 1.6x per file on this machine).
+# under `pytest -n 2 --dist loadfile` with the unbounded cache; runs of one
+# tree differ by up to 1.6x per file on the project's machine).
 # The files run heaviest first (with `--no-loadscope-reorder`, pyproject's
 # addopts: xdist would otherwise order them by their number of tests), so
 # that the two workers finish together instead of one of them running the

@@ -11,6 +11,7 @@ import xarray as xr
 from scipy import optimize, stats
 
 from jaxdig import analysis, results
+from jaxdig.analysis import compare
 from jaxdig.errors import JaxdigError
 from jaxdig.scene import preset
 
@@ -547,6 +548,14 @@ def test_paper_comparison_z_scores_and_error_bars():
     md = analysis.render_comparison(cmp)
     assert md.splitlines()[0].startswith("| scene | N_eject^tot | N_push^tot")
     assert f"{int(c.within_count)} of 6" in md
+    # the resistance force's slopes beside the paper's Fig. 7 (walled 0.762
+    # only): ours are the analysis's pooled fits, the paper's -3.25 and -3.46
+    ours = analysis.analyze(runs[0], n_boot=0).slope_force_pooled.values
+    np.testing.assert_array_equal(c.f_R_slope.values, ours)
+    np.testing.assert_array_equal(c.paper_f_R_slope.values, [-3.25, -3.46])
+    assert np.all(np.isnan(cmp.sel(scene="tiny").paper_f_R_slope.values))
+    assert "f_R slopes x, y (ours / paper)" in md.splitlines()[0]
+    assert "/ -3.25;" in md and "/ -3.46 |" in md
     with pytest.raises(JaxdigError, match="analysis.table"):
         analysis.paper_comparison(runs[0])
 
@@ -591,8 +600,8 @@ def test_pace_finds_where_the_digger_slows():
 
     tracks = [walk([10] * 5 + [40] * 3), walk([10] * 8), walk([10] * 2)]
     ds = make_results([t[0] for t in tracks], [t[1] for t in tracks], scene=scene)
-    per, slows = analysis.pace(ds)
+    per, slows = compare.pace(ds)
     assert per[0].tolist() == [10] * 5 + [40] * 3 and per[1].tolist() == [10] * 8
     assert slows[0] == pytest.approx(0.6) and np.isnan(slows[1]) and np.isnan(slows[2])
     with pytest.raises(JaxdigError, match="step"):
-        analysis.pace(ds, 0.0)
+        compare.pace(ds, 0.0)

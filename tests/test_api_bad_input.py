@@ -5,7 +5,8 @@ Every case must raise a one-line error that names the argument (or field)
 before anything is computed: the engine and the packing growth are replaced
 by stubs that fail the test if a case gets that far. A bad checkpoint path,
 in particular, must be refused up front, not at the run's first checkpoint
-after the work it would have saved.
+after the work it would have saved. (It stubs the internal engine,
+``jaxdig._engine.api``, to see that nothing gets that far.)
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 
 from jaxdig import api as jaxdig_api
-from jaxdig.engine import api as engine_api
+from jaxdig._engine import api as engine_api
 from jaxdig.errors import ArgumentError, JaxdigError
 from jaxdig.packing import Packings
 from jaxdig.scene import SceneError, load_scene, preset

@@ -8,7 +8,8 @@ mtime) without writing any new one.
 The cases run in process through :func:`jaxdig.cli.main`: all of them are
 refused before a simulation would start, and the engine is replaced by a stub
 that fails the test if a case ever reaches it. A few run again as
-subprocesses, to see what a user's shell sees.
+subprocesses, to see what a user's shell sees. (The stub replaces the
+internal ``jaxdig._engine.api``.)
 """
 
 from __future__ import annotations
@@ -428,7 +429,7 @@ def test_cli_warns_of_a_step_past_the_drag_edge(tmp_path, monkeypatch):
     """``jaxdig run`` on a scene past the edge warns, once, in one line
     naming the fields, before the run starts (here a stub): the warning of
     ``jaxdig.run``, which the command calls."""
-    from jaxdig.engine import api
+    from jaxdig._engine import api
 
     def run_here(*args, **kwargs):
         raise AssertionError("the command got past its checks and started a run")

@@ -2,7 +2,8 @@
 
 The subprocess tests run ``python -m jaxdig.cli`` as a user would; the
 in-process tests call :func:`jaxdig.cli.main` with a stand-in engine so that
-``run`` is checked without simulating anything.
+``run`` is checked without simulating anything; ``jaxdig._groups`` (internal)
+says what ``--workers auto`` means, which the tests compare with.
 """
 
 from __future__ import annotations
@@ -250,7 +251,7 @@ def test_run_workers_auto_is_one_per_core(fake_engine, monkeypatch):
     import os
 
     from jaxdig.errors import ArgumentError
-    from jaxdig.groups import auto_workers
+    from jaxdig._groups import auto_workers
 
     monkeypatch.delenv("JAXDIG_WORKERS", raising=False)
     cores = len(os.sched_getaffinity(0))

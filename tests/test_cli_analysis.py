@@ -190,7 +190,7 @@ def test_reproduce_table1_wall_times_of_a_pooled_table(run_file):
     pooled.attrs.update({"together_row_end_s": 120.0, "table_wall_s": 300.0})
     alone = results.load(run_file)
     alone.attrs["row_wall_s"] = 90.0
-    text = mod._wall_times({"pooled": pooled, "alone": alone})
+    text = mod.wall_times({"pooled": pooled, "alone": alone})
     assert "| pooled | " in text and "done after 2.0 min of the table |" in text
     assert "| alone | " in text and "| 1.5 min |" in text
     assert "5.0 min for the table" in text

@@ -1,5 +1,6 @@
 """`jaxdig run` end to end, in subprocesses, on the tiny scene: output,
-refusals, one-line errors, and SIGKILL followed by --resume."""
+refusals, one-line errors, and SIGKILL followed by --resume. (What
+``--workers auto`` means comes from the internal ``jaxdig._groups``.)"""
 
 import os
 import subprocess
@@ -179,7 +180,7 @@ def test_cli_peek_at_a_run_that_just_finished(tmp_path, monkeypatch, capsys):
     """A checkpoint that is gone by the time ``jaxdig peek`` reads it (the
     run finished and removed it in between; simulated by listing a file
     that is not there): one line that says so and where the results go."""
-    from jaxdig import cli, groups
+    from jaxdig import cli, _groups as groups
 
     run_out = tmp_path / "run.nc"
     monkeypatch.setattr(groups, "checkpoints_of", lambda ckpt: [tmp_path / "run.nc.r0.ckpt"])

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from jaxdig.relax import relax as relax_one
 from jaxdig.physics import Bodies, make_model, params_from_scene
-from jaxdig.physics import compose
+from jaxdig.physics import neighbors
 from jaxdig.relax import COAST_MARGIN, coasting, damped_verlet
 from jaxdig.scene import Contact, Container, Digger, Grains, Relax, Scene, SceneError
 
@@ -110,7 +110,7 @@ def test_a_flight_stops_short_of_the_grain_in_its_way():
     # one coasting step from the start: lands at the margin
     model, p = make_model(COAST), params_from_scene(COAST)
     relaxer = coasting(damped_verlet(model), model, scheme="one-eval", walls=BOX)
-    idx = compose.all_pairs(model, 3)
+    idx = neighbors.all_pairs(model, 3)
     b = Bodies(*(jnp.asarray(a, float) for a in (pos, np.zeros((3, 2)), diam, dpos, dvel)))
     dyn = relaxer.step(relaxer.init(b, idx, p), b.diam, idx, p)
     touch_x = grain[0] - math.sqrt((R + 0.5) ** 2 - side ** 2)   # where the disk would meet it
@@ -138,7 +138,7 @@ def test_no_flight_while_the_digger_touches_a_grain():
     model, p = make_model(COAST), params_from_scene(COAST)
     plain = damped_verlet(model)
     coast = coasting(plain, model, scheme="one-eval", walls=BOX)
-    idx = compose.all_pairs(model, 3)
+    idx = neighbors.all_pairs(model, 3)
     b = Bodies(*(jnp.asarray(a, float) for a in (pos, np.zeros((3, 2)), diam, dpos, [0.001, 0.0])))
 
     @functools.partial(jax.jit, static_argnums=0)
@@ -170,7 +170,7 @@ def test_too_little_room_to_fly_is_a_damped_step():
     model, p = make_model(COAST), params_from_scene(COAST)
     plain = damped_verlet(model)
     coast = coasting(plain, model, scheme="one-eval", walls=BOX)
-    idx = compose.all_pairs(model, 3)
+    idx = neighbors.all_pairs(model, 3)
     dpos = np.array([12.0, 15.0])
     v = 0.001
     side = S / 2 + 0.6                 # beside the strip: it meets the disk of radius R
@@ -198,7 +198,7 @@ def test_coast_at_a_wall_stops_short_of_it():
     pos = [[2.0, 2.0], [2.0, 28.0], [20.0, 2.0]]
     model, p = make_model(COAST), params_from_scene(COAST)
     relaxer = coasting(damped_verlet(model), model, scheme="one-eval", walls=BOX)
-    idx = compose.all_pairs(model, 3)
+    idx = neighbors.all_pairs(model, 3)
     b = Bodies(*(jnp.asarray(a, float) for a in (pos, np.zeros((3, 2)), [1.0] * 3, dpos, [0.02, 0.0])))
     dyn = relaxer.step(relaxer.init(b, idx, p), b.diam, idx, p)
     assert BOX[0] - R - float(dyn.dpos[0]) == pytest.approx(COAST_MARGIN, abs=1e-9)
@@ -212,7 +212,7 @@ def test_no_flight_passes_through_a_contact():
     not all trivially short."""
     model, p = make_model(COAST), params_from_scene(COAST)
     relaxer = coasting(damped_verlet(model), model, scheme="one-eval", walls=BOX)
-    idx = compose.all_pairs(model, 3)
+    idx = neighbors.all_pairs(model, 3)
     rng = np.random.default_rng(11)
     n = 400
     dpos = np.array([15.0, 15.0])
@@ -252,7 +252,7 @@ def test_a_periodic_flight_stops_short_of_a_grain_across_the_boundary():
     side = S / 2 + 0.6                      # beside the strip: it meets the disk of radius R
     image = dpos + np.array([-(1.0 + math.sqrt((R + 0.5) ** 2 - side ** 2)), side])
     pos = [image + [box[0], 0.0], [10.0, 1.0], [10.0, 13.0]]   # stored across the boundary
-    idx = compose.all_pairs(model, 3)
+    idx = neighbors.all_pairs(model, 3)
     b = Bodies(*(jnp.asarray(a, float) for a in (pos, np.zeros((3, 2)), [1.0] * 3, dpos, [-0.03, 0.0])))
     dyn = relaxer.step(relaxer.init(b, idx, p), b.diam, idx, p)
     touch_x = image[0] + math.sqrt((R + 0.5) ** 2 - side ** 2)

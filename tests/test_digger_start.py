@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxdig.analysis import milestones
+from jaxdig.analysis.compare import milestones
 
 
 def test_milestones_of_a_hand_made_run():

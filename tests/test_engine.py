@@ -1,7 +1,10 @@
-"""The bump protocol and the ensemble engine (SPEC 5-6) on the tiny scene.
+"""The bump protocol and the ensemble engine (docs/model.md §5-6) on the tiny scene.
 
 Runs are short (a few bumps); compiled programs are shared through the
 engine's caches, so the scene objects here are module-level constants.
+The engine below :func:`jaxdig.run` (its compiled program, strategies,
+chunk loop and pool) is internal, ``jaxdig._engine``: these tests are its
+own and import it; what a user sees is tested through ``jaxdig.run``.
 """
 
 import json
@@ -15,7 +18,7 @@ import pytest
 import jaxdig
 from jaxdig import results
 from jaxdig.api import run
-from jaxdig.engine import Engine
+from jaxdig._engine.driver import Engine
 from jaxdig.physics import make_model, params_from_scene
 from jaxdig.physics.terms import Bodies, digger_geometry
 from jaxdig.protocol import capture, draw_push, push_digger, stop_status
@@ -98,7 +101,7 @@ def test_stop_rule_order():
 
 
 def test_traced_values_do_not_recompile():
-    from jaxdig.engine import make_program
+    from jaxdig._engine.program import make_program
     a = make_program(TINY)
     b = make_program(TINY.replace({"stop.max_bumps": 7, "relax.dt": 0.07, "contact.b_n": 0.3,
                                    "protocol.sigma": 0.03, "numerics.chunk_steps": 1234,
@@ -132,7 +135,7 @@ def test_where_the_capture_check_looks(check):
     """A grain 0.3 d_s ahead of the recess mouth, on the axis (so it meets
     the carved radius R - s and does not touch the digger), and a first
     push of 0.6 d_s straight ahead that brings its centre into the recess.
-    SPEC 5 (``relaxed``): bump 1 pushes (nothing was in the recess), bump 2
+    docs/model.md §5 (``relaxed``): bump 1 pushes (nothing was in the recess), bump 2
     captures and makes no push. ``pushed`` (the paper's wording, not SPEC):
     bump 1 pushes, finds the grain in the recess at once and ejects it, one
     bump that both pushed (its draw and resistance force recorded) and
@@ -209,7 +212,8 @@ def test_map_compiles_one_program_for_every_ensemble_size(ensemble):
     """``map`` hands each lane in turn to one compiled one-lane chunk: an
     ensemble of another size runs on the program the four-lane ensemble
     compiled (no new compile), and its members are those realisations'."""
-    from jaxdig.engine import make_program, one_lane
+    from jaxdig._engine.program import make_program
+    from jaxdig._engine.strategies import one_lane
 
     one = one_lane(make_program(TINY))
     compiled = one._cache_size()
@@ -278,7 +282,8 @@ def test_cores_equals_map_bit_for_bit(ensemble):
     cores = run(TINY, 4, seed=0, max_bumps=BUMPS, strategy="cores")
     assert cores.attrs["strategy"] == "cores"
     # one compile for the whole run: every chunk's lanes have one input type
-    from jaxdig.engine import compiled_chunk, make_program
+    from jaxdig._engine.program import make_program
+    from jaxdig._engine.strategies import compiled_chunk
 
     assert compiled_chunk(make_program(TINY), "cores", 4, False)._cache_size() == 1
     for name in ("digger_position", "relax_steps", "pe", "final_positions", "n_push"):
@@ -297,11 +302,11 @@ def test_pruned_neighbour_list_gives_the_ensemble(ensemble):
     loop runs over the pairs within their own reach only, re-pruned at
     every rebuild of jax-md's list (captures and pushes included), and the
     digger's contacts over the grains that can reach it
-    (``compose.PrunedNeighbors.near``). Every count, kind and step number
+    (``neighbors.PrunedNeighbors.near``). Every count, kind and step number
     is that of the half list as built, exactly; the positions, forces and
     energies to rounding: the pair forces are the half list's bit for bit,
     but the digger's reaction and energy are sums over fewer grains (7e-15
-    d_s apart after 5 bumps, measured 2026-12-20)."""
+    d_s apart after 5 bumps)."""
     assert TINY.numerics.neighbor_format == "half-pruned"
     half = run(TINY.replace({"numerics.neighbor_format": "half"}), 4, seed=0, max_bumps=BUMPS)
     assert_same_datasets(ensemble, half, names=DISCRETE)
@@ -318,7 +323,7 @@ def test_an_overflow_of_the_digger_candidates_grows_the_lists(ensemble):
     engine grows every list by half, repeats the chunk from its start, and
     the run is the ensemble's: every count, kind and step exactly, the rest
     to rounding (the sums over the candidates run over other slot counts)."""
-    from jaxdig.physics.compose import grow_capacity, overflowed
+    from jaxdig.physics.neighbors import grow_capacity, overflowed
 
     scene = TINY.replace({"stop.max_bumps": BUMPS})
     engine = Engine(scene, [0, 1, 2, 3], seed=0)
@@ -349,8 +354,8 @@ def test_pruned_neighbour_list_over_a_long_paper_run():
     its candidates only, so its reaction sums over fewer grains and the
     forces differ at rounding; relaxations that stop at a tolerance turn a
     rounding difference into a stop a few steps earlier or later, and from
-    there the runs differ at the relaxer's accuracy (measured on
-    2026-12-20: the first step count differs at bump 47-90, relax_steps by
+    there the runs differ at the relaxer's accuracy (measured: the first
+    step count differs at bump 47-90, relax_steps by
     up to 13% in one bump, total steps by 0.06%, digger 4.5e-4 d_s apart at
     most). What must hold is the physics: every event the same (kinds,
     pushes, ejections and which grain), the positions within the default
@@ -430,7 +435,7 @@ def test_a_failed_task_stops_the_run_at_once_and_keeps_the_finished(ensemble, mo
     import threading
     from concurrent.futures import ThreadPoolExecutor
 
-    from jaxdig.engine import pool
+    from jaxdig._engine import pool
     from jaxdig.errors import RealisationError
 
     real_job = pool.group_job
@@ -524,7 +529,7 @@ def test_a_running_lane_is_read_as_a_run_to_its_recorded_bumps(ensemble):
     per-grain ejection counts and steps summed over the records, the digger
     and travel after the last one). On finished realisations, marked as
     running, those sums give back the engine's own counters exactly."""
-    from jaxdig.engine.records import to_recorded_bumps
+    from jaxdig._engine.records import to_recorded_bumps
 
     names = ("status", "n_bumps", "bump_kind", "n_ejected", "n_push", "ejected_grains", "relax_steps",
              "digger_position", "initial_digger_position", "n_push_total", "n_eject_total",
@@ -564,7 +569,9 @@ def test_a_task_posts_its_counts_and_the_estimate_to_the_board():
     realisation's ejections, bumps, pushes, steps, travel along the heading
     and whether it has stopped, after each chunk and at its end; the first
     task's estimate goes after the rows, its time last."""
-    from jaxdig.engine import COUNTS, Estimate, ProgressBoard, run_here
+    from jaxdig._engine.driver import run_here
+    from jaxdig._engine.pool import ProgressBoard
+    from jaxdig._engine.progress import COUNTS, Estimate
 
     scene = TINY.replace({"stop.max_bumps": 2})
     eng = Engine(scene, [0], seed=0)
@@ -622,7 +629,8 @@ def test_ensemble_bar_reads_the_board_and_prints_the_estimate():
     import time as _time
     from concurrent.futures import Future
 
-    from jaxdig.engine import COUNTS, Estimate, ProgressBoard, report_done
+    from jaxdig._engine.pool import ProgressBoard, report_done
+    from jaxdig._engine.progress import COUNTS, Estimate
 
     board = ProgressBoard(np.zeros(ProgressBoard.size(2)), 2)
     board.post(0, [3, 40, 37, 90_000, 0.5, 0])                       # task 0, still running
@@ -658,7 +666,7 @@ def test_the_bar_follows_the_stop_rule_that_binds():
     of the three limits: bumps when ``max_bumps`` is nearer (the tiny
     scene's main job stops at 40 bumps, far from 50 ejections), ejections
     or travel otherwise; 1 once it has stopped, so a run ends at 100 %."""
-    from jaxdig.engine import stop_fraction
+    from jaxdig._engine.progress import stop_fraction
 
     s = TINY.replace({"stop.max_bumps": 40, "stop.max_ejections": 50, "stop.max_travel": 1.0})
     d = s.digger.diameter
@@ -676,7 +684,7 @@ def test_an_interruption_crosses_a_process_boundary_with_its_signal():
     import pickle
     import signal
 
-    from jaxdig.engine import Interrupted
+    from jaxdig._engine.progress import Interrupted
 
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         back = pickle.loads(pickle.dumps(Interrupted(signum)))
@@ -743,7 +751,7 @@ def test_a_checkpoint_of_another_state_layout_is_refused(tmp_path):
 def test_a_chunk_takes_the_scenes_step_budget_without_recompiling():
     """``numerics.chunk_steps`` is traced: two budgets, one program (the
     traced-values test), and each chunk stops at its own budget."""
-    from jaxdig.engine import make_program
+    from jaxdig._engine.program import make_program
 
     done = {}
     for budget in (300, 700):
@@ -802,7 +810,7 @@ def test_run_time_estimate_from_a_timed_chunk():
     expected bumps (Table I's count for a paper preset's name, else the stop
     rule's max_bumps) x steps per bump so far x the chunk's wall time per
     realisation-step x realisations."""
-    from jaxdig.engine import EXPECTED_BUMPS, estimate
+    from jaxdig._engine.progress import EXPECTED_BUMPS, estimate
 
     scene = TINY.replace({"stop.max_bumps": 50})   # traced: shares TINY's program
     engine = Engine(scene, [0, 1], seed=0)

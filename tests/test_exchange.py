@@ -1,5 +1,7 @@
 """Kept configurations (numerics.frames_every) and the files other tools
-read: the authors' initial-condition format and extended XYZ (ASE)."""
+read: the authors' initial-condition format and extended XYZ (ASE). The
+frames' checkpoint round trip drives the internal engine
+(``jaxdig._engine``, ``jaxdig._checkpoint_io``) chunk by chunk."""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ import pytest
 
 import jaxdig
 from jaxdig import cli, exchange
-from jaxdig.engine.driver import Engine, drive
+from jaxdig._engine.driver import Engine, drive
 from jaxdig.errors import ArgumentError, JaxdigError
 from jaxdig.scene import SceneError
 from jaxdig.status import BumpKind
@@ -79,12 +81,12 @@ def test_frames_survive_a_checkpoint_and_many_chunks(tmp_path):
     chunk), in short chunks: stopped after one chunk, saved, restored and
     driven on, the frames are those of the run that never stopped. (The
     framed scene's program: bumps and chunk budget are traced.)"""
-    from jaxdig.engine.program import FRAME_CAPACITY
+    from jaxdig._engine.program import FRAME_CAPACITY
 
     scene = FRAMED.replace({"stop.max_bumps": 50, "numerics.chunk_steps": 2000})
     eng = Engine(scene, [0, 1], seed=5)
     whole = eng.record(drive(eng, eng.initial_state()))
-    from jaxdig.checkpoint_io import load_checkpoint, save_checkpoint
+    from jaxdig._checkpoint_io import load_checkpoint, save_checkpoint
 
     first = eng.advance(eng.initial_state())
     path = save_checkpoint(tmp_path / "framed.ckpt", *eng.checkpoint_arrays(first))

@@ -1,4 +1,4 @@
-"""Property-based tests (hypothesis) of the force terms (SPEC 3-4, issue 6).
+"""Property-based tests (hypothesis) of the force terms (docs/model.md §3-4, issue 6).
 
 Over random configurations of a few grains around the digger: every term is
 zero beyond contact; grain pairs push equal and opposite and the internal
@@ -163,7 +163,7 @@ def test_every_term_is_zero_beyond_contact(gaps, angles, wall, sizes, vel, headi
        coincide=st.booleans())
 def test_a_pair_pushes_equal_and_opposite(overlap, angle, sizes, vel, coincide):
     """Elastic and damping forces of one pair, coincident centres included:
-    exactly opposite (bit for bit), and along the normal/tangent as SPEC 3
+    exactly opposite (bit for bit), and along the normal/tangent as docs/model.md §3
     says: the elastic part eps delta / d_ij^2 on the line of centres."""
     diam = np.full(N, SMALL)
     diam[:2] = np.where(sizes, LARGE, SMALL)

@@ -19,6 +19,8 @@ values) with two lanes, so they share one compiled program; the periodic,
 float32 and small-capacity cases compile one more each. The phi cases use
 :func:`jaxdig.relax.relax` on hand-made or FIRE-grown states, which compiles
 far faster than the engine. The paper-scene versions are marked ``slow``.
+The neighbour-overflow case drives the internal engine (``jaxdig._engine``)
+chunk by chunk, which ``jaxdig.run`` does not expose.
 
 Run with ``-s`` to see the lines marked ``MATRIX``: case, values, status.
 """
@@ -34,10 +36,10 @@ import jaxdig
 from jaxdig import results
 import jax
 from jaxdig.api import run
-from jaxdig.engine import Engine
+from jaxdig._engine.driver import Engine
 from jaxdig.packing import Packings, make_packings
 from jaxdig.physics import overflowed
-from jaxdig.physics.compose import grow_capacity
+from jaxdig.physics.neighbors import grow_capacity
 from jaxdig.relax import relax
 from jaxdig.status import STOP_REASONS, Status
 
@@ -87,7 +89,7 @@ def _placement(scene, seed, n=None):
 
 def _max_overlap(scene, pos, diam, dpos, carved=False):
     """Largest overlap [lanes] over grain pairs, grain-wall and grain-digger
-    contacts (SPEC 3-4), minimum image if periodic. The digger is its full
+    contacts (docs/model.md §3-4), minimum image if periodic. The digger is its full
     disk (as in Packings.max_overlap), or with ``carved`` what the relaxed
     forces see: contact radius R - s in the strip in front, and the mirror
     walls inside the recess square."""

@@ -1,6 +1,6 @@
 """The package's layout: every module has its place in the flow
 
-    scene -> params -> physics -> relax / protocol / packing -> engine
+    scene -> _params -> physics -> relax / protocol / packing -> _engine
           -> results -> api -> analysis -> plots -> cli
 
 and no import, at the top of a module or inside a function, runs back up
@@ -22,17 +22,21 @@ PACKAGE = Path(__file__).resolve().parents[1] / "jaxdig"
 #: the flow, in order; within a layer, the order of its modules
 FLOW = [
     ["jaxdig._xla_flags", "jaxdig._backend", "jaxdig._compile_cache", "jaxdig.status",
-     "jaxdig.errors", "jaxdig.checkpoint_io", "jaxdig.groups"],
+     "jaxdig.errors", "jaxdig._checkpoint_io", "jaxdig._groups"],
     ["jaxdig.scene"],
-    ["jaxdig.params"],
-    ["jaxdig.physics.terms", "jaxdig.physics.compose", "jaxdig.physics.api", "jaxdig.physics"],
-    ["jaxdig.protocol", "jaxdig.relax", "jaxdig.packing"],
-    ["jaxdig.engine.records", "jaxdig.engine.program", "jaxdig.engine.strategies",
-     "jaxdig.engine.progress", "jaxdig.engine.driver", "jaxdig.engine.checkpoints",
-     "jaxdig.engine.pool", "jaxdig.engine.api", "jaxdig.engine"],
+    ["jaxdig._params"],
+    ["jaxdig.physics.terms", "jaxdig.physics.neighbors", "jaxdig.physics.compose",
+     "jaxdig.physics.api", "jaxdig.physics"],
+    ["jaxdig.protocol", "jaxdig.relax.state", "jaxdig.relax.verlet", "jaxdig.relax.fire",
+     "jaxdig.relax.chebyshev", "jaxdig.relax.hybrid", "jaxdig.relax.coasting", "jaxdig.relax.loop",
+     "jaxdig.relax", "jaxdig.packing"],
+    ["jaxdig._engine.records", "jaxdig._engine.program", "jaxdig._engine.strategies",
+     "jaxdig._engine.progress", "jaxdig._engine.driver", "jaxdig._engine.checkpoints",
+     "jaxdig._engine.pool", "jaxdig._engine.api", "jaxdig._engine"],
     ["jaxdig.results", "jaxdig.exchange"],
     ["jaxdig.api", "jaxdig.worked_case"],
-    ["jaxdig.analysis", "jaxdig.sweeps"],
+    ["jaxdig.analysis._inputs", "jaxdig.analysis.fits", "jaxdig.analysis.observables",
+     "jaxdig.analysis.table", "jaxdig.analysis.compare", "jaxdig.analysis", "jaxdig.sweeps"],
     ["jaxdig.plots"],
     ["jaxdig.cli"],
 ]
@@ -44,10 +48,26 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _imports(path: Path) -> set[str]:
-    """The jaxdig modules a file imports anywhere in it."""
+def _type_only(tree: ast.AST) -> set[int]:
+    """ids of the nodes under ``if TYPE_CHECKING:`` (imports for annotations
+    only, which never run)."""
     out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) \
+                and node.test.id == "TYPE_CHECKING":
+            out |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
+    return out
+
+
+def _imports(path: Path) -> set[str]:
+    """The jaxdig modules a file imports anywhere in it (type-only imports
+    left out)."""
+    out = set()
+    tree = ast.parse(path.read_text())
+    skip = _type_only(tree)
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.Import):
             out |= {a.name for a in node.names if a.name.startswith("jaxdig")}
         elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("jaxdig"):
@@ -68,14 +88,14 @@ def test_every_module_has_its_place_in_the_flow():
 def test_no_import_runs_back_up_the_flow(path):
     here = POSITION[_module_name(path)]
     back = [m for m in sorted(_imports(path)) if POSITION[m] >= here and m != _module_name(path)
-            and not (m == "jaxdig.engine" and _module_name(path).startswith("jaxdig.engine."))]
+            and not (m == "jaxdig._engine" and _module_name(path).startswith("jaxdig._engine."))]
     assert back == [], f"{_module_name(path)} imports {back}, later in the flow"
 
 
 def test_the_results_layer_and_the_command_line_start_without_jax():
     """``jaxdig.results`` (xarray, netCDF) and the command line's parser
     import no JAX: `jaxdig --help` and reading results stay quick."""
-    code = ("import sys, jaxdig.results, jaxdig.cli, jaxdig.checkpoint_io, jaxdig.groups; "
+    code = ("import sys, jaxdig.results, jaxdig.cli, jaxdig._checkpoint_io, jaxdig._groups; "
             "print('jax' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxdig.physics import Bodies, make_model, params_from_scene
-from jaxdig.physics import compose
+from jaxdig.physics import neighbors
 from jaxdig.protocol import travel
 from jaxdig.relax import relax as relax_one
 from jaxdig.scene import Contact, Container, Digger, Grains, Relax, Scene, SceneError, Stop, load_scene
@@ -159,7 +159,7 @@ def test_radius_wall_force_is_minus_its_energy_gradient():
     pos = jnp.asarray([[0.6, 10.0], X0 + np.array([R - S + 0.3, 0.2])])
     diam = jnp.asarray([LARGE, SMALL])
     b = Bodies(pos, jnp.zeros_like(pos), diam, jnp.asarray(X0), jnp.zeros(2))
-    idx = compose.all_pairs(model, 2)
+    idx = neighbors.all_pairs(model, 2)
     energy = lambda x, X: model.forces(b._replace(pos=x, dpos=X), idx, p).energy
     gpos, gdpos = jax.grad(energy, argnums=(0, 1))(b.pos, b.dpos)
     f = model.forces(b, idx, p)
@@ -198,7 +198,7 @@ def _hand_made_state():
 
 
 def _authors_measures(pos, vel, diam, dpos, dvel):
-    """The authors' program's stopping quantities, straight from SPEC 3-4:
+    """The authors' program's stopping quantities, straight from docs/model.md §3-4:
     the grain-grain energy summed over pairs, plus the container- and
     recess-wall energies per grain (digger disk contacts left out); the
     kinetic energy per grain plus the digger's own."""
@@ -238,13 +238,13 @@ def test_authors_stop_energy_is_their_sum():
     pos, diam, vel, dvel = _hand_made_state()
     model, p = make_model(AUTHORS), params_from_scene(AUTHORS)
     b = Bodies(*(jnp.asarray(a) for a in (pos, vel, diam, X0, dvel)))
-    f = model.forces(b, compose.all_pairs(model, len(pos)), p)
+    f = model.forces(b, neighbors.all_pairs(model, len(pos)), p)
     pe, _ = _authors_measures(pos, vel, diam, X0, dvel)
     assert float(f.stop_energy) == pytest.approx(pe, rel=1e-12)
     disk = 0.5 * EPS * (0.1 / (R + 0.5)) ** 2
     assert float(f.energy) > float(f.stop_energy) + 0.9 * disk   # the disk is in the total only
     spec = make_model(AUTHORS.replace({"relax.stop_rule": "mean"})).forces(
-        b, compose.all_pairs(model, len(pos)), p)
+        b, neighbors.all_pairs(model, len(pos)), p)
     assert float(spec.stop_energy) == pytest.approx(float(spec.energy) / 7, rel=1e-14)
 
 

@@ -1,4 +1,4 @@
-"""Packings (SPEC 2): grain counts, phi_2D, no overlaps, reproducibility.
+"""Packings (docs/model.md §2): grain counts, phi_2D, no overlaps, reproducibility.
 
 The packings are checked against independent numpy geometry (pair distances,
 digger and wall clearances), not against the module's own overlap measure.
@@ -25,7 +25,7 @@ TOL = 1e-6  # d_s: "numerically no overlaps"
 # --------------------------------------------------------------------------
 
 def phi_formula(scene, diam):
-    """SPEC 2: sum pi d^2/4 over (L W - pi D_d^2/4)."""
+    """docs/model.md §2: sum pi d^2/4 over (L W - pi D_d^2/4)."""
     L, W = scene.box
     return np.sum(np.pi * np.asarray(diam) ** 2 / 4) / (L * W - np.pi * scene.digger.diameter ** 2 / 4)
 
@@ -168,7 +168,7 @@ def test_packings_do_not_depend_on_the_neighbour_format(tiny, packs):
     half list (the default) or the dense one gets the same packings, bit
     for bit."""
     assert tiny.numerics.neighbor_format == "half-pruned"
-    assert P._growth_scene(tiny).numerics.neighbor_format == "dense"
+    assert P.growth_scene(tiny).numerics.neighbor_format == "dense"
     dense = make_packings(tiny.replace({"numerics.neighbor_format": "dense"}), 3, seed=0)
     np.testing.assert_array_equal(dense.positions, packs.positions)
     np.testing.assert_array_equal(dense.diameters, packs.diameters)
@@ -177,8 +177,8 @@ def test_packings_do_not_depend_on_the_neighbour_format(tiny, packs):
 def test_second_call_does_not_recompile(tiny, packs):
     """Another seed and another number of realisations reuse the compiled
     one-realisation program (``map``: one program for every count)."""
-    gscene = P._growth_scene(tiny)
-    grower = P._grower(gscene, PackingOptions(), P.packing_capacity(gscene))
+    gscene = P.growth_scene(tiny)
+    grower = P.compiled_growth(gscene, PackingOptions(), P.packing_capacity(gscene))
     before = grower._cache_size()
     assert before == 1
     two = make_packings(tiny, indices=[2, 0], seed=0)
@@ -286,7 +286,7 @@ def test_options_validated():
 def _check_paper(name, p):
     scene = preset(name)
     assert p.positions.shape[1] == scene.n_grains
-    # the removal count is chosen so that phi lands within 1e-3 (SPEC 2); an
+    # the removal count is chosen so that phi lands within 1e-3 (docs/model.md §2); an
     # unthinned packing's count within one large grain's area
     tol = 1e-3 if scene.grains.thin_fraction else (
         math.pi / 4 * scene.grains.size_ratio ** 2 / scene.free_area)
@@ -318,9 +318,9 @@ def test_methods_and_neighbour_modes(tiny, method, neighbors):
 
 @pytest.mark.slow
 def test_neighbour_overflow_grows_capacity(tiny):
-    misses = P._grower.cache_info().misses
+    misses = P.compiled_growth.cache_info().misses
     p = make_packings(tiny, 2, seed=0, options=PackingOptions(capacity=10))
-    assert P._grower.cache_info().misses - misses >= 2  # overflowed, redone
+    assert P.compiled_growth.cache_info().misses - misses >= 2  # overflowed, redone
     assert_valid(tiny, p)
 
 

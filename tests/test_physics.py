@@ -1,5 +1,5 @@
-"""The force model (SPEC 3-4) against physics: analytic contact, wall, recess,
-damping and drag forces; the worked case (SPEC 9); Newton's third law; forces
+"""The force model (docs/model.md §3-4) against physics: analytic contact, wall, recess,
+damping and drag forces; the worked case (docs/model.md §9); Newton's third law; forces
 as minus the energy gradient; the neighbour list against all pairs; only the
 effects a scene calls for in the traced program; no recompilation.
 
@@ -24,12 +24,12 @@ import jax.numpy as jnp
 from jaxdig.physics import (Bodies, allocate_neighbors, make_model, overflowed,
                             params_from_scene)
 from jaxdig import worked_case
-from jaxdig.physics import api, compose
+from jaxdig.physics import api, compose, neighbors, terms
 from jaxdig.scene import Contact, Container, Digger, Grains, Scene
 
 from _scopes import scope_counts  # (tests/_scopes.py)
 
-REFERENCE = worked_case.DEFAULT_PATH   # ../shared's file, or the packaged copy
+REFERENCE = worked_case.DEFAULT_PATH   # the worked case shipped in jaxdig/data
 
 SMALL, LARGE = 1.0, 1.6667
 TIGHT = dict(rtol=0, atol=1e-12)
@@ -87,7 +87,7 @@ _DEFAULT_FORMAT = make_model(Scene())
 def all_pairs(n, model=None):
     """Every pair of n grains as a neighbour list in ``model``'s format
     (default: the default scene's, the half list)."""
-    return compose.all_pairs(model or _DEFAULT_FORMAT, n)
+    return neighbors.all_pairs(model or _DEFAULT_FORMAT, n)
 
 
 def _random_config(scene, n, seed, margin=0.0):
@@ -136,7 +136,7 @@ WALLS = [  # (centre, inward normal), h = 0.6 from the wall
 @pytest.mark.parametrize("centre,normal", WALLS, ids=["x=0", "x=L", "y=0", "y=W"])
 def test_grain_against_each_wall(centre, normal):
     """Mirror-image wall: eps (d - 2h)/d^2 along the inward normal,
-    energy eps/2 (1 - 2h/d)^2 (SPEC 3)."""
+    energy eps/2 (1 - 2h/d)^2 (docs/model.md §3)."""
     h, d = 0.6, LARGE
     gf, df, pe = _forces(ELASTIC, [centre], [d])
     np.testing.assert_allclose(gf[0], EPS * (d - 2 * h) / d ** 2 * np.asarray(normal), **TIGHT)
@@ -158,7 +158,7 @@ def test_grain_just_off_the_wall_feels_nothing():
 
 
 def test_digger_against_a_wall():
-    """The digger feels the wall law like any disk (SPEC 3 [choice])."""
+    """The digger feels the wall law like any disk (docs/model.md §3 [choice])."""
     h, D = R - 0.4, 2 * R
     _, df, pe = _forces(ELASTIC, [(8.0, 8.0)], [SMALL], dpos=(h, 12.0))
     np.testing.assert_allclose(df, [EPS * (D - 2 * h) / D ** 2, 0.0], **TIGHT)
@@ -180,7 +180,7 @@ def _wall(h, d, normal):
 
 def _digger_case(name):
     """(x', y', d, expected local force, expected energy) of one grain
-    against the digger (R = 3, s = 2), from SPEC 4 alone."""
+    against the digger (R = 3, s = 2), from docs/model.md §4 alone."""
     if name == "side, radius R":          # well away from the recess
         d = LARGE
         xp, yp = (R + d / 2 - 0.2) * math.cos(2.2), (R + d / 2 - 0.2) * math.sin(2.2)
@@ -240,7 +240,7 @@ HEADED = {0.0: ELASTIC, 90.0: ELASTIC.replace({"digger.heading": 90.0}),
 @pytest.mark.parametrize("heading", sorted(HEADED))
 @pytest.mark.parametrize("case", DIGGER_CASES)
 def test_grain_against_digger_and_recess(case, heading):
-    """SPEC 4: contact radius R, or R - s in the strip x' >= R - s, |y'| <= s/2;
+    """docs/model.md §4: contact radius R, or R - s in the strip x' >= R - s, |y'| <= s/2;
     inside the square the recess walls push with the wall law; the digger
     feels the reaction. Checked in the lab frame for rotated headings."""
     xp, yp, d, f_local, u = _digger_case(case)
@@ -253,7 +253,7 @@ def test_grain_against_digger_and_recess(case, heading):
 
 
 def test_pair_damping_separates_normal_and_tangential_parts():
-    """SPEC 3: -b_n (v_ij.n) n - b_t (v_ij.t) t on touching grains, with
+    """docs/model.md §3: -b_n (v_ij.n) n - b_t (v_ij.t) t on touching grains, with
     b_n != b_t so the two parts cannot be confused."""
     d_ij, r = 0.5 * (SMALL + LARGE), 1.2
     n = np.array([math.cos(-0.4), math.sin(-0.4)])
@@ -276,7 +276,7 @@ def test_no_damping_without_contact():
 
 
 def test_base_drag_on_grain_and_digger():
-    """-mu v on every body, whatever its mass (SPEC 3)."""
+    """-mu v on every body, whatever its mass (docs/model.md §3)."""
     v, V = np.array([[0.4, -0.9]]), np.array([0.25, 0.1])
     gf, df, _ = _forces(DRAG, [(8.0, 8.0)], [LARGE], vel=v, dvel=V)
     np.testing.assert_allclose(gf, -MU * v, **TIGHT)
@@ -294,7 +294,7 @@ def _digger_contact_with_velocity(scene):
 
 
 def test_digger_contacts_are_undamped_by_default():
-    """SPEC 3 [choice]: no damping on grain-digger contacts unless asked."""
+    """docs/model.md §3 [choice]: no damping on grain-digger contacts unless asked."""
     gf, df, f_el, _, _ = _digger_contact_with_velocity(DAMPED)
     np.testing.assert_allclose(gf, f_el, **TIGHT)
     np.testing.assert_allclose(df, -f_el, **TIGHT)
@@ -310,7 +310,7 @@ def test_digger_damping_when_switched_on():
 
 
 # --------------------------------------------------------------------------
-# 2. the worked case (SPEC 9)
+# 2. the worked case (docs/model.md §9)
 # --------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -378,7 +378,7 @@ def test_newtons_third_law(pbc_config, digger_damping):
     digger contacts and recess walls included."""
     pos, diam, vel = pbc_config
     scene = PBC.replace({"contact.digger_damping": digger_damping})
-    model, evaluate = api._compiled(scene)
+    model, evaluate = api.compiled_forces(scene)
     f = evaluate(_bodies(pos, vel, diam, PBC.digger_start, (0.2, -0.1)),
                  all_pairs(len(pos)), params_from_scene(scene))
     total = np.sum(np.asarray(f.grain_force), axis=0) + np.asarray(f.digger_force)
@@ -467,7 +467,7 @@ def test_forces_are_minus_energy_gradient(pbc_config, energy_grad):
 
 
 def test_wall_force_is_half_the_wall_energy_gradient(energy_grad):
-    """SPEC 3's wall: force eps (d - 2h)/d^2 but energy eps/2 (1 - 2h/d)^2,
+    """docs/model.md §3's wall: force eps (d - 2h)/d^2 but energy eps/2 (1 - 2h/d)^2,
     whose gradient is twice that force. Checked on a recess side wall (the
     same law) in the periodic scene: -grad E = 2 F there."""
     R_, s, d = PBC_R, PBC_S, SMALL
@@ -504,7 +504,7 @@ def _nl_setup(name):
     if not scene.periodic:
         # a grain pressed past the wall still finds its neighbour
         pos[:2], diam[:2] = [[-0.2, 4.0], [0.6, 4.3]], [LARGE, SMALL]
-    model, evaluate = api._compiled(scene)
+    model, evaluate = api.compiled_forces(scene)
     b = _bodies(pos, vel, diam, scene.digger_start, (0.1, 0.2))
     return scene, model, evaluate, b
 
@@ -533,7 +533,7 @@ def test_half_and_dense_lists_give_the_same_forces(nl_case):
     scene, model, evaluate, b = nl_case
     assert model.half
     dense_scene = scene.replace({"numerics.neighbor_format": "dense"})
-    dense_model, dense_evaluate = api._compiled(dense_scene)
+    dense_model, dense_evaluate = api.compiled_forces(dense_scene)
     assert not dense_model.half
     n = b.pos.shape[0]
     half_idx = np.asarray(allocate_neighbors(model, b.pos, model.capacity).idx)
@@ -610,7 +610,7 @@ def test_pruned_half_list_keeps_the_pairs_in_reach_and_the_same_forces(nl_case):
     half = allocate_neighbors(model, b.pos, model.capacity)
     pruned = allocate_neighbors(pmodel, b.pos, pmodel.capacity, b.diam)
     assert not bool(overflowed(pruned))
-    assert pruned.pairs.shape == (2, compose.pruned_slots(pmodel, pmodel.capacity))
+    assert pruned.pairs.shape == (2, neighbors.pruned_slots(pmodel, pmodel.capacity))
     assert pruned.pairs.shape[1] < half.idx.shape[1]
     n = b.pos.shape[0]
     # allocated without the digger's position: every grain its candidate
@@ -625,19 +625,19 @@ def test_pruned_half_list_keeps_the_pairs_in_reach_and_the_same_forces(nl_case):
                                   np.asarray(f_half.digger_force))
     np.testing.assert_allclose(float(f_pruned.energy), float(f_half.energy), rtol=1e-14)
     # a small move keeps the list; one past skin/2 rebuilds and prunes again
-    small = compose.update_neighbors(pmodel, pruned, b.pos + 0.1 * pscene.numerics.skin)
+    small = neighbors.update_neighbors(pmodel, pruned, b.pos + 0.1 * pscene.numerics.skin)
     np.testing.assert_array_equal(np.asarray(small.pairs), np.asarray(pruned.pairs))
     shift = np.zeros_like(np.asarray(b.pos))
     shift[0] = [0.6 * pscene.numerics.skin, 0.0]
     moved = b._replace(pos=b.pos + shift)
-    again = compose.update_neighbors(pmodel, pruned, moved.pos)
+    again = neighbors.update_neighbors(pmodel, pruned, moved.pos)
     fresh = allocate_neighbors(pmodel, moved.pos, pmodel.capacity, b.diam)
     np.testing.assert_array_equal(np.asarray(again.pairs), np.asarray(fresh.pairs))
     np.testing.assert_array_equal(np.asarray(again.reference_position),
                                   np.asarray(pmodel.to_cells(moved.pos)))
     # too few slots: the overflow flag the engine grows the lists on
-    _, full = compose._prune(pmodel, half.idx, b.pos, b.diam, len(kept))
-    _, short = compose._prune(pmodel, half.idx, b.pos, b.diam, len(kept) - 1)
+    _, full = neighbors.prune_pairs(pmodel, half.idx, b.pos, b.diam, len(kept))
+    _, short = neighbors.prune_pairs(pmodel, half.idx, b.pos, b.diam, len(kept) - 1)
     assert not bool(full) and bool(short)
     assert bool(overflowed(pruned._replace(error=short)))
     with pytest.raises(ValueError, match="diameters"):
@@ -676,7 +676,7 @@ def test_pruned_list_tracks_the_grains_that_can_touch_the_digger(nl_case):
     b = b._replace(pos=jnp.asarray(pos))
     nbrs = allocate_neighbors(pmodel, b.pos, pmodel.capacity, b.diam, b.dpos)
     assert nbrs.tracks_digger and not bool(overflowed(nbrs))
-    assert nbrs.near.shape == (compose.digger_slots(pmodel, pmodel.capacity, n),)
+    assert nbrs.near.shape == (neighbors.digger_slots(pmodel, pmodel.capacity, n),)
     dr = np.asarray(jax.vmap(pmodel.displacement, (0, None))(b.pos, b.dpos))
     reach = np.maximum(R + 0.5 * np.asarray(b.diam), np.hypot(R, 0.5 * S)) + 2.5 * skin
     listed = [int(i) for i in np.asarray(nbrs.near) if i < n]
@@ -689,7 +689,7 @@ def test_pruned_list_tracks_the_grains_that_can_touch_the_digger(nl_case):
         np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-14, atol=1e-15)
     left_out = np.setdiff1d(np.arange(n), listed)
     rng = np.random.default_rng(3)
-    contacts = jax.jit(lambda b: compose.T.sum_rows(pmodel.digger_contacts(b, p)[0]))
+    contacts = jax.jit(lambda b: terms.sum_rows(pmodel.digger_contacts(b, p)[0]))
     touching = 0
     for _ in range(20):
         step = rng.normal(size=(n, 2))
@@ -710,16 +710,16 @@ def test_pruned_list_tracks_the_grains_that_can_touch_the_digger(nl_case):
     # a grain moved past skin/2 (jax-md rebuilds): listed again where the
     # digger is, here taking in the grain just out of reach
     inward = b._replace(pos=b.pos.at[k].add(-0.6 * skin * u))
-    again = compose.update_neighbors(pmodel, nbrs, inward.pos, b.dpos)
+    again = neighbors.update_neighbors(pmodel, nbrs, inward.pos, b.dpos)
     fresh = allocate_neighbors(pmodel, inward.pos, pmodel.capacity, b.diam, b.dpos)
     np.testing.assert_array_equal(np.asarray(again.near), np.asarray(fresh.near))
     assert k in np.asarray(again.near) and k not in np.asarray(nbrs.near)
     # the digger past one skin: stale, and listed again around it
-    check = jax.jit(lambda x, X: compose.needs_rebuild(pmodel, nbrs, x, dpos=X))
+    check = jax.jit(lambda x, X: neighbors.needs_rebuild(pmodel, nbrs, x, dpos=X))
     for frac, stale in ((0.9, False), (1.1, True)):
         dpos = b.dpos + frac * skin * jnp.asarray(e)
         assert bool(check(b.pos, dpos)) == stale
-        again = compose.update_neighbors(pmodel, nbrs, b.pos, dpos)
+        again = neighbors.update_neighbors(pmodel, nbrs, b.pos, dpos)
         if stale:
             fresh = allocate_neighbors(pmodel, b.pos, pmodel.capacity, b.diam, dpos)
             np.testing.assert_array_equal(np.asarray(again.near), np.asarray(fresh.near))
@@ -729,20 +729,20 @@ def test_pruned_list_tracks_the_grains_that_can_touch_the_digger(nl_case):
             np.testing.assert_array_equal(np.asarray(again.near_ref), np.asarray(b.dpos))
         np.testing.assert_array_equal(np.asarray(again.pairs), np.asarray(nbrs.pairs))
     # too few slots: the overflow flag the engine grows the lists on
-    _, full = compose._near(pmodel, b.pos, b.diam, b.dpos, len(listed))
-    _, short = compose._near(pmodel, b.pos, b.diam, b.dpos, len(listed) - 1)
+    _, full = neighbors.list_near(pmodel, b.pos, b.diam, b.dpos, len(listed))
+    _, short = neighbors.list_near(pmodel, b.pos, b.diam, b.dpos, len(listed) - 1)
     assert not bool(full) and bool(short)
     assert bool(overflowed(nbrs._replace(near_error=short)))
     # the flags are sticky: listing again (the digger moved, or a grain)
     # does not clear them; only a new allocation does
     flagged = nbrs._replace(near_error=jnp.asarray(True), error=jnp.asarray(True))
     for x, X in ((b.pos, b.dpos + 1.1 * skin * jnp.asarray(e)), (inward.pos, b.dpos)):
-        kept = compose.update_neighbors(pmodel, flagged, x, X)
+        kept = neighbors.update_neighbors(pmodel, flagged, x, X)
         assert bool(kept.near_error) and bool(kept.error)
     with pytest.raises(ValueError, match="digger"):
-        compose.needs_rebuild(pmodel, nbrs, b.pos)
+        neighbors.needs_rebuild(pmodel, nbrs, b.pos)
     with pytest.raises(ValueError, match="digger"):
-        compose.update_neighbors(pmodel, nbrs, b.pos)
+        neighbors.update_neighbors(pmodel, nbrs, b.pos)
 
 
 def test_digger_candidates_reach_the_corners_of_a_wide_recess():
@@ -757,23 +757,23 @@ def test_digger_candidates_reach_the_corners_of_a_wide_recess():
                                         "numerics.neighbor_format": "half-pruned"})
     model = compose.make_model(scene)
     radius, s = 20.0, 19.5
-    model_half, evaluate = api._compiled(scene.replace({"numerics.neighbor_format": "half"}))
+    model_half, evaluate = api.compiled_forces(scene.replace({"numerics.neighbor_format": "half"}))
     x0 = np.asarray(scene.digger_start)
     e = np.asarray(scene.heading_vector)
     side = np.array([-e[1], e[0]])
     pos = np.array([x0 + (radius - 0.1) * e + (s / 2 - 0.2) * side, [2.0, 2.0], [57.0, 47.0]])
     # beyond R + d/2 plus the whole margin: a disk-only rule would miss it
-    assert np.hypot(*(pos[0] - x0)) > radius + SMALL / 2 + compose.DIGGER_MARGIN * 0.3
+    assert np.hypot(*(pos[0] - x0)) > radius + SMALL / 2 + neighbors.DIGGER_MARGIN * 0.3
     diam = np.array([SMALL, SMALL, LARGE])
     b = _bodies(pos, np.zeros_like(pos), diam, x0, (0.0, 0.0))
     p = params_from_scene(scene)
     nbrs = allocate_neighbors(model, b.pos, model.capacity, b.diam, b.dpos)
     # (three grains are fewer than the list's slots, so it lists them all;
     # the rule itself, into two slots:)
-    near, overflow = compose._near(model, b.pos, b.diam, b.dpos, 2)
+    near, overflow = neighbors.list_near(model, b.pos, b.diam, b.dpos, 2)
     assert near.tolist() == [0, 3] and not bool(overflow)
     f_all = evaluate(b, nbrs.pairs, p)
-    f_near = evaluate(b, compose.PairIndex(nbrs.pairs, near), p)
+    f_near = evaluate(b, neighbors.PairIndex(nbrs.pairs, near), p)
     assert abs(float(f_all.grain_force[0, 1])) > 0.1  # the side wall pushes it
     for a, c in zip(f_near, f_all):
         np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-14, atol=1e-15)
@@ -791,8 +791,8 @@ def test_skin_check_sequenced_after_the_step_keeps_its_answer(nl_case):
     shift = np.zeros_like(np.asarray(b.pos))
     shift[3] = [0.0, 0.45 * skin]
     near, far = b.pos + shift, b.pos + 0.6 / 0.45 * shift
-    check = jax.jit(lambda x, e: (compose.needs_rebuild(model, nbrs, x),
-                                  compose.needs_rebuild(model, nbrs, x, after=e)))
+    check = jax.jit(lambda x, e: (neighbors.needs_rebuild(model, nbrs, x),
+                                  neighbors.needs_rebuild(model, nbrs, x, after=e)))
     for e in (0.0, 3.7e-13, 2.5e4):
         assert [bool(v) for v in check(near, e)] == [False, False]
         assert [bool(v) for v in check(far, e)] == [True, True]
@@ -806,7 +806,7 @@ def test_sequenced_after_keeps_every_bit():
     health check then stops the loop). (Subnormals are flushed to zero, as
     by every arithmetic kernel of XLA's CPU backend.)"""
     x64 = np.array([0.0, -0.0, 2.3e-308, -1.2e-38, 1e308, -3.25, np.nan, np.inf])
-    f = jax.jit(compose.sequenced_after)
+    f = jax.jit(neighbors.sequenced_after)
     for x in (x64, x64.astype(np.float32)):
         for e in (0.0, -0.0, 3.7e-13, -2.5e4, float(np.finfo(x.dtype).max)):
             y = np.asarray(f(jnp.asarray(x), jnp.asarray(e, x.dtype)))
@@ -894,7 +894,7 @@ def test_absent_tangential_and_recess_parts_shrink_the_program():
 
 def test_new_values_do_not_recompile(pbc_config):
     pos, diam, vel = pbc_config
-    model, evaluate = api._compiled(PBC)
+    model, evaluate = api.compiled_forces(PBC)
     idx = all_pairs(len(pos))
     p = params_from_scene(PBC)
     f1 = evaluate(_bodies(pos, vel, diam, PBC.digger_start), idx, p)
@@ -906,7 +906,7 @@ def test_new_values_do_not_recompile(pbc_config):
     assert evaluate._cache_size() == size
     assert not np.allclose(np.asarray(f1.grain_force), np.asarray(f2.grain_force))
     # an equal scene, built anew, finds the same compiled function
-    assert api._compiled(Scene.from_dict(PBC.to_dict()))[1] is evaluate
+    assert api.compiled_forces(Scene.from_dict(PBC.to_dict()))[1] is evaluate
 
 
 def test_params_are_traced_not_baked_in(pbc_config):
@@ -956,7 +956,7 @@ def test_forces_against_the_gradient_of_the_energy_through_the_public_api():
     tracer on). On the elastic scene (no damping, no friction): a grain's
     force from other grains and the digger's disk is minus the gradient of
     the energy; from mirror-image walls (here the recess's) it is half of it,
-    as SPEC 3 gives the wall law (force eps (d - 2h)/d^2, energy
+    as docs/model.md §3 gives the wall law (force eps (d - 2h)/d^2, energy
     eps/2 (1 - 2h/d)^2; README, "Deviations and choices"). So the digger's
     gradient counts the recess walls' reaction twice: -F_d + F_0."""
     pos = np.array([[X0[0] + R - S + 0.4, X0[1] + S / 2 - 0.4],  # in the recess's corner

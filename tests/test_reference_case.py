@@ -1,4 +1,4 @@
-"""The worked case of SPEC 9 (shared/reference/small_walled_case.json):
+"""The worked case of docs/model.md §9 (jaxdig/data/small_walled_case.json):
 jaxdig must reproduce the independent implementation's relaxed digger
 positions after each of 31 bumps to ~1e-8 d_s, for both integration schemes.
 
@@ -19,15 +19,6 @@ def case():
     if not worked_case.DEFAULT_PATH.exists():
         pytest.skip(f"{worked_case.DEFAULT_PATH} not available")
     return worked_case.load()
-
-
-def test_the_packaged_copy_is_the_shared_file():
-    """The copy in jaxdig/data serves a clone without ../shared; where the
-    project's file exists it must be that file, byte for byte."""
-    if not worked_case.SHARED_PATH.exists():
-        pytest.skip(f"{worked_case.SHARED_PATH} not available to compare with")
-    assert worked_case.PACKAGED_PATH.read_bytes() == worked_case.SHARED_PATH.read_bytes()
-    assert worked_case.DEFAULT_PATH == worked_case.SHARED_PATH
 
 
 def test_first_bumps_at_a_loose_tolerance(case):

@@ -1,12 +1,13 @@
-"""Relaxation (SPEC 5) against physics: energy conservation of undamped
+"""Relaxation (docs/model.md §5) against physics: energy conservation of undamped
 Verlet, restitution of a damped head-on collision against the spring-dashpot
 value, convergence and status codes of :func:`jaxdig.relax.relax`, and (slow)
-bump 0 of the worked case (SPEC 9) for both schemes.
+bump 0 of the worked case (docs/model.md §9) for both schemes.
 
 All in float64 on a few grains. The integrator tests step
 :func:`jaxdig.relax.damped_verlet` directly under ``lax.scan`` /
 ``fori_loop`` with a fixed all-pairs neighbour list; ``dt`` and the damping
 coefficients are traced parameters, so one compile serves several values.
+What is traced and what static is the internal ``jaxdig._params``'s.
 """
 
 from __future__ import annotations
@@ -23,14 +24,13 @@ from jaxdig import _backend  # noqa: F401  (x64 before JAX starts)
 import jax
 import jax.numpy as jnp
 
-from jaxdig.physics import Bodies, compose, make_model, params_from_scene
+from jaxdig.physics import Bodies, make_model, params_from_scene, neighbors
 from jaxdig.relax import damped_verlet, relax
 from jaxdig.scene import Contact, Container, Digger, Grains, Relax, Scene
 from jaxdig.status import Status
+from jaxdig import worked_case
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "small_walled_case.json"
-if not REFERENCE.exists():
-    REFERENCE = Path("/work/shared/reference/small_walled_case.json")
+REFERENCE = worked_case.DEFAULT_PATH   # the worked case shipped in jaxdig/data
 
 SCHEMES = ("reference", "one-eval")
 
@@ -41,7 +41,7 @@ _DEFAULT_FORMAT = make_model(Scene())
 def all_pairs(n, model=None):
     """Every pair of n grains in ``model``'s list format (default: the
     default scene's)."""
-    return compose.all_pairs(model or _DEFAULT_FORMAT, n)
+    return neighbors.all_pairs(model or _DEFAULT_FORMAT, n)
 
 
 def _f64(x):
@@ -590,7 +590,7 @@ def digger_on_a_wall():
                                 "digger.start": (15.0, 20.0)})
     model = make_model(scene)
     p0 = params_from_scene(scene)
-    idx = compose.all_pairs(model, 2)
+    idx = neighbors.all_pairs(model, 2)
     b = Bodies(_f64([[10.0, 10.0], [12.0, 10.0]]), jnp.zeros((2, 2)), jnp.ones(2), _f64([0.9, 20.0]),
                jnp.zeros(2))
     runs = {}
@@ -733,14 +733,14 @@ def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme, stages
 
 def test_phase_steps_pass_through_only_what_their_phase_never_changes(overlapping):
     """The phase steps pass some fields through instead of writing the
-    constants the general step writes (``relax._kept_by_phase``): outside
+    constants the general step writes (``relax.kept_by_phase``): outside
     FIRE, FIRE's alpha and positive-step count; in FIRE and in the damped
     phase, the Chebyshev stage; in FIRE, the phase code. That is the same
     only because every state of a relaxation already holds those values: a
     whole hybrid relaxation with the general step, through the damped
     phase, the creep and FIRE, never holds anything else there."""
     from jaxdig.physics import allocate_neighbors
-    from jaxdig.relax import (FIRE_ALPHA_START, PHASE_CREEP, PHASE_DAMPED, PHASE_FIRE, _kept_by_phase,
+    from jaxdig.relax import (FIRE_ALPHA_START, PHASE_CREEP, PHASE_DAMPED, PHASE_FIRE, kept_by_phase,
                               converged, hybrid)
 
     pos, diam = overlapping
@@ -773,9 +773,9 @@ def test_phase_steps_pass_through_only_what_their_phase_never_changes(overlappin
     assert int(bad) == 0
     # the fields named are those
     dummy = relaxer.init(b, idx, p)
-    assert set(_kept_by_phase(PHASE_DAMPED, dummy)) == {"fire_alpha", "fire_npos", "stage"}
-    assert set(_kept_by_phase(PHASE_CREEP, dummy)) == {"fire_alpha", "fire_npos"}
-    assert set(_kept_by_phase(PHASE_FIRE, dummy)) == {"stage", "phase"}
+    assert set(kept_by_phase(PHASE_DAMPED, dummy)) == {"fire_alpha", "fire_npos", "stage"}
+    assert set(kept_by_phase(PHASE_CREEP, dummy)) == {"fire_alpha", "fire_npos"}
+    assert set(kept_by_phase(PHASE_FIRE, dummy)) == {"stage", "phase"}
 
 
 def test_creep_is_left_out_without_base_drag(overlapping):
@@ -799,7 +799,7 @@ def test_step_limit_is_reported(overlapping):
 
 
 # --------------------------------------------------------------------------
-# the worked case, bump 0 (SPEC 9): ~1.2 million steps at tol 1e-20
+# the worked case, bump 0 (docs/model.md §9): ~1.2 million steps at tol 1e-20
 # --------------------------------------------------------------------------
 
 def _worked_bump0(scheme):
@@ -856,7 +856,7 @@ def test_a_float32_relaxer_step_stays_float32(relax):
     the displacement, as it once was) promotes the state, and the engine's
     loops then fail to trace. Shapes only (``jax.eval_shape``), nothing
     compiles."""
-    from jaxdig.physics.compose import allocate_neighbors
+    from jaxdig.physics.neighbors import allocate_neighbors
     from jaxdig.packing import make_packings
     from jaxdig.relax import make_relaxer
 
@@ -886,7 +886,7 @@ def test_the_hybrid_leaves_out_its_creep_where_the_grains_are_underdamped():
     paper presets' 5/30 relax by damped Verlet). Changing mu across the edge
     changes the program's shape (its static part), not within one side of
     it."""
-    from jaxdig.engine import static_part
+    from jaxdig._params import static_part
     from jaxdig.relax import make_relaxer
 
     paper = jaxdig.preset("paper-0.762").replace(jaxdig.SPEC_READING)

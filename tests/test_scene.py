@@ -35,7 +35,7 @@ def _assert_one_line(exc: SceneError, field: str) -> None:
 
 
 # --------------------------------------------------------------------------
-# defaults and derived quantities (SPEC 1-5)
+# defaults and derived quantities (docs/model.md §1-5)
 # --------------------------------------------------------------------------
 
 SPEC_DEFAULTS = [
@@ -66,7 +66,7 @@ SPEC_DEFAULTS = [
 
 
 def test_default_relaxer_is_the_documented_deviation():
-    """SPEC 5's relaxation is damped Verlet at dt 0.05; jaxdig's default is
+    """docs/model.md §5's relaxation is damped Verlet at dt 0.05; jaxdig's default is
     the hybrid at dt 0.2, creep from 1e-6 at creep_dt 1.5 by the 3-stage
     Chebyshev step, switch 1e-10 (chosen from the accuracy-cost benchmarks,
     README "Performance"), and SPEC's is two values away."""
@@ -111,7 +111,7 @@ def test_default_scene_is_paper_0762_at_spec_reading():
 
 
 def test_paper_presets_drag_is_the_programs_in_box_units():
-    # SPEC 3: the authors' program reads mu = 5 in units of its square box of
+    # docs/model.md §3: the authors' program reads mu = 5 in units of its square box of
     # side 1, i.e. 5 d_s / L in ours
     for name in ("paper-0.762", "paper-0.686", "paper-0.610", "paper-0.762-pbc"):
         scene = preset(name)
@@ -212,6 +212,21 @@ def test_unknown_preset():
     with pytest.raises(SceneError) as info:
         preset("paper-0.999")
     _assert_one_line(info.value, "paper-0.999")
+
+
+@pytest.mark.parametrize("name", [n for n in preset_names() if n.startswith("paper-")])
+def test_a_paper_preset_at_spec_s_reading_is_one_suffix_away(name):
+    """``NAME+spec``: the row at SPEC's reading (mu = 5, the experiment's
+    box, the hybrid), under the row's own name, so that its analysis finds
+    the paper's row; the suffix is for the paper presets only."""
+    spec = preset(name + "+spec")
+    assert spec == preset(name).replace(SPEC_READING)
+    assert spec.name == name
+    assert (spec.contact.mu, spec.container.width, spec.relax.method) == (5.0, 20.556, "hybrid")
+    with pytest.raises(SceneError) as info:
+        preset("tiny+spec")
+    _assert_one_line(info.value, "tiny+spec")
+    assert "+spec for SPEC's reading" in str(info.value)
 
 
 # --------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""The worker pool's schedule replayed (``jaxdig.engine.pool.busiest_over_even``,
+"""The worker pool's schedule replayed (``jaxdig._engine.pool.busiest_over_even``,
 which ``benchmarks/schedule_balance.py`` applies to recorded runs): tasks taken in order, each by the first free worker, and the busiest
 worker's load over an even split."""
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxdig.engine.pool import busiest_over_even
+from jaxdig._engine.pool import busiest_over_even
 
 
 def test_equal_tasks_split_evenly():

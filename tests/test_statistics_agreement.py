@@ -1,4 +1,4 @@
-"""The realisation-level permutation KS test (``jaxdig.analysis.permutation_ks``,
+"""The realisation-level permutation KS test (``jaxdig.analysis.compare.permutation_ks``,
 which ``benchmarks/statistics_agreement.py`` applies) and the push samples' cut of a run to its first bumps (no JAX: plain samples and a
 hand-made record)."""
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import ks_2samp
 
-from jaxdig.analysis import permutation_ks, push_samples as observables
+from jaxdig.analysis.compare import permutation_ks, push_samples as observables
 
 
 def _walks(rng, scales, n=400):

@@ -15,7 +15,10 @@ from jaxdig.scene import Scene
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled(scene: Scene):
+def compiled_forces(scene: Scene):
+    """``(model, evaluate)``: the scene's force model and its jitted
+    ``evaluate(bodies, nbr_idx, params) -> Forces``, made once per scene
+    (the physics tests compare formats and boundaries through it)."""
     model = make_model(scene)
 
     @jax.jit
@@ -43,14 +46,14 @@ def _bodies(scene, positions, velocities, diameters, digger_position, digger_vel
 
 
 def _evaluate(scene, bodies):
-    model, evaluate = _compiled(scene)
+    model, evaluate = compiled_forces(scene)
     nbrs = model.neighbor_fn.allocate(model.to_cells(bodies.pos))
     return evaluate(bodies, nbrs.idx, params_from_scene(scene))
 
 
 def evaluate_forces(scene: Scene, positions, velocities, diameters, digger_position,
                     digger_velocity):
-    """Total force on every grain and on the digger (SPEC 3-4).
+    """Total force on every grain and on the digger (docs/model.md §3-4).
 
     Args:
       scene: the scene whose contact law, digger, recess and boundary apply.
@@ -80,7 +83,7 @@ def potential_energy(scene: Scene, positions, velocities, diameters, digger_posi
 
 
 def resistance_force(digger_contacts, bodies: Bodies, params: Params):
-    """The force the grains exert on the digger, contact by contact (SPEC 5
+    """The force the grains exert on the digger, contact by contact (docs/model.md §5
     step 4): the net vector [2] and the sums of |x| and |y| components [2]
     over contacts (each disk contact and each recess-wall contact counts
     once)."""

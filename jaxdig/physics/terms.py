@@ -1,4 +1,4 @@
-"""The force terms of the model, one small factory each (SPEC 3-4).
+"""The force terms of the model, one small factory each (docs/model.md §3-4).
 
 Every factory returns a function ``term(bodies, ctx, params) -> Contribution``
 that adds a force on every grain, a force on the digger and a potential energy;
@@ -21,7 +21,7 @@ from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
 import jax
 import jax.numpy as jnp
 
-from jaxdig.params import Params  # noqa: F401  (the traced coefficients, re-exported)
+from jaxdig._params import Params  # noqa: F401  (the traced coefficients, re-exported)
 
 
 class Bodies(NamedTuple):
@@ -252,7 +252,7 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False,
 
 
 def grain_elastic() -> Term:
-    """Elastic normal force between grains (SPEC 3).
+    """Elastic normal force between grains (docs/model.md §3).
 
     ``f_ij = eps / d_ij^2 * delta_ij * H(delta_ij) * n_ij``, energy
     ``eps/2 (1 - r_ij/d_ij)^2`` per contact. ``ctx`` is the
@@ -274,7 +274,7 @@ def grain_elastic() -> Term:
 
 
 def grain_damping(*, normal: bool, tangential: bool) -> Term:
-    """Inelastic damping between touching grains (SPEC 3), from the relative
+    """Inelastic damping between touching grains (docs/model.md §3), from the relative
     velocity ``v_ij = v_i - v_j``: ``-b_n H(delta) (v_ij . n) n`` and
     ``-b_t H(delta) (v_ij . t) t`` with ``t = (-n_y, n_x)``. Only the parts
     the scene asks for are built. ``ctx`` is the :class:`PairGeometry` (built
@@ -323,7 +323,7 @@ class DiggerGeometry(NamedTuple):
 
 
 def digger_geometry(displacement, *, recess: bool):
-    """Grain coordinates in the digger's frame and the disk contact (SPEC 4).
+    """Grain coordinates in the digger's frame and the disk contact (docs/model.md §4).
 
     With ``x' = (r - X).e``, ``y' = (r - X).e_perp``: a grain with
     ``x' >= R - s`` and ``|y'| <= s/2`` meets a carved surface of radius
@@ -358,15 +358,15 @@ def digger_geometry(displacement, *, recess: bool):
     return geometry
 
 
-#: the wall laws (``contact.wall_law``): the factors on SPEC 3's mirror-image
+#: the wall laws (``contact.wall_law``): the factors on docs/model.md §3's mirror-image
 #: force ``eps (d - 2h) / d^2`` and energy ``eps/2 (1 - 2h/d)^2``
 WALL_LAWS = {"mirror": (1.0, 1.0), "radius": (4.0, 2.0)}
 
 
 def wall_law(name: str) -> tuple[float, float]:
-    """``(force factor, energy factor)`` of a wall law, on SPEC 3's mirror image.
+    """``(force factor, energy factor)`` of a wall law, on docs/model.md §3's mirror image.
 
-    ``mirror`` (SPEC 3): the disk meets its mirror image behind the wall,
+    ``mirror`` (docs/model.md §3): the disk meets its mirror image behind the wall,
     force ``eps (d - 2h) / d^2`` while ``2h < d``, energy ``eps/2 (1 -
     2h/d)^2``. ``radius`` (not SPEC): the paper's wall law read with its
     ``eps^W = 2 eps`` and ``d_ij`` taken as the disk's own radius ``r =
@@ -385,7 +385,7 @@ def _scaled(x, factor: float):
 
 
 def recess_walls(g: "DiggerGeometry", b: Bodies, p: Params, law: str = "mirror", energy=None):
-    """The recess's three walls on the grains inside its square (SPEC 4): the
+    """The recess's three walls on the grains inside its square (docs/model.md §4): the
     bottom at ``x' = R - s`` and the sides at ``y' = +-s/2``, each with the
     wall law (:func:`wall_law`). Returns the force rows ``[3][N, 2]`` on the
     grains and their energy [N], added wall by wall onto ``energy`` where
@@ -410,7 +410,7 @@ def recess_walls(g: "DiggerGeometry", b: Bodies, p: Params, law: str = "mirror",
 
 
 def digger_contact_forces(geometry, *, recess: bool, wall_law: str = "mirror"):
-    """Per-contact elastic forces on the grains from the digger (SPEC 4).
+    """Per-contact elastic forces on the grains from the digger (docs/model.md §4).
 
     Returns ``fn(bodies, params) -> (forces [C, N, 2], energy [N])`` with one row
     per contact kind: the disk surface, then (with a recess) its bottom at
@@ -433,12 +433,12 @@ def digger_contact_forces(geometry, *, recess: bool, wall_law: str = "mirror"):
 
 
 def digger_elastic(contact_forces) -> Term:
-    """Elastic grain-digger contacts, disk and recess walls (SPEC 4); the
+    """Elastic grain-digger contacts, disk and recess walls (docs/model.md §4); the
     digger feels the sum of the reactions.
 
     The context ``near`` is None (every grain) or the digger's candidate
     grains [K] of a pruned neighbour list (padded with N;
-    ``compose.PrunedNeighbors``): then the contacts are evaluated on those
+    ``neighbors.PrunedNeighbors``): then the contacts are evaluated on those
     grains only, the forces scattered back onto them, and the reaction and
     energy summed over them. A grain left out touches neither the disk nor
     the recess, so its force would be an exact zero."""
@@ -461,7 +461,7 @@ def digger_elastic(contact_forces) -> Term:
 
 
 def digger_damping(geometry, *, normal: bool, tangential: bool) -> Term:
-    """Optional damping on grain-digger disk contacts (SPEC 3 [choice]: off in
+    """Optional damping on grain-digger disk contacts (docs/model.md §3 [choice]: off in
     the reference program), with the grain-grain coefficients and the relative
     velocity ``v_i - V``."""
     def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
@@ -481,7 +481,7 @@ def digger_damping(geometry, *, normal: bool, tangential: bool) -> Term:
 
 def _wall_push(pos, diam, box, eps, law: str = "mirror"):
     """Walls at x = 0, L and y = 0, W on disks of diameter ``diam`` centred
-    at ``pos``, with the wall law (:func:`wall_law`): SPEC 3's mirror image,
+    at ``pos``, with the wall law (:func:`wall_law`): docs/model.md §3's mirror image,
     force ``eps (d - 2h) / d^2`` along the inward normal while ``2h < d``,
     energy ``eps/2 (1 - 2h/d)^2``. As in SPEC, the mirror force is half the
     gradient of that energy (the paper's image picture); the energy serves
@@ -499,7 +499,7 @@ def _wall_push(pos, diam, box, eps, law: str = "mirror"):
 
 
 def container_walls(box, law: str = "mirror") -> Term:
-    """The container's side walls on every grain and on the digger (SPEC 3;
+    """The container's side walls on every grain and on the digger (docs/model.md §3;
     the digger-wall force is a SPEC [choice]), with the wall law
     ``contact.wall_law`` (:func:`wall_law`)."""
     box = jnp.asarray(box)
@@ -512,7 +512,7 @@ def container_walls(box, law: str = "mirror") -> Term:
 
 
 def base_drag() -> Term:
-    """Base-plate friction ``-mu v`` on every grain and the digger (SPEC 3)."""
+    """Base-plate friction ``-mu v`` on every grain and the digger (docs/model.md §3)."""
     def term(b: Bodies, nbr_idx, p: Params) -> Contribution:
         return Contribution(-p.mu * b.vel, -p.mu * b.dvel, jnp.zeros((), b.pos.dtype))
     return term

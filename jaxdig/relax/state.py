@@ -1,0 +1,146 @@
+"""The state every relaxer carries and the pieces they share: masses by
+the area rule, the kinetic measure of the stopping rule (docs/model.md §5), the
+accelerations of one force evaluation, ``init``, and the base drag's exact
+half-step decay."""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
+import jax
+import jax.numpy as jnp
+
+from jaxdig.physics.compose import Model
+from jaxdig.physics.terms import Bodies, Params
+
+#: FIRE's initial mixing (Bitzek et al. 2006), which ``init`` writes into
+#: ``Dynamics.fire_alpha``
+FIRE_ALPHA_START = 0.1
+
+# A mean kinetic energy per body above this (eps) means the integration blew
+# up: no push of the model comes anywhere near it.
+DIVERGENCE_KE = 1e3
+
+
+class Dynamics(NamedTuple):
+    """Per-realisation integration state.
+
+    Attributes:
+      pos, vel: grains [N, 2]; dpos, dvel: digger [2].
+      acc, dacc: accelerations of the last force evaluation (the one-eval
+        scheme's cached ``a``; the digger's in ``dacc``).
+      pe, ke: the potential and kinetic energy the stopping rule measures
+        (``relax.stop_rule``; docs/model.md §5: the means per body, eps).
+      fire_dt, fire_alpha, fire_npos: FIRE's adaptive step, mixing and count of
+        steps with positive power (unused by Verlet).
+      phase: the hybrid relaxer's phase, 0 damped dynamics, 2 overdamped
+        creep, 1 FIRE (always 0 for the other relaxers).
+      stage, prev_pos, prev_dacc: the hybrid's Chebyshev creep
+        (``relax.creep_stages`` > 1): the stage reached in the current step,
+        the grains' positions one stage back and the digger's acceleration
+        of the force evaluation before ``dacc`` (unused otherwise).
+    """
+    pos: jax.Array
+    vel: jax.Array
+    dpos: jax.Array
+    dvel: jax.Array
+    acc: jax.Array
+    dacc: jax.Array
+    pe: jax.Array
+    ke: jax.Array
+    fire_dt: jax.Array
+    fire_alpha: jax.Array
+    fire_npos: jax.Array
+    phase: jax.Array
+    stage: jax.Array
+    prev_pos: jax.Array
+    prev_dacc: jax.Array
+
+
+class Relaxer(NamedTuple):
+    """``init`` and ``step`` of a relaxer (module docstring).
+
+    ``phases``: for a relaxer with phases (the hybrid), one step function per
+    phase code (``Dynamics.phase``), each compiled with its phase fixed, so
+    that it carries only that phase's arithmetic. Each gives what ``step``
+    gives for a state in that phase (bit for bit in the damped and Euler creep
+    phases, to rounding in FIRE, where XLA orders a sum over grains
+    differently, and in the Chebyshev creep, whose stage combination the
+    two programs contract differently; tests/test_relax.py); a driver that knows a lane's
+    phase (one lane at a time: one loop per phase, each run while the lane
+    is in its phase) runs these instead of
+    ``step``, which evaluates every phase's arithmetic and selects (under
+    ``vmap`` the lanes are in different phases, so a branch on the phase
+    would become a select anyway). Empty for single-phase relaxers.
+    """
+    init: Callable
+    step: Callable
+    phases: tuple = ()
+
+
+def masses(diam, p: Params):
+    return diam ** 2, p.digger_mass
+
+
+def kinetic_energy(vel, dvel, diam, p: Params, rule: str = "mean"):
+    """The kinetic energy the stopping rule measures (``relax.stop_rule``):
+    ``mean`` (docs/model.md §5), the mean per body, digger included; ``authors``, the
+    grains' mean per grain plus the digger's own."""
+    m, md = masses(diam, p)
+    if rule == "authors":
+        n = diam.shape[0]
+        return 0.5 * jnp.sum(m[:, None] * vel ** 2) / n + 0.5 * md * jnp.sum(dvel ** 2)
+    total = 0.5 * jnp.sum(m[:, None] * vel ** 2) + 0.5 * md * jnp.sum(dvel ** 2)
+    return total / (diam.shape[0] + 1)
+
+
+def bodies(dyn: Dynamics, diam) -> Bodies:
+    return Bodies(dyn.pos, dyn.vel, diam, dyn.dpos, dyn.dvel)
+
+
+def accelerations(model: Model, b: Bodies, nbr_idx, p: Params):
+    f = model.forces(b, nbr_idx, p)
+    m, md = masses(b.diam, p)
+    return f.grain_force / m[:, None], f.digger_force / md, f.stop_energy
+
+
+def make_init(model: Model):
+    def init(b: Bodies, nbr_idx, p: Params) -> Dynamics:
+        acc, dacc, pe = accelerations(model, b, nbr_idx, p)
+        # derived from the lane's data, not constants, so that inside
+        # shard_map they vary over the lanes like the step's outputs
+        zero = jnp.zeros_like(p.dt)
+        izero = jnp.zeros_like(p.max_steps)
+        return Dynamics(pos=b.pos, vel=b.vel, dpos=b.dpos, dvel=b.dvel, acc=acc, dacc=dacc, pe=pe,
+                        ke=kinetic_energy(b.vel, b.dvel, b.diam, p, model.stop_rule),
+                        fire_dt=p.dt, fire_alpha=zero + FIRE_ALPHA_START, fire_npos=izero,
+                        phase=izero, stage=izero, prev_pos=b.pos, prev_dacc=dacc)
+    return init
+
+
+def without_drag(p: Params) -> Params:
+    return p._replace(mu=jnp.zeros_like(p.mu))
+
+
+def drag_factors(diam, p: Params, dt):
+    """``exp(-mu dt / 2m)`` for every grain [N, 1] and the digger []: the
+    exact effect of base drag over half a step."""
+    m, md = masses(diam, p)
+    return jnp.exp(-0.5 * p.mu * dt / m)[:, None], jnp.exp(-0.5 * p.mu * dt / md)
+
+
+def make_init_exact_drag(model: Model):
+    """``init`` of the exact-drag scheme: its cached acceleration leaves out
+    the drag, which the scheme applies on its own."""
+    base = make_init(model)
+
+    def init(b: Bodies, nbr_idx, p: Params) -> Dynamics:
+        return base(b, nbr_idx, without_drag(p))
+    return init
+
+
+def dot(a, b):
+    """Per-body dot product of [..., 2] vectors, components added explicitly
+    (a sum over an axis of 2 is an XLA CPU kernel of its own)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
