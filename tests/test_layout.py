@@ -100,3 +100,35 @@ def test_the_results_layer_and_the_command_line_start_without_jax():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def _readme_paths() -> list[Path]:
+    """The paths in the first column of the README's "Where things are"
+    table; a bare name is in the folder of the path before it."""
+    text = (PACKAGE.parent / "README.md").read_text()
+    table = text.split("## Where things are", 1)[1].split("\n## ", 1)[0]
+    out = []
+    for line in table.splitlines():
+        if not line.startswith("| `"):
+            continue
+        folder = None
+        for name in line.split("|")[1].replace("`", "").split(","):
+            name = name.strip()
+            if "/" not in name.rstrip("/") and folder is not None:
+                name = f"{folder}/{name}"
+            out.append(PACKAGE.parent / name)
+            folder = name.rstrip("/").rsplit("/", 1)[0] if "/" in name.rstrip("/") else folder
+    return out
+
+
+def test_the_readme_s_map_matches_the_tree():
+    """Every path the README's "Where things are" names exists, and every
+    module and subpackage of jaxdig is named there."""
+    paths = _readme_paths()
+    missing = [str(p.relative_to(PACKAGE.parent)) for p in paths if not p.exists()]
+    assert missing == [], f"the README names paths that do not exist: {missing}"
+    named = {p.resolve() for p in paths}
+    entries = [p for p in PACKAGE.iterdir() if p.name != "__pycache__"
+               and (p.suffix == ".py" or p.is_dir())]
+    unnamed = [p.name for p in entries if p.resolve() not in named]
+    assert unnamed == [], f"jaxdig entries the README's map does not name: {unnamed}"
