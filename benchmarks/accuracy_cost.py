@@ -41,8 +41,7 @@ from jaxdig.packing import make_packings  # noqa: E402
 
 #: engine cost per realisation-step (us) the Pareto plot's time axis uses:
 #: step_throughput.py, default hybrid, `map` (one-lane loop), 10 realisations,
-#: in the run whose numba loop measured 8.68 us (benchmarks/README.md,
-#: "Strategies")
+#: in the run whose numba loop measured 8.68 us
 STEP_US = 31.7
 SPEC_LABEL = "verlet dt=0.05 tol=1e-12 (SPEC)"
 DEFAULT_LABEL = "hybrid dt=0.2 switch=1e-10 creep=1e-06 creep_dt=1.5 stages=3"

@@ -25,7 +25,7 @@ WORKERS_ENV = "JAXDIG_WORKERS"
 
 def default_strategy() -> str:
     """The strategy the measurements favour (benchmarks/README.md,
-    "Strategies"): on an accelerator ``vmap``; on a CPU ``map``, the fastest
+    "Step cost and strategies"): on an accelerator ``vmap``; on a CPU ``map``, the fastest
     strategy that keeps every lane bit-identical to a run of that lane alone,
     and the only one with the one-lane loop's per-phase steps and no
     per-step selects. One process uses one core: the engine's worker pool

@@ -634,7 +634,7 @@ class Numerics:
     slots summed without a scatter (the packing generator's list). Pruned
     and half give the same forces bit for bit and the energy to rounding,
     the pruned list in 1.13-1.26x less engine time on paper-0.762
-    (``benchmarks/neighbor_format.py --formats half,half-pruned``); half
+    (``benchmarks/archive/neighbor_format.py --formats half,half-pruned``); half
     and dense the same forces to rounding.
     ``frames_every``: 0 (the default) keeps no configurations beyond the
     initial and the final one; k > 0 keeps the relaxed grain and digger

@@ -74,7 +74,7 @@ def test_default_relaxer_is_the_documented_deviation():
     assert (rx.method, rx.dt, rx.switch, rx.scheme) == ("hybrid", 0.2, 1e-10, "one-eval")
     assert (rx.creep_switch, rx.creep_dt, rx.creep_stages) == (1e-6, 1.5, 3)
     # the half list pruned per pair (numerics.neighbor_format), measured
-    # faster (benchmarks/neighbor_format.py --formats); the half list's
+    # faster (benchmarks/archive/neighbor_format.py --formats); the half list's
     # forces bit for bit, the dense list's to rounding
     assert Scene().numerics.neighbor_format == "half-pruned"
     spec = Scene().replace({"relax.method": "verlet", "relax.dt": 0.05}).relax

@@ -1,5 +1,5 @@
 """The worker pool's schedule replayed (``jaxdig._engine.pool.busiest_over_even``,
-which ``benchmarks/schedule_balance.py`` applies to recorded runs): tasks taken in order, each by the first free worker, and the busiest
+which ``benchmarks/archive/schedule_balance.py`` applies to recorded runs): tasks taken in order, each by the first free worker, and the busiest
 worker's load over an even split."""
 
 from __future__ import annotations

@@ -21,8 +21,8 @@ realisation-step and milliseconds per realisation-bump (both of
 
 Writes ``results/<--name>.{json,md}``.
 
-    python benchmarks/creep_engine.py                 # about 3 minutes
-    python benchmarks/creep_engine.py --stages 3 --creep-switches 1e-7,1e-6 --name creep_switch_engine
+    python benchmarks/archive/creep_engine.py                 # about 3 minutes
+    python benchmarks/archive/creep_engine.py --stages 3 --creep-switches 1e-7,1e-6 --name creep_switch_engine
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def main():
                          **engine_round(engine)[0]})
             print(rows[-1], flush=True)
     write_tables(args.name, rows, {"scene": args.scene, "realisations": n, **machine_info(),
-                                        "command": "python benchmarks/creep_engine.py " + " ".join(sys.argv[1:])})
+                                        "command": "python benchmarks/archive/creep_engine.py " + " ".join(sys.argv[1:])})
 
 
 if __name__ == "__main__":

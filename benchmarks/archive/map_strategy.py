@@ -14,8 +14,8 @@ for bit.
 
 Writes ``results/<--name>.{json,md}``.
 
-    python benchmarks/map_strategy.py                          # paper-0.762, about 2 minutes
-    python benchmarks/map_strategy.py --scene tiny --bumps 20 --name map_strategy_tiny
+    python benchmarks/archive/map_strategy.py                          # paper-0.762, about 2 minutes
+    python benchmarks/archive/map_strategy.py --scene tiny --bumps 20 --name map_strategy_tiny
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def main():
         rows.append({"round": "sum", "form": name, "chunk_s": total})
     write_tables(args.name, rows, {**machine_info(), "scene": args.scene,
                                    "realisations": args.realisations, "bumps": args.bumps,
-                                   "command": "python benchmarks/map_strategy.py " + " ".join(sys.argv[1:])})
+                                   "command": "python benchmarks/archive/map_strategy.py " + " ".join(sys.argv[1:])})
 
 
 if __name__ == "__main__":

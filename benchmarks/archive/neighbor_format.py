@@ -25,9 +25,9 @@ Rows:
 
 Writes ``results/neighbor_format.{json,md}`` (``--name``).
 
-    python benchmarks/neighbor_format.py --vmap-lanes 0      # about 6 minutes
-    python benchmarks/neighbor_format.py --methods verlet --steps 1000 --no-engine --name neighbor_format_vmap
-    python benchmarks/neighbor_format.py --formats half,half-pruned --vmap-lanes 0 --name neighbor_format_pruned
+    python benchmarks/archive/neighbor_format.py --vmap-lanes 0      # about 6 minutes
+    python benchmarks/archive/neighbor_format.py --methods verlet --steps 1000 --no-engine --name neighbor_format_vmap
+    python benchmarks/archive/neighbor_format.py --formats half,half-pruned --vmap-lanes 0 --name neighbor_format_pruned
 """
 
 from __future__ import annotations
@@ -143,7 +143,7 @@ def main():
     for r in rows:
         r["speedup_vs_numba"] = numba_us / r["us_per_realisation_step"]
     write_tables(args.name, rows, {"scene": args.scene, "realisations": n, **machine_info(),
-                                   "command": "python benchmarks/neighbor_format.py "
+                                   "command": "python benchmarks/archive/neighbor_format.py "
                                               + " ".join(sys.argv[1:])})
 
 

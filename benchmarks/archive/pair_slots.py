@@ -29,8 +29,8 @@ A pruned pair has no overlap, so its force is an exact zero and the kept
 order gives the same scatter-add sums: the program checks that the final
 states are bit-identical. Writes ``results/pair_slots_time.{json,md}``.
 
-    python benchmarks/pair_slots.py                  # about 3 minutes
-    python benchmarks/pair_slots.py --scenes --time  # about 4 minutes
+    python benchmarks/archive/pair_slots.py                  # about 3 minutes
+    python benchmarks/archive/pair_slots.py --scenes --time  # about 4 minutes
 """
 
 from __future__ import annotations
@@ -144,7 +144,7 @@ def main(argv=None) -> None:
         rows = time_pruned(args.time_scene, args.steps, args.rounds, args.margins)
         write_tables(args.name + "_time", rows,
                      {**machine_info(), "steps": args.steps, "rounds": args.rounds,
-                      "command": "python benchmarks/pair_slots.py --scenes --time"})
+                      "command": "python benchmarks/archive/pair_slots.py --scenes --time"})
     if not args.scenes:
         return
     rows = []
@@ -159,7 +159,7 @@ def main(argv=None) -> None:
             rows.append(row)
             print(row, flush=True)
     write_tables(args.name, rows, {**machine_info(), "seed": 0,
-                                   "command": "python benchmarks/pair_slots.py"})
+                                   "command": "python benchmarks/archive/pair_slots.py"})
 
 
 if __name__ == "__main__":

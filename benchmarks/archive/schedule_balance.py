@@ -15,7 +15,7 @@ Reads the runs kept in ``benchmarks/runs/spec2000/`` (10 x 2,000 paper-0.762
 bumps, SPEC's damped Verlet and the default relaxer) unless given others;
 writes ``results/schedule_balance.{json,md}``.
 
-    python benchmarks/schedule_balance.py                  # a few seconds
+    python benchmarks/archive/schedule_balance.py                  # a few seconds
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def main():
                              "busiest_worker_over_even_split": busiest_over_even(per_task, w)})
                 print(rows[-1], flush=True)
     write_tables("schedule_balance", rows, {
-        **machine_info(), "command": "python benchmarks/schedule_balance.py " + " ".join(sys.argv[1:])})
+        **machine_info(), "command": "python benchmarks/archive/schedule_balance.py " + " ".join(sys.argv[1:])})
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ flight (``relax.coast`` off).
 
 Writes ``results/step_ablation[_SCENE].{json,md}`` (``--name``: ``_NAME``).
 
-    python benchmarks/step_ablation.py                 # about 2 minutes
+    python benchmarks/archive/step_ablation.py                 # about 2 minutes
 """
 
 from __future__ import annotations
@@ -141,7 +141,7 @@ def main():
                               "" if args.scene == "paper-0.762" else f"_{args.scene}")
     write_tables(name, rows, {
         "scene": args.scene, "steps": args.steps, "rounds": args.rounds, "core": args.core,
-        **machine_info(), "command": "python benchmarks/step_ablation.py " + " ".join(sys.argv[1:])})
+        **machine_info(), "command": "python benchmarks/archive/step_ablation.py " + " ".join(sys.argv[1:])})
 
 
 if __name__ == "__main__":

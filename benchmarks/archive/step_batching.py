@@ -33,7 +33,7 @@ again). The numba loop of ``step_throughput`` runs first for scale.
 
 Writes ``results/step_batching.{json,md}``.
 
-    python benchmarks/step_batching.py                 # about 3 minutes
+    python benchmarks/archive/step_batching.py                 # about 3 minutes
 """
 
 from __future__ import annotations
@@ -174,7 +174,7 @@ def main():
     meta = {"scene": args.scene, "steps": args.steps, "rounds": args.rounds, "core": args.core,
             "numba_us_per_step": numba["us_per_realisation_step"]}
     write_tables("step_batching", rows, {
-        **meta, **machine_info(), "command": "python benchmarks/step_batching.py " + " ".join(sys.argv[1:])})
+        **meta, **machine_info(), "command": "python benchmarks/archive/step_batching.py " + " ".join(sys.argv[1:])})
 
 
 if __name__ == "__main__":

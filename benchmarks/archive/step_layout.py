@@ -13,7 +13,7 @@ for scale.
 
 Writes ``results/step_layout.{json,md}``.
 
-    python benchmarks/step_layout.py              # about a minute
+    python benchmarks/archive/step_layout.py              # about a minute
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def main():
     for r in rows[1:]:
         r["per_copy_vs_one"] = r["us_per_copy_step"] / single
     write_tables("step_layout", rows, {"scene": "paper-0.762", **machine_info(),
-                                       "command": "python benchmarks/step_layout.py " + " ".join(sys.argv[1:])})
+                                       "command": "python benchmarks/archive/step_layout.py " + " ".join(sys.argv[1:])})
 
 
 def _timed(compiled, dyn):

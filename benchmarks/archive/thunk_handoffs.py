@@ -21,7 +21,7 @@ per step, pinned to one core, for:
 
 Writes ``results/thunk_handoffs.{json,md}``.
 
-    python benchmarks/thunk_handoffs.py              # about 4 minutes
+    python benchmarks/archive/thunk_handoffs.py              # about 4 minutes
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def main(argv=None):
         rows.append(engine_row(s, packings, args.bumps))
         print(rows[-1], flush=True)
     meta = machine_info() | {"scene": args.scene, "pinned_to_cpu": args.core,
-                             "command": "python benchmarks/thunk_handoffs.py " + " ".join(argv or sys.argv[1:])}
+                             "command": "python benchmarks/archive/thunk_handoffs.py " + " ".join(argv or sys.argv[1:])}
     write_tables("thunk_handoffs", rows, meta)
 
 

@@ -291,7 +291,7 @@ def busiest_over_even(task_steps, workers: int) -> float:
     """The busiest worker's load over ``sum / workers`` when the tasks are
     taken in order, each by the first worker free (the schedule of
     :func:`run_groups`' pool: one task per realisation, in index order).
-    ``benchmarks/schedule_balance.py`` reads it off recorded runs."""
+    ``benchmarks/archive/schedule_balance.py`` reads it off recorded runs."""
     import heapq
 
     free = [0.0] * workers

@@ -124,7 +124,7 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
     With ``conservative=True`` the velocity-dependent terms (damping, drag)
     are left out: the elastic forces an energy minimiser (FIRE) descends.
     ``leave_out``: names of terms not to build, for measuring what each
-    costs (``benchmarks/step_ablation.py``); such a model is not the
+    costs (``benchmarks/archive/step_ablation.py``); such a model is not the
     scene's physics. ``grain_elastic`` cannot be left out.
 
     Terms, each present only when the scene calls for it: grain-grain

@@ -76,7 +76,7 @@ def prune_ratio(scene: Scene) -> float:
     within jax-md's one radius ``max(1, size_ratio) + skin``, for uniformly
     placed centres (species mixed by number). 0.704 for the paper scenes;
     their relaxed packings keep 570-582 of 983 slots, 0.58-0.59
-    (``benchmarks/pair_slots.py``), so the margin is that of
+    (``benchmarks/archive/pair_slots.py``), so the margin is that of
     ``numerics.capacity`` and a little more."""
     g, skin = scene.grains, scene.numerics.skin
     sizes = ((g.small_fraction, 1.0), (1.0 - g.small_fraction, g.size_ratio))
@@ -374,7 +374,7 @@ def sequenced_after(x: jax.Array, after: jax.Array) -> jax.Array:
     them to its thread pool, a context switch (~100 µs on the 2-core
     machine) on a ~50 µs step. Work that only needs the step's inputs is
     ready beside the force chain; ordering it after a scalar of that chain
-    keeps the ready set small (benchmarks/README.md, "Thread hand-offs").
+    keeps the ready set small (benchmarks/archive/thunk_handoffs.py).
     """
     return x * (1.0 + 0.0 * after).astype(x.dtype)
 
@@ -397,9 +397,9 @@ def needs_rebuild(model: Model, nbrs, pos: jax.Array, after: jax.Array | None = 
     and cost a thread hand-off per step (0.6-0.74 context switches per
     step, ~30-45 µs of a ~45 µs step on the 2-core machine; with ``after``:
     0.01 in the damped phases, and the engine's damped Verlet 1.6x faster on
-    one core; ``benchmarks/thunk_handoffs.py``). The hybrid's creep and FIRE
+    one core; ``benchmarks/archive/thunk_handoffs.py``). The hybrid's creep and FIRE
     loops also needed ``forces`` to order its per-grain terms after the pair
-    terms (:func:`sequenced_after`; README, "Thread hand-offs").
+    terms (:func:`sequenced_after`; benchmarks/archive/thunk_handoffs.py).
     """
     dr = jax.vmap(model.displacement)(model.to_cells(pos), nbrs.reference_position)
     # components added explicitly: a sum over the axis of 2 is a kernel of its own on CPU

@@ -138,7 +138,7 @@ def minimum_image(dr: jax.Array, side) -> jax.Array:
     nearest. The same wrap without the remainder, which XLA's CPU backend
     computes far more slowly than a rounding: with jax-md's wrap the
     paper-0.762-pbc step measured 1.37x this one's
-    (``benchmarks/step_ablation.py --scene paper-0.762-pbc``)."""
+    (``benchmarks/archive/step_ablation.py --scene paper-0.762-pbc``)."""
     side = jnp.asarray(side, dr.dtype)
     return dr - side * jnp.round(dr * (1 / side))
 
@@ -154,7 +154,7 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False,
     sender i, j < i), where every pair appears once: the pair arithmetic
     is done once and the force is added to i and subtracted from j by two
     scatters of one update array (``numerics.neighbor_format``; 1.3-2x
-    cheaper per step on the CPU, ``benchmarks/neighbor_format.py``). With
+    cheaper per step on the CPU, ``benchmarks/archive/neighbor_format.py``). With
     ``complex_update`` (the default on the CPU backend, where it makes a
     step ~1.3x cheaper) that array holds one complex number ``fx + i fy``
     per pair; otherwise ``[P, 2]`` reals (the default elsewhere, whose
@@ -220,7 +220,7 @@ def pair_geometry(box, periodic: bool, *, velocities: bool, half: bool = False,
             # rounding level between the forms because XLA's CPU backend
             # contracts a * b + c into FMAs within a fusion, and the
             # fusions differ (complex: ~1.3x less time per step,
-            # benchmarks/thunk_handoffs.py).
+            # benchmarks/archive/thunk_handoffs.py).
             i, j = nbr_idx[1], nbr_idx[0]
             if use_complex:
                 update = jax.lax.complex(f.x, f.y)

@@ -44,7 +44,7 @@ def kept_by_phase(phase: int, dyn: Dynamics) -> dict:
     on the CPU: a constant written into a loop-carried buffer is one more
     copy at the top of the step loop's body, ready at once beside the other
     loop-carried copies, and more than 8 ready at once make XLA's runtime
-    hand half of them to its thread pool (benchmarks/README.md, "Thread hand-offs").
+    hand half of them to its thread pool (benchmarks/archive/thunk_handoffs.py).
     """
     keep = {}
     if phase != PHASE_FIRE:
