@@ -63,7 +63,7 @@ import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import numpy as np
 import xarray as xr
@@ -237,7 +237,7 @@ def _evaluate(src: str, name: str, expr: Any, values: Mapping[str, Any]) -> Any:
 
     def value(node):
         if isinstance(node, ast.Constant):
-            return node.value
+            return float(node.value)   # (float: a huge power overflows, it never hangs)
         if isinstance(node, ast.BinOp):
             return _OPERATORS[type(node.op)](value(node.left), value(node.right))
         if isinstance(node, ast.UnaryOp):

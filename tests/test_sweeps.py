@@ -69,6 +69,7 @@ def test_derived_fields_follow_each_point():
     ({"contact.mu": 5.0}, r"derive\.contact\.mu: must be an expression in a string"),
     ({"protocol.alpha_x": "2"}, r"derive\.protocol\.alpha_x: also varied"),
     ({"contact.mu": "1 / (container.length - 16)"}, r"derive\.contact\.mu = .*division by zero"),
+    ({"contact.mu": "10 ** 10 ** 10"}, r"derive\.contact\.mu = .*out of range"),
     ({"contact.mu": "container.boundary"}, r"container\.boundary is not a numeric scene field"),
     ({"digger.start": "3"}, r"derive\.digger\.start: a point is derived from two expressions"),
     ({"relax.method": "2"}, r"derive\.relax\.method: not a numeric field"),
