@@ -3,7 +3,11 @@ drag): the damped dynamics, then its overdamped creep, then FIRE. It shares
 the state, FIRE's mixing and the Chebyshev coefficients with the other
 relaxers; its step is one function of the phase (selected per lane under
 ``vmap``, or fixed at trace time per phase), not a call of their steps, so
-that a step evaluates the forces once whatever the phase."""
+that a step evaluates the forces once whatever the phase. Its damped phase
+is damped Verlet's one-eval step in positions and velocities bit for bit;
+its kinetic measure is reduced in one kernel with FIRE's sums, so it
+differs from damped Verlet's in the last bit, and calling that step there
+measured no faster (``benchmarks/archive/hybrid_composition.py``)."""
 
 from __future__ import annotations
 
