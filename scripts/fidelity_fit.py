@@ -72,16 +72,35 @@ def _tol(value: float) -> dict:
     return {"relax.stop_rule": "authors", "relax.tol_pe": value, "relax.tol_ke": value}
 
 
-#: name -> (what, changes from each row's preset)
+#: a realisation still going after this many bumps is far past the paper's
+#: rows (the walled 0.762 row ends within 15,674 + 5,450 pushes): the fit
+#: stops it there, and its N_push^tot is then a bound from below
+FIT_BUMPS = 40_000
+
+#: name -> (what, changes from each row's preset); every candidate but the
+#: presets themselves stops at FIT_BUMPS
 CANDIDATES: dict[str, tuple[str, dict]] = {
-    "presets": ("the paper presets as they are", {}),
+    "presets": ("the paper presets as they are (benchmarks/runs/table1)", {}),
+    "tol1e-5": ("the authors' stopping measures at 1e-5", _tol(1e-5)),
+    "recess3.5": ("recess side 3.5 d_s", {"digger.recess": 3.5}),
+    "L25": ("a square box of side 25 d_s (mu = 5/25): 0.9 D_d of room ahead of the start",
+            _box(25.0)),
+    "L25-tol1e-5": ("the box of side 25 and the authors' measures at 1e-5",
+                    {**_box(25.0), **_tol(1e-5)}),
+    "L25-tol3e-6": ("the box of side 25 and the authors' measures at 3e-6",
+                    {**_box(25.0), **_tol(3e-6)}),
+    "L25-recess3": ("the box of side 25 and recess side 3 d_s",
+                    {**_box(25.0), "digger.recess": 3.0}),
 }
 
 
 def scene_of(candidate: str, row: str):
     import jaxdig
 
-    return jaxdig.preset(row).replace(CANDIDATES[candidate][1])
+    changes = CANDIDATES[candidate][1]
+    if candidate in ELSEWHERE:
+        return jaxdig.preset(row).replace(changes)
+    return jaxdig.preset(row).replace({"stop.max_bumps": FIT_BUMPS, **changes})
 
 
 def run(candidates, rows, realisations: int, workers: int, seed: int) -> None:

@@ -20,7 +20,10 @@ length:
   whole run where it travelled less (then marked, a bound from below on
   the pace of the first 0.5 D_d wherever the digger is slowing);
 - ``mean_delta_L``: the mean distance between consecutive ejection events
-  (d_s).
+  (d_s);
+- ``eaten``: grains ejected per 0.1 D_d of travel along the heading (the
+  product of the two rates above, over the whole run): how much of what
+  lies in its way the digger swallows rather than pushes aside.
 
 ``run`` runs levers (missing points only; rerun after an interruption);
 ``table`` summarises every point with results into
@@ -59,10 +62,11 @@ STUDY = RESULTS / "fidelity_study.json"
 #: per 0.1 D_d (N_push^tot over its D_d of travel; the walled row's runs
 #: end at 50 ejections short of D_d, so only a bound: 15,674 pushes for at
 #: most 0.9 D_d)
-PAPER = {"walls": {"eject_rate": 1000 * 50 / 15674.2, "pace_at_least": 15674.2 / 9},
-         "pbc": {"eject_rate": 1000 * 23.7 / 7796.7, "pace": 7796.7 / 10},
-         "t686": {"eject_rate": 1000 * 26.4 / 8693.8},
-         "t610": {"eject_rate": 1000 * 20.1 / 4446.8}}
+PAPER = {"walls": {"eject_rate": 1000 * 50 / 15674.2, "pace_at_least": 15674.2 / 9,
+                   "eaten_at_least": 50 / 9},
+         "pbc": {"eject_rate": 1000 * 23.7 / 7796.7, "pace": 7796.7 / 10, "eaten": 23.7 / 10},
+         "t686": {"eject_rate": 1000 * 26.4 / 8693.8, "eaten": 26.4 / 10},
+         "t610": {"eject_rate": 1000 * 20.1 / 4446.8, "eaten": 20.1 / 10}}
 
 #: screen point (lever, point name) -> the fidelity study's variant run to
 #: the stop rule with the same model (benchmarks/results/fidelity_study.json;
@@ -119,7 +123,7 @@ def measures(ds) -> dict:
     e = np.asarray(scene.heading_vector)
     start = ds["initial_digger_position"].values
     per = {"pushes": [], "ejected": [], "travel": [], "pace": [], "pace_reached": [],
-           "mean_delta_L": [], "events": [], "steps_per_bump": [], "status": []}
+           "mean_delta_L": [], "events": [], "steps_per_bump": [], "status": [], "eaten": []}
     for r in range(ds.sizes["realisation"]):
         n = int(ds["n_bumps"].values[r])
         kind = ds["bump_kind"].values[r, :n]
@@ -140,6 +144,7 @@ def measures(ds) -> dict:
         per["pace"].append(float(pace))
         per["pace_reached"].append(reached)
         per["mean_delta_L"].append(float(step.mean()) if step.size else math.nan)
+        per["eaten"].append(0.1 * float(ds["n_eject_total"].values[r]) / max(float(x[-1]), 1e-3))
         per["events"].append(int(len(ev)))
         per["steps_per_bump"].append(float(ds["total_steps"].values[r]) / max(n, 1))
         per["status"].append(str(ds["stop_reason"].values[r]))
@@ -154,6 +159,8 @@ def measures(ds) -> dict:
         "pace": float(np.mean(per["pace"])), "pace_sd": sd(per["pace"]),
         "pace_reached": all(per["pace_reached"]),
         "mean_delta_L": float(np.nanmean(dl)) if np.any(np.isfinite(dl)) else math.nan,
+        "eaten": float(0.1 * ejected.sum() / max(float(np.sum(per["travel"])), 1e-3)),
+        "eaten_sd": sd(per["eaten"]),
         "travel": float(np.mean(per["travel"])),
         "steps_per_bump": float(np.mean(per["steps_per_bump"])),
         "bumps": int(ds["n_bumps"].values.sum()),
@@ -243,6 +250,7 @@ def _full_rows() -> dict:
             "eject_rate": 1000 * r["n_eject_total"][0] / r["n_push_total"][0],
             "pace": r.get("pushes_per_0.1D_d_first3", math.nan),
             "push_per_D_d": r["n_push_total"][0] / max(r["travel_D_d"][0], 1e-9),
+            "eaten": 0.1 * r["n_eject_total"][0] / max(r["travel_D_d"][0], 1e-9),
             "realisations": r["realisations"]}
     return out
 
@@ -256,9 +264,11 @@ def write_tables(data: dict) -> str:
              "Ejected: grains per 1,000 pushes (pooled; ± sd over realisations). Pace: pushes per "
              "0.1 D_d over the first 0.5 D_d (≥: the digger travelled less in 4,000 bumps, the "
              "pace over its whole run). Mean ΔL: between consecutive ejection events, d_s. "
-             "Travel: at the end, D_d. The paper: ejected 3.19 (walls), 3.04 (periodic), "
-             "3.04 (0.686), 4.52 (0.610) per 1,000 pushes; the periodic pace 780 pushes per "
-             "0.1 D_d, the walled at least 1,742 (15,674 pushes for at most 0.9 D_d).", ""]
+             "Eaten: grains ejected per 0.1 D_d of travel. Travel: at the end, D_d. The "
+             "paper: ejected 3.19 (walls), 3.04 (periodic), 3.04 (0.686), 4.52 (0.610) per "
+             "1,000 pushes; the periodic pace 780 pushes per 0.1 D_d, the walled at least "
+             "1,742 (15,674 pushes for at most 0.9 D_d); eaten at least 5.6 (walls), 2.37 "
+             "(periodic), 2.64 (0.686), 2.01 (0.610).", ""]
     for row in ("walls", "pbc", "t686", "t610"):
         pts = [p for p in data["points"] if p["row"] == row]
         if not pts:
@@ -266,8 +276,8 @@ def write_tables(data: dict) -> str:
         ref = by_key.get(PRESET_POINT[row])
         lines += [f"## {row}", "",
                   "| lever | point | ejected / 1,000 pushes | x preset | pace | x preset | "
-                  "mean ΔL | travel | steps / bump | stopped |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "eaten | x preset | mean ΔL | travel | steps / bump | stopped |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for p in pts:
             rel = lambda k: (f"{p[k] / ref[k]:.2f}" if ref and ref[k] else "-")
             stops = {}
@@ -276,7 +286,8 @@ def write_tables(data: dict) -> str:
             pace = ("" if p["pace_reached"] else "≥ ") + f"{p['pace']:.0f} ± {p['pace_sd']:.0f}"
             lines.append(
                 f"| {p['lever']} | {p['point']} | {p['eject_rate']:.2f} ± {p['eject_rate_sd']:.2f} "
-                f"| {rel('eject_rate')} | {pace} | {rel('pace')} | {p['mean_delta_L']:.2f} | "
+                f"| {rel('eject_rate')} | {pace} | {rel('pace')} | "
+                f"{p['eaten']:.2f} ± {p['eaten_sd']:.2f} | {rel('eaten')} | {p['mean_delta_L']:.2f} | "
                 f"{p['travel']:.2f} | {p['steps_per_bump']:.0f} | "
                 f"{', '.join(f'{k} {v}' for k, v in sorted(stops.items()))} |")
         lines.append("")
@@ -288,8 +299,8 @@ def write_tables(data: dict) -> str:
                   "N_push^tot), and the pushes per 0.1 D_d over the first 0.3 D_d (`pace`, the "
                   "study's first three tenths) and per D_d over the whole run.", "",
                   "| screen point | study variant (R) | ejected: screen / full | pace: screen / "
-                  "full (first 0.3 D_d) / full per D_d |",
-                  "|---|---|---|---|"]
+                  "full (first 0.3 D_d) / full per D_d | eaten: screen / full |",
+                  "|---|---|---|---|---|"]
         pairs = []
         for key, variant in VALIDATION.items():
             if key not in by_key or variant not in full:
@@ -299,7 +310,7 @@ def write_tables(data: dict) -> str:
             lines.append(f"| {key[0]}: {key[1]} | {variant} ({f['realisations']}) | "
                          f"{p['eject_rate']:.2f} / {f['eject_rate']:.2f} | "
                          f"{('' if p['pace_reached'] else '≥ ')}{p['pace']:.0f} / {f['pace']:.0f} / "
-                         f"{f['push_per_D_d']:.0f} |")
+                         f"{f['push_per_D_d']:.0f} | {p['eaten']:.2f} / {f['eaten']:.2f} |")
         lines.append("")
         for row in ("walls", "pbc", "all"):
             sel = [(p, f) for r, p, f in pairs if row == "all" or r == row]
@@ -308,9 +319,10 @@ def write_tables(data: dict) -> str:
             rho_e = _spearman([p["eject_rate"] for p, f in sel], [f["eject_rate"] for p, f in sel])
             rho_p = _spearman([p["pace"] for p, f in sel], [f["pace"] for p, f in sel])
             rho_d = _spearman([p["pace"] for p, f in sel], [f["push_per_D_d"] for p, f in sel])
+            rho_g = _spearman([p["eaten"] for p, f in sel], [f["eaten"] for p, f in sel])
             lines.append(f"- {row} ({len(sel)} points): Spearman's rho, ejected {rho_e:+.2f}; "
                          f"pace against the full first 0.3 D_d {rho_p:+.2f}, against pushes per "
-                         f"D_d {rho_d:+.2f}")
+                         f"D_d {rho_d:+.2f}; eaten {rho_g:+.2f}")
         lines.append("")
     text = "\n".join(lines) + "\n"
     (RESULTS / "fidelity_screen.md").write_text(text)
