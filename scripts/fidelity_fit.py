@@ -126,7 +126,7 @@ def run(candidates, rows, realisations: int, workers: int, seed: int) -> None:
             ds.attrs["fit_wall_s"] = time.perf_counter() - t0
             ds.attrs["fit_command"] = f"python scripts/fidelity_fit.py run {cand} --rows {row}"
             results.save(ds, out)
-            for f in out.parent.glob(f"{row}.nc.ckpt*"):
+            for f in [*out.parent.glob(f"{row}.nc.ckpt*"), *out.parent.glob(f"{row}.nc.r*.ckpt")]:
                 f.unlink()
             print(f"{cand} {row}: {time.perf_counter() - t0:.0f} s", flush=True)
 
