@@ -82,6 +82,8 @@ FIT_BUMPS = 40_000
 CANDIDATES: dict[str, tuple[str, dict]] = {
     "presets": ("the paper presets as they are (benchmarks/runs/table1)", {}),
     "tol1e-5": ("the authors' stopping measures at 1e-5", _tol(1e-5)),
+    "tol3e-6": ("the authors' stopping measures at 3e-6 (the screen's walled point nearest "
+                "the paper's captures at its pace)", _tol(3e-6)),
     "recess3.5": ("recess side 3.5 d_s", {"digger.recess": 3.5}),
     "L25": ("a square box of side 25 d_s (mu = 5/25): 0.9 D_d of room ahead of the start",
             _box(25.0)),
