@@ -93,6 +93,8 @@ CANDIDATES: dict[str, tuple[str, dict]] = {
                     {**_box(25.0), **_tol(3e-6)}),
     "L25-recess3": ("the box of side 25 and recess side 3 d_s",
                     {**_box(25.0), "digger.recess": 3.0}),
+    "L27-recess3": ("the box of side 27 and recess side 3 d_s",
+                    {**_box(27.0), "digger.recess": 3.0}),
     "L27-tol1e-5": ("a square box of side 27 (mu = 5/27: 1.0 D_d of room) and the authors' "
                     "measures at 1e-5", {**_box(27.0), **_tol(1e-5)}),
     "L28-tol1e-5": ("a square box of side 28 (mu = 5/28: 1.06 D_d of room) and the authors' "
