@@ -17,6 +17,7 @@ JAX only.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 from jaxdig import _backend  # x64 and XLA flags before JAX starts
@@ -24,6 +25,24 @@ import jax
 import jax.numpy as jnp
 
 from jaxdig.scene import Scene
+
+
+class Vibration(NamedTuple):
+    """The recess's vibration (``vibration.*``, docs/model.md §5.2), traced.
+
+    Attributes:
+      amplitude: A (d_s).
+      omega: 2 pi f, the angular frequency.
+      duration: how long it lasts after a push (time units).
+      offset: the recess's displacement along the heading at the time the
+        forces are evaluated for (d_s): 0 at rest (the scene's values, the
+        capture check, the resistance force); the relaxers set it per force
+        evaluation from their clock (``jaxdig.relax.state.vibrated``).
+    """
+    amplitude: jax.Array
+    omega: jax.Array
+    duration: jax.Array
+    offset: jax.Array
 
 
 class Params(NamedTuple):
@@ -51,6 +70,9 @@ class Params(NamedTuple):
         travel along the heading (d_s).
       chunk_steps: the engine's step budget per host chunk (int): scenes
         that differ in ``numerics.chunk_steps`` alone share one program.
+      vibration: the recess's :class:`Vibration`, or None (no leaves, so
+        nothing in the traced program) where the scene has none
+        (``Scene.effects().vibration``).
     """
     eps: jax.Array
     b_n: jax.Array
@@ -74,6 +96,7 @@ class Params(NamedTuple):
     max_bumps: jax.Array
     max_travel: jax.Array
     chunk_steps: jax.Array
+    vibration: Vibration | None = None
 
 
 def params_from_scene(scene: Scene, dtype=None) -> Params:
@@ -94,18 +117,27 @@ def params_from_scene(scene: Scene, dtype=None) -> Params:
         max_bumps=jnp.asarray(scene.stop.max_bumps, jnp.int32),
         max_travel=a(scene.stop.max_travel * d.diameter),
         chunk_steps=jnp.asarray(scene.numerics.chunk_steps, jnp.int32),
+        vibration=_vibration(scene, a) if scene.effects().vibration else None,
     )
+
+
+def _vibration(scene: Scene, a) -> Vibration:
+    v = scene.vibration
+    return Vibration(amplitude=a(v.amplitude), omega=a(2.0 * math.pi * v.frequency),
+                     duration=a(v.duration), offset=a(0.0))
 
 
 def static_part(scene: Scene) -> Scene:
     """``scene`` with every value :func:`params_from_scene` traces set to a
     canonical one: what decides the shape of the compiled program. The
-    coefficients whose zero-ness switches a term keep it (1 or 0); the drag
-    also keeps, for the hybrid, whether it overdamps the grains
-    (``Scene.creep_applies``: its creep phase exists only then)."""
+    coefficients whose zero-ness switches a term keep it (1 or 0; the
+    vibration, whether it is on at all); the drag also keeps, for the
+    hybrid, whether it overdamps the grains (``Scene.creep_applies``: its
+    creep phase exists only then)."""
     c = scene.contact
     on = lambda v: 1.0 if v > 0 else 0.0
     mu = 5.0 if scene.creep_applies else on(c.mu)
+    shakes = scene.effects().vibration
     return scene.replace({
         "name": "static", "contact.eps": 1.0, "contact.b_n": on(c.b_n), "contact.b_t": on(c.b_t),
         "contact.mu": mu, "protocol.alpha_x": 1.0, "protocol.alpha_y": 1.0,
@@ -114,4 +146,6 @@ def static_part(scene: Scene) -> Scene:
         "relax.creep_switch": 1e-8 if scene.creep_applies else 0.0, "relax.creep_dt": 1.0,
         "stop.max_ejections": 1, "stop.max_travel": 1.0, "stop.max_bumps": 1,
         "digger.heading": 0.0, "digger.mass": 1.0, "numerics.chunk_steps": 1,
+        "vibration.amplitude": 0.5 * scene.digger.recess if shakes else 0.0,
+        "vibration.frequency": 1.0, "vibration.duration": 1.0 if shakes else 0.0,
     })

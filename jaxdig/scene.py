@@ -2,8 +2,9 @@
 
 A :class:`Scene` holds everything that defines a simulation (docs/model.md sections
 1-5): the container, the grains, the digger and its recess, the contact law,
-the bump protocol, the relaxation and the stop rule, plus the numerics that do
-not change the physics (precision, neighbour-list skin, chunk sizes).
+the bump protocol, the relaxation (and the recess's vibration during it) and
+the stop rule, plus the numerics that do not change the physics (precision,
+neighbour-list skin, chunk sizes).
 
 Every length is in units of the small grain diameter ``d_s``, every mass in
 ``m_s``, every energy in ``eps``; the few quantities given relative to the
@@ -35,7 +36,7 @@ from typing import Any, Mapping
 
 __all__ = [
     "SceneError", "Container", "Grains", "Digger", "Contact", "Protocol",
-    "Relax", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
+    "Relax", "Vibration", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
     "load_scene", "PRESETS", "AUTO", "FIELD_RULES", "FieldRule", "PAPER_PROGRAM", "SPEC_READING",
     "SPEC_SUFFIX", "is_preset",
 ]
@@ -558,6 +559,57 @@ class Relax:
                              f"needs relax.method = \"verlet\", got {self.method!r}")
 
 
+_rules(
+    "vibration",
+    amplitude=FieldRule("the recess moves by A sin(2 pi f t) after a push", unit="d_s",
+                        lo=0.0, hi=1e4, note="0: off; must be < digger.recess"),
+    frequency=FieldRule("its frequency f", unit="1 / t0", lo=0.0, hi=1e3, lo_open=True,
+                        note="must be < 1 / (2 relax.dt) when on"),
+    duration=FieldRule("for this long in the relaxation", unit="t0", lo=0.0, hi=1e9,
+                       note="0: off"),
+)
+
+
+@dataclass(frozen=True)
+class Vibration:
+    """Localised vibration of the recess (docs/model.md §5.2; off by default).
+
+    While the relaxation after a push runs, for ``t < duration`` (``t`` the
+    relaxation's own time, steps x ``relax.dt`` since it began), the recess
+    square, its three walls and its carved strip with it, is displaced
+    along the heading by ``amplitude sin(2 pi frequency t)``; the disk's
+    outer surface stays where it is. From ``t = duration`` on the recess is
+    back in place and the relaxation ends as usual, on the relaxed state
+    the capture check then looks at; it cannot end before.
+
+    ``amplitude`` A (d_s): 0 (the default) or ``duration`` 0 is no
+    vibration, and nothing of it is compiled. It must be below the recess
+    side s (``digger.recess``): then the carved radius ``R - s + offset``
+    stays positive (s < R) and the recess never slides wholly into nor
+    wholly out of the disk. ``frequency`` f (per time unit t0) must be
+    below the time step's Nyquist frequency ``1 / (2 relax.dt)`` (at
+    ``f dt = 1/2`` every sampled offset is 0); ``1 / (20 dt)`` or less
+    resolves the oscillation well. ``duration`` (t0): how long it lasts;
+    a relaxation needs at least ``duration / relax.dt`` steps, within
+    ``relax.max_steps``. The relaxer must have physical time: ``verlet``,
+    or ``hybrid``, which stays in its damped phase while the recess
+    vibrates (its creep and FIRE phases have no time of their own);
+    ``fire`` is refused. Coasting (``relax.coast``) takes no flight while
+    the recess vibrates (``jaxdig.relax.coasting``)."""
+    amplitude: float = 0.0
+    frequency: float = 0.05
+    duration: float = 100.0
+
+    def __post_init__(self):
+        _validate(self, "vibration")
+
+    @property
+    def on(self) -> bool:
+        """Whether the recess vibrates at all (``amplitude`` and ``duration``
+        both above 0)."""
+        return self.amplitude > 0 and self.duration > 0
+
+
 TRAVEL_MEASURES = ("heading", "distance")
 
 
@@ -658,15 +710,16 @@ class Numerics:
 
 SECTIONS: dict[str, type] = {
     "container": Container, "grains": Grains, "digger": Digger, "contact": Contact,
-    "protocol": Protocol, "relax": Relax, "stop": Stop, "numerics": Numerics,
+    "protocol": Protocol, "relax": Relax, "vibration": Vibration, "stop": Stop,
+    "numerics": Numerics,
 }
 
 
 @dataclass(frozen=True)
 class Effects:
     """Which force terms exist in a scene: the static switches the force
-    composer reads (docs/model.md §3-4). A term that is False is absent from the
-    compiled program."""
+    composer reads (docs/model.md §3-4), and whether the recess vibrates
+    (§5.2). A term that is False is absent from the compiled program."""
     walls: bool
     periodic: bool
     normal_damping: bool
@@ -674,6 +727,7 @@ class Effects:
     digger_damping: bool
     recess: bool
     drag: bool
+    vibration: bool = False
 
 
 @dataclass(frozen=True)
@@ -692,6 +746,7 @@ class Scene:
     relax: Relax = field(default_factory=Relax)
     stop: Stop = field(default_factory=Stop)
     numerics: Numerics = field(default_factory=Numerics)
+    vibration: Vibration = field(default_factory=Vibration)
 
     def __post_init__(self):
         FIELD_RULES["name"].check("name", self.name)
@@ -729,6 +784,30 @@ class Scene:
             raise SceneError(
                 f"grains.count = {self.grains.count!r}: the grains cannot fit, must be "
                 f"< {int(PHI_MAX * free / self.mean_grain_area)}")
+        self._check_vibration()
+
+    def _check_vibration(self) -> None:
+        """The vibration's bounds that other sections set (docs/model.md §5.2):
+        an amplitude below the recess side, a frequency the time step
+        resolves, a relaxer with physical time."""
+        vib, s = self.vibration, self.digger.recess
+        if vib.amplitude > 0 and s == 0:
+            raise SceneError(f"vibration.amplitude = {vib.amplitude!r}: out of range, must be 0 "
+                             f"without a recess (digger.recess = 0)")
+        if vib.amplitude >= s > 0:
+            raise SceneError(f"vibration.amplitude = {vib.amplitude!r}: out of range, must be "
+                             f">= 0 and < digger.recess ({s:g})")
+        if not vib.on:
+            return
+        nyquist = 0.5 / self.relax.dt
+        if vib.frequency >= nyquist:
+            raise SceneError(f"vibration.frequency = {vib.frequency!r}: out of range, must be > 0 "
+                             f"and < 1 / (2 relax.dt) = {nyquist:g} (relax.dt {self.relax.dt:g} "
+                             f"cannot resolve it)")
+        if self.relax.method == "fire":
+            raise SceneError(f"vibration.amplitude = {vib.amplitude!r}: the recess vibrates in "
+                             f"time, needs relax.method = \"verlet\" or \"hybrid\" (FIRE has no "
+                             f"physical time), got 'fire'")
 
     # --- derived quantities -------------------------------------------------
     @property
@@ -834,6 +913,7 @@ class Scene:
             digger_damping=c.digger_damping and (c.b_n > 0 or c.b_t > 0),
             recess=self.digger.recess > 0,
             drag=c.mu > 0,
+            vibration=self.vibration.on and self.digger.recess > 0,
         )
 
     @property

@@ -58,7 +58,7 @@ FILE_SECONDS = {
     "test_packing.py": 72, "test_faults.py": 150, "test_physics.py": 61,
     "test_cli_analysis.py": 36, "test_reference_case.py": 36, "test_cli_run.py": 60,
     "test_plots.py": 15, "test_dask.py": 25, "test_model_choices.py": 45, "test_coast.py": 35,
-    "test_sweeps.py": 70, "test_exchange.py": 45,
+    "test_sweeps.py": 70, "test_exchange.py": 45, "test_vibration.py": 80,
 }
 
 

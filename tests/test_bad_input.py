@@ -155,6 +155,8 @@ CASES = [
     _scene_case("count-negative", "[grains]\ncount = -3", "grains.count"),
     _scene_case("tol-ke-zero", "[relax]\ntol_ke = 0.0", "relax.tol_ke"),
     _scene_case("start-inf", "[digger]\nstart = [inf, 6.0]", "digger.start"),
+    _scene_case("vibration-beyond-recess", "[vibration]\namplitude = 2.0", "vibration.amplitude"),
+    _scene_case("vibration-frequency-nan", "[vibration]\nfrequency = nan", "vibration.frequency"),
     # --- wrong types
     _scene_case("dt-string", '[relax]\ndt = "0.05"', "relax.dt"),
     _scene_case("max-bumps-fraction", "[stop]\nmax_bumps = 2.5", "stop.max_bumps"),

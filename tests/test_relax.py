@@ -721,7 +721,9 @@ def test_phase_steps_are_the_hybrid_step_bit_for_bit(overlapping, scheme, stages
         for what, q in levels.items():
             a, g = fixed(state, q), general(state, q)
             for name, x, y in zip(a._fields, a, g):
-                if k == PHASE_FIRE or (k == PHASE_CREEP and stages > 1):
+                if x is None:   # (a vibrating recess's clock; none here)
+                    assert y is None, name
+                elif k == PHASE_FIRE or (k == PHASE_CREEP and stages > 1):
                     np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-13, atol=1e-16,
                                                err_msg=f"{k} {what} {name}")
                 else:
@@ -846,6 +848,9 @@ def test_worked_case_bump0_one_eval_scheme():
     {"relax.method": "hybrid", "relax.creep_stages": 3, "relax.scheme": "exact-drag"},
     {"relax.method": "verlet", "container.boundary": "periodic"},
     {"relax.method": "hybrid", "relax.creep_stages": 3, "container.boundary": "periodic"},
+    {"relax.method": "verlet", "relax.scheme": "reference", "vibration.amplitude": 0.5},
+    {"relax.method": "verlet", "relax.coast": True, "vibration.amplitude": 0.5},
+    {"relax.method": "hybrid", "relax.creep_stages": 3, "vibration.amplitude": 0.5},
 ])
 def test_a_float32_relaxer_step_stays_float32(relax):
     """Every relaxer's init, step and phase steps keep a float32 state in
@@ -855,7 +860,7 @@ def test_a_float32_relaxer_step_stays_float32(relax):
     as the Chebyshev creep's gain once was, or the periodic box's side in
     the displacement, as it once was) promotes the state, and the engine's
     loops then fail to trace. Shapes only (``jax.eval_shape``), nothing
-    compiles."""
+    compiles. With a vibrating recess, its clock's time and offset too."""
     from jaxdig.physics.neighbors import allocate_neighbors
     from jaxdig.packing import make_packings
     from jaxdig.relax import make_relaxer
@@ -870,12 +875,15 @@ def test_a_float32_relaxer_step_stays_float32(relax):
                jnp.zeros(2, f32))
     nbrs = allocate_neighbors(model, pos, model.capacity, diam, b.dpos)
     p = params_from_scene(scene, f32)
+    dtypes = lambda tree: {jax.tree_util.keystr(k): v.dtype
+                           for k, v in jax.tree_util.tree_flatten_with_path(tree)[0]}
     dyn = jax.eval_shape(relaxer.init, b, nbrs.idx, p)
-    want = {k: v.dtype for k, v in dyn._asdict().items()}
-    assert want["pos"] == f32 and want["pe"] == f32 and want["dacc"] == f32
+    want = dtypes(dyn)
+    assert want[".pos"] == f32 and want[".pe"] == f32 and want[".dacc"] == f32
+    assert (".clock.until" in want) == ("vibration.amplitude" in relax)
     for step in (relaxer.step, *relaxer.phases):
         out = jax.eval_shape(step, dyn, diam, nbrs.idx, p)
-        assert {k: v.dtype for k, v in out._asdict().items()} == want
+        assert dtypes(out) == want
 
 
 def test_the_hybrid_leaves_out_its_creep_where_the_grains_are_underdamped():

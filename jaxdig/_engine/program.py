@@ -31,7 +31,8 @@ from jaxdig.physics.compose import Model, make_model
 from jaxdig.physics.neighbors import needs_rebuild, overflowed, update_neighbors
 from jaxdig.physics.terms import Bodies, digger_geometry
 from jaxdig.protocol import capture, draw_push, push_digger, stop_status, travel
-from jaxdig.relax import DIVERGENCE_KE, PHASE_ORDER, Dynamics, converged, make_relaxer, outcome
+from jaxdig.relax import (DIVERGENCE_KE, PHASE_ORDER, Dynamics, converged, make_relaxer, outcome,
+                          vibrate_if)
 from jaxdig.scene import Scene
 from jaxdig.status import BumpKind, Status
 
@@ -168,7 +169,8 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
 
     def init_lane(pos, diam, dpos, key, nbrs, p: Params) -> Lane:
         b = Bodies(pos, jnp.zeros_like(pos), diam, dpos, jnp.zeros_like(dpos))
-        dyn = relaxer.init(b, nbrs.idx, p)
+        # (bump 0 relaxes the packing with the recess still, docs/model.md §5.2)
+        dyn = vibrate_if(relaxer.init(b, nbrs.idx, p), False, p)
         z = jnp.zeros((), jnp.int32)
         nan2 = jnp.full(2, jnp.nan, dtype)
         frames = frame_count = None
@@ -244,7 +246,9 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         net, absum = physics_api.resistance_force(model.digger_contacts,
                                                   pushed if after_push else nb, p)
         nan2 = jnp.full(2, jnp.nan, dtype)
-        dyn = relaxer.init(nb, nbrs.idx, p)
+        # a vibrating recess vibrates in the relaxation after a push only
+        # (docs/model.md §5.2)
+        dyn = vibrate_if(relaxer.init(nb, nbrs.idx, p), did_push, p)
         return lane._replace(
             dyn=dyn, nbrs=nbrs, bump=lane.bump + 1, steps=jnp.zeros((), jnp.int32),
             n_push=lane.n_push + did_push.astype(jnp.int32),

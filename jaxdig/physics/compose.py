@@ -9,7 +9,6 @@ The neighbour lists the forces run over are :mod:`jaxdig.physics.neighbors`'.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Callable, NamedTuple
 
 import jax
@@ -58,12 +57,17 @@ class Model(NamedTuple):
         (:func:`~jaxdig.physics.neighbors.prune_ratio`).
       digger_radius, digger_corner: the digger's radius R and the distance
         from its centre to the recess mouth's corners, ``hypot(R, s/2)``
-        (R without a recess): what the pruned list's digger candidates are
-        listed by (:func:`~jaxdig.physics.neighbors.list_near`).
+        (R without a recess; a vibrating recess's bound,
+        :func:`~jaxdig.physics.neighbors.digger_corner`): what the pruned
+        list's digger candidates are listed by
+        (:func:`~jaxdig.physics.neighbors.list_near`).
       digger_ratio: slots of the pruned list's digger candidates per slot
         of jax-md's list (:func:`~jaxdig.physics.neighbors.digger_ratio`).
       stop_rule: ``relax.stop_rule``, what the relaxation's stopping test
         measures (:mod:`jaxdig.relax`).
+      vibration: the recess vibrates (``Scene.effects().vibration``,
+        docs/model.md §5.2): the forces read ``params.vibration.offset``,
+        and the relaxers keep the clock that sets it.
     """
     forces: Callable
     digger_contacts: Callable
@@ -80,6 +84,7 @@ class Model(NamedTuple):
     digger_corner: float = 0.0
     digger_ratio: float = 1.0
     stop_rule: str = "mean"
+    vibration: bool = False
 
 
 def make_space(scene: Scene):
@@ -130,13 +135,15 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
     Terms, each present only when the scene calls for it: grain-grain
     elastic contacts (always); grain-grain normal damping (``b_n > 0``) and
     tangential damping (``b_t > 0``); grain-digger elastic contacts with the
-    recess carving (always) and recess walls (``recess > 0``); damping on
+    recess carving (always) and recess walls (``recess > 0``), the recess
+    displaced by ``params.vibration.offset`` where it vibrates
+    (``vibration.amplitude > 0``, docs/model.md §5.2); damping on
     grain-digger contacts (``digger_damping``); container walls (boundary
     ``walls``); base-plate drag (``mu > 0``).
     """
     fx = scene.effects()
     displacement, to_cells, cell_box = make_space(scene)
-    dgeom = T.digger_geometry(displacement, recess=fx.recess)
+    dgeom = T.digger_geometry(displacement, recess=fx.recess, vibration=fx.vibration)
     law = scene.contact.wall_law
     dcontacts = T.digger_contact_forces(dgeom, recess=fx.recess, wall_law=law)
 
@@ -250,9 +257,9 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
                  neighbor_fn=neighbor_fn, to_cells=to_cells, capacity=N.default_capacity(scene),
                  term_names=tuple(n for n, _ in active), skin=scene.numerics.skin, half=half,
                  pruned=pruned, prune_ratio=N.prune_ratio(scene) if pruned else 1.0,
-                 digger_radius=scene.digger.diameter / 2,
-                 digger_corner=math.hypot(scene.digger.diameter / 2, 0.5 * scene.digger.recess),
-                 digger_ratio=N.digger_ratio(scene) if pruned else 1.0, stop_rule=stop_rule)
+                 digger_radius=scene.digger.diameter / 2, digger_corner=N.digger_corner(scene),
+                 digger_ratio=N.digger_ratio(scene) if pruned else 1.0, stop_rule=stop_rule,
+                 vibration=fx.vibration)
 
 
 def authors_stop_energy(geometry, *, recess: bool, wall_law: str = "mirror"):

@@ -30,8 +30,8 @@ if TYPE_CHECKING:
     from jaxdig.physics.compose import Model
 
 __all__ = ["CELL_LIST_MIN_GRAINS", "DIGGER_MARGIN", "PairIndex", "PrunedNeighbors",
-           "half_list", "default_capacity", "prune_ratio", "digger_ratio", "make_neighbor_fn",
-           "prune_pairs", "pruned_slots", "digger_slots", "list_near", "allocate_neighbors",
+           "half_list", "default_capacity", "prune_ratio", "digger_corner", "digger_ratio",
+           "make_neighbor_fn", "prune_pairs", "pruned_slots", "digger_slots", "list_near", "allocate_neighbors",
            "all_pairs", "grow_capacity", "rebuild_neighbors", "update_neighbors",
            "sequenced_after", "needs_rebuild", "overflowed"]
 
@@ -90,11 +90,24 @@ def prune_ratio(scene: Scene) -> float:
 DIGGER_MARGIN = 2.5
 
 
+def digger_corner(scene: Scene) -> float:
+    """How far from the digger's centre its recess square reaches: its
+    mouth's corners, ``hypot(R, s/2)``; with a vibrating recess
+    (docs/model.md §5.2), whose mouth may move out by up to the amplitude,
+    below s, ``hypot(R + s, s/2)`` (a bound from the static part alone, so
+    the amplitude stays traced)."""
+    d = scene.digger
+    radius = d.diameter / 2
+    out = d.recess if scene.effects().vibration else 0.0
+    return math.hypot(radius + out, 0.5 * d.recess)
+
+
 def digger_ratio(scene: Scene) -> float:
     """Slots of the digger's candidate list (:class:`PrunedNeighbors`) per
     slot of jax-md's half list, from the scene alone: the mean count of
     centres in the ring a grain must be in to be listed (:func:`list_near`),
-    ``R <= r < max(R + d_L/2, hypot(R, s/2)) + DIGGER_MARGIN skin``, plus
+    ``R <= r < max(R + d_L/2, corner) + DIGGER_MARGIN skin`` (the corner
+    :func:`digger_corner`, ``hypot(R, s/2)`` for a still recess), plus
     the recess square (``s^2``), at the scene's number density, times
     ``numerics.capacity``, plus 8. For paper-0.762: 52 slots (its relaxed
     packing 0 has 31 grains within 7.5 d_s of the digger's centre, the
@@ -102,7 +115,7 @@ def digger_ratio(scene: Scene) -> float:
     slots."""
     d, g, skin = scene.digger, scene.grains, scene.numerics.skin
     radius = d.diameter / 2
-    outer = max(radius + 0.5 * max(1.0, g.size_ratio), math.hypot(radius, 0.5 * d.recess)) \
+    outer = max(radius + 0.5 * max(1.0, g.size_ratio), digger_corner(scene)) \
         + DIGGER_MARGIN * skin
     density = g.phi / scene.mean_grain_area
     expected = density * (math.pi * (outer ** 2 - radius ** 2) + d.recess ** 2)

@@ -320,16 +320,27 @@ class DiggerGeometry(NamedTuple):
     x: jax.Array          # x' heading-frame coordinates [N]
     y: jax.Array          # y' [N]
     in_square: jax.Array  # centre inside the recess square [N]
+    # the recess bottom x' = R - s + offset of a vibrating recess [] (None,
+    # no leaf, where the recess does not vibrate: then it is R - s)
+    bottom: jax.Array | None = None
 
 
-def digger_geometry(displacement, *, recess: bool):
+def digger_geometry(displacement, *, recess: bool, vibration: bool = False):
     """Grain coordinates in the digger's frame and the disk contact (docs/model.md §4).
 
     With ``x' = (r - X).e``, ``y' = (r - X).e_perp``: a grain with
     ``x' >= R - s`` and ``|y'| <= s/2`` meets a carved surface of radius
     ``R - s``; every other grain meets radius ``R``. A grain at the digger's
     centre is pushed along the heading.
+
+    ``vibration`` (a vibrating recess, docs/model.md §5.2; ``recess`` only):
+    the recess is displaced along the heading by ``o =
+    params.vibration.offset``: the strip is ``x' >= R - s + o``, its
+    carved radius ``R - s + o``, the square ``R - s + o <= x' <= R + o``
+    (its walls follow, :func:`recess_walls`); the disk's radius R
+    elsewhere stays. At ``o = 0`` every value is the still recess's.
     """
+    shifted = recess and vibration
     disp = jax.vmap(displacement, (0, None))
 
     def geometry(b: Bodies, p: Params) -> DiggerGeometry:
@@ -339,7 +350,15 @@ def digger_geometry(displacement, *, recess: bool):
         # CPU, the products fuse with the rest of the geometry
         x = dr[:, 0] * p.heading[0] + dr[:, 1] * p.heading[1]
         y = dr[:, 1] * p.heading[0] - dr[:, 0] * p.heading[1]
-        if recess:
+        bottom = None
+        if shifted:
+            with jax.named_scope("vibration"):
+                offset = p.vibration.offset
+                bottom = p.radius - p.recess + offset
+                strip = (x >= bottom) & (jnp.abs(y) <= 0.5 * p.recess)
+                rc = jnp.where(strip, bottom, p.radius)
+                in_square = strip & (x <= p.radius + offset)
+        elif recess:
             strip = (x >= p.radius - p.recess) & (jnp.abs(y) <= 0.5 * p.recess)
             rc = jnp.where(strip, p.radius - p.recess, p.radius)
             in_square = strip & (x <= p.radius)
@@ -348,7 +367,8 @@ def digger_geometry(displacement, *, recess: bool):
             in_square = jnp.zeros(r.shape, bool)
         d_contact = 0.5 * b.diam + rc
         delta = d_contact - r
-        out = DiggerGeometry(n, jnp.where(delta > 0, delta, 0.0), d_contact, x, y, in_square)
+        out = DiggerGeometry(n, jnp.where(delta > 0, delta, 0.0), d_contact, x, y, in_square,
+                             bottom)
         # on the CPU, computed once: without the barrier XLA recomputes the
         # geometry inside each of the several kernels that read it (the
         # damped step ~3% faster with it; the same values)
@@ -389,12 +409,15 @@ def recess_walls(g: "DiggerGeometry", b: Bodies, p: Params, law: str = "mirror",
     bottom at ``x' = R - s`` and the sides at ``y' = +-s/2``, each with the
     wall law (:func:`wall_law`). Returns the force rows ``[3][N, 2]`` on the
     grains and their energy [N], added wall by wall onto ``energy`` where
-    one is given."""
+    one is given. A vibrating recess's bottom is the geometry's
+    (``DiggerGeometry.bottom``, ``R - s + offset``), and its side walls
+    reach over its square, which the geometry has displaced."""
     fs, es = wall_law(law)
     e = p.heading
     e_perp = _perp(e)
+    bottom = p.radius - p.recess if g.bottom is None else g.bottom
     walls = (
-        (g.x - (p.radius - p.recess), e),
+        (g.x - bottom, e),
         (0.5 * p.recess - g.y, -e_perp),
         (g.y + 0.5 * p.recess, e_perp),
     )

@@ -43,6 +43,13 @@ Schemes of the damped dynamics (``relax.scheme``):
   (tests/test_relax.py), and ``benchmarks/accuracy_cost.py`` finds it less
   accurate than one-eval at every step count tried, so it is not a default.
 
+A vibrating recess (``vibration.amplitude > 0``, docs/model.md §5.2) moves
+with the relaxation's own time, steps x ``relax.dt`` (``Dynamics.clock``):
+each force evaluation of damped Verlet and of the hybrid's damped phase
+takes the recess's offset at its time, the relaxation cannot end while it
+vibrates, the hybrid stays in its damped phase and coasting takes no
+flight then. FIRE, without physical time, is refused.
+
 The hybrid (``relax.method = "hybrid"``, the default) runs the damped
 dynamics, then its overdamped limit (``relax.creep_switch``), then FIRE on
 unit masses (``relax.switch``); see :func:`hybrid`.
@@ -70,11 +77,13 @@ from jaxdig.relax.hybrid import (HYBRID_FIRE_DT_MAX, PHASE_CREEP, PHASE_DAMPED, 
                                  PHASE_ORDER, hybrid, kept_by_phase)
 from jaxdig.relax.loop import (RelaxResult, converged, health, make_relaxer, outcome, relax,
                                relax_loop)
-from jaxdig.relax.state import DIVERGENCE_KE, FIRE_ALPHA_START, Dynamics, Relaxer, kinetic_energy
+from jaxdig.relax.state import (DIVERGENCE_KE, FIRE_ALPHA_START, Clock, Dynamics, Relaxer,
+                                kinetic_energy, vibrate_if, vibrated, vibrating)
 from jaxdig.relax.verlet import damped_verlet
 
 __all__ = [
     "Dynamics",
+    "Clock",
     "Relaxer",
     "RelaxResult",
     "damped_verlet",
@@ -91,6 +100,9 @@ __all__ = [
     "health",
     "outcome",
     "kinetic_energy",
+    "vibrated",
+    "vibrating",
+    "vibrate_if",
     "kept_by_phase",
     "DIVERGENCE_KE",
     "FIRE_N_MIN",

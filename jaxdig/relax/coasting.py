@@ -8,7 +8,7 @@ import jax.numpy as jnp
 
 from jaxdig.physics.compose import Model
 from jaxdig.physics.terms import Params
-from jaxdig.relax.state import Dynamics, Relaxer, kinetic_energy, masses
+from jaxdig.relax.state import Dynamics, Relaxer, kinetic_energy, masses, vibrating
 
 #: the grains count as at rest for a coast once the potential measure and
 #: their kinetic measure are below this fraction of the tolerances
@@ -70,6 +70,13 @@ def coasting(relaxer: Relaxer, model: Model, *, scheme: str, walls, recess: bool
     (the grains' kinetic energy, its length and time, the new state) is
     computed only where it can be taken. The integration's step count does
     not count the flight.
+
+    While a vibrating recess vibrates (docs/model.md §5.2: ``t <
+    vibration.duration``) no flight is taken, and the damped steps go on:
+    the room above assumes the recess at rest, and a flight's time is not
+    counted in steps, so the relaxation's clock (steps x dt) would lose it.
+    From the vibration's end on the recess is still and every flight is
+    the exact one above; the relaxation cannot end before then anyway.
 
     The states where a flight is taken are those of the damped dynamics,
     so the relaxed state differs from plain damped Verlet's by what the
@@ -177,7 +184,9 @@ def coasting(relaxer: Relaxer, model: Model, *, scheme: str, walls, recess: bool
 
     def step(dyn: Dynamics, diam, nbr_idx, p: Params) -> Dynamics:
         dyn = relaxer.step(dyn, diam, nbr_idx, p)
-        return jax.lax.cond(coast_quiet(dyn, diam, p, rule), lambda d: jump(d, diam, p),
-                            lambda d: d, dyn)
+        quiet = coast_quiet(dyn, diam, p, rule)
+        if dyn.clock is not None:
+            quiet = quiet & ~vibrating(dyn, p)
+        return jax.lax.cond(quiet, lambda d: jump(d, diam, p), lambda d: d, dyn)
 
     return Relaxer(relaxer.init, step)

@@ -20,8 +20,9 @@ from jaxdig.physics.terms import Bodies, Params
 from jaxdig.relax.chebyshev import (CHEBYSHEV_DIGGER_FRACTION, chebyshev_advance,
                                     chebyshev_creep)
 from jaxdig.relax.fire import FIRE_DT_MAX_FACTOR, fire_mix
-from jaxdig.relax.state import (FIRE_ALPHA_START, Dynamics, Relaxer, dot, drag_factors,
-                                make_init, make_init_exact_drag, masses)
+from jaxdig.relax.state import (FIRE_ALPHA_START, Dynamics, Relaxer, clock_time, dot,
+                                drag_factors, make_init, make_init_exact_drag, masses, tick,
+                                vibrated)
 
 #: the hybrid's FIRE phase never steps beyond this (time units at eps = 1):
 #: with unit masses the stiffest contact (two small grains, k = eps/d_s^2)
@@ -135,6 +136,13 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
     Internal stages overshoot stiff modes (the stability polynomial
     changes sign there), so a contact may open transiently inside a step;
     the step as a whole stays stable and the stiff modes decay.
+
+    A vibrating recess (``model.vibration``, docs/model.md §5.2) vibrates in
+    the damped dynamics' time, steps x ``relax.dt``: while it does, the
+    relaxation stays in the damped phase (neither switch is taken), whose
+    force evaluation takes the offset at the end of the step, as damped
+    Verlet's does; the creep and FIRE, which have no such time, come only
+    after it.
     """
     if scheme not in ("one-eval", "exact-drag"):
         raise ValueError(f"relax.scheme = {scheme!r}: the hybrid takes one-eval or exact-drag")
@@ -153,6 +161,12 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
         # (and the arithmetic only they used) away
         n_bodies = diam.shape[0] + 1
         phase_code, given = phase, dyn
+        shaking = None
+        if dyn.clock is not None:
+            # the offset at the end of the step, and whether the recess
+            # still vibrates there (then no phase switch)
+            shaking = clock_time(dyn.clock, p, 1) < dyn.clock.until
+            p = vibrated(p, dyn.clock, 1)
         if phase is None:
             fire_on = dyn.phase == PHASE_FIRE
             creep_on = (dyn.phase == PHASE_CREEP) if creep else jnp.zeros((), bool)
@@ -252,9 +266,13 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
 
         # hand over once the damped dynamics has become slow creep
         switch = ~fire_on & (pe < p.switch) & (ke < p.switch)
+        if shaking is not None:
+            switch = switch & ~shaking
         phase = jnp.where(switch | fire_on, PHASE_FIRE, dyn.phase)
         if creep:
             to_creep = damped_on & ~switch & (pe < p.creep_switch) & (ke < p.creep_switch)
+            if shaking is not None:
+                to_creep = to_creep & ~shaking
             phase = jnp.where(to_creep, PHASE_CREEP, phase)
             if not exact:
                 # the creep caches the forces without drag: put back the
@@ -276,7 +294,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
             phase=phase.astype(jnp.int32))
         if phase_code is not None:
             out = out._replace(**kept_by_phase(phase_code, given))
-        return out
+        return tick(out, given.clock)
 
     codes = (PHASE_DAMPED, PHASE_FIRE) + ((PHASE_CREEP,) if creep else ())
     phases = tuple(functools.partial(step, phase=k) for k in sorted(codes))

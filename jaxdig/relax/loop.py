@@ -17,7 +17,7 @@ from jaxdig.physics.terms import Bodies, Params
 from jaxdig.relax.coasting import coasting
 from jaxdig.relax.fire import fire
 from jaxdig.relax.hybrid import hybrid
-from jaxdig.relax.state import DIVERGENCE_KE, Dynamics, Relaxer
+from jaxdig.relax.state import DIVERGENCE_KE, Dynamics, Relaxer, vibrating
 from jaxdig.relax.verlet import damped_verlet
 from jaxdig.status import Status
 
@@ -30,6 +30,9 @@ def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -
                       creep=scene.creep_applies,
                       creep_stages=scene.relax.creep_stages)
     if scene.relax.method == "fire":
+        if model.vibration:
+            raise ValueError("a vibrating recess needs a relaxer with physical time "
+                             "(relax.method verlet or hybrid)")
         if conservative_model is None:
             raise ValueError("FIRE needs the conservative model (make_model(scene, conservative=True))")
         return fire(conservative_model)
@@ -44,8 +47,12 @@ def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -
 def converged(dyn: Dynamics, p: Params) -> jax.Array:
     """The stopping rule: the potential and kinetic measures of
     ``relax.stop_rule`` (docs/model.md §5: mean PE and mean KE per body) both below
-    their tolerances."""
-    return (dyn.pe < p.tol_pe) & (dyn.ke < p.tol_ke)
+    their tolerances; with a vibrating recess, once it has stopped
+    (docs/model.md §5.2: ``t >= vibration.duration``), never before."""
+    done = (dyn.pe < p.tol_pe) & (dyn.ke < p.tol_ke)
+    if dyn.clock is not None:
+        done = done & ~vibrating(dyn, p)
+    return done
 
 
 def health(dyn: Dynamics) -> jax.Array:
@@ -105,6 +112,8 @@ def relax_loop(relaxer: Relaxer, model: Model):
 def relax(scene, positions, diameters, digger_position, velocities=None, digger_velocity=None):
     """Relax one configuration with the scene's relaxer until the docs/model.md §5
     tolerances hold (or ``relax.max_steps``); returns a :class:`RelaxResult`.
+    A vibrating recess (docs/model.md §5.2) vibrates here as in the
+    relaxation after a push, from the start for ``vibration.duration``.
 
     Args:
       scene: the scene (physics, relaxer, tolerances).

@@ -1,7 +1,7 @@
 """The state every relaxer carries and the pieces they share: masses by
 the area rule, the kinetic measure of the stopping rule (docs/model.md §5), the
-accelerations of one force evaluation, ``init``, and the base drag's exact
-half-step decay."""
+accelerations of one force evaluation, ``init``, the base drag's exact
+half-step decay, and the clock of a vibrating recess (docs/model.md §5.2)."""
 
 from __future__ import annotations
 
@@ -40,6 +40,9 @@ class Dynamics(NamedTuple):
         (``relax.creep_stages`` > 1): the stage reached in the current step,
         the grains' positions one stage back and the digger's acceleration
         of the force evaluation before ``dacc`` (unused otherwise).
+      clock: a vibrating recess's :class:`Clock` (docs/model.md §5.2), or
+        None (no leaves) where the recess does not vibrate
+        (``Model.vibration``).
     """
     pos: jax.Array
     vel: jax.Array
@@ -56,6 +59,66 @@ class Dynamics(NamedTuple):
     stage: jax.Array
     prev_pos: jax.Array
     prev_dacc: jax.Array
+    clock: "Clock | None" = None
+
+
+class Clock(NamedTuple):
+    """The relaxation's own time, for a vibrating recess (docs/model.md §5.2).
+
+    Attributes:
+      steps: steps taken since the relaxation began (int32); its time is
+        ``t = steps * params.dt`` (``relax.dt``: the damped dynamics' step,
+        the only phase a relaxation is in while the recess vibrates).
+      until: the time the vibration ends: ``vibration.duration`` for a
+        relaxation after a push (and for one started by ``init`` alone,
+        :func:`jaxdig.relax.relax`), 0 where it does not vibrate (the
+        engine's bump 0 and ejection events, :func:`vibrate_if`).
+    """
+    steps: jax.Array
+    until: jax.Array
+
+
+def clock_time(clock: Clock, p: Params, ahead: int = 0):
+    """The time ``ahead`` steps after the clock's: ``(steps + ahead) dt``."""
+    return (clock.steps + ahead).astype(p.dt.dtype) * p.dt
+
+
+def vibrated(p: Params, clock: Clock, ahead: int = 0) -> Params:
+    """``p`` with the recess's offset at the time ``ahead`` steps after the
+    clock's (docs/model.md §5.2): ``A sin(omega t)`` while ``t < until``,
+    0 from then on (exactly 0 at ``t = 0`` too)."""
+    v = p.vibration
+    with jax.named_scope("vibration"):
+        t = clock_time(clock, p, ahead)
+        offset = jnp.where(t < clock.until, v.amplitude * jnp.sin(v.omega * t), 0.0)
+    return p._replace(vibration=v._replace(offset=offset.astype(v.offset.dtype)))
+
+
+def vibrating(dyn: Dynamics, p: Params) -> jax.Array:
+    """Whether the recess is still vibrating at the state's time (False
+    where the model has no vibration): the relaxation cannot end then,
+    the hybrid stays in its damped phase and no coast is taken."""
+    if dyn.clock is None:
+        return jnp.zeros((), bool)
+    return clock_time(dyn.clock, p) < dyn.clock.until
+
+
+def tick(dyn: Dynamics, clock: Clock | None) -> Dynamics:
+    """``dyn`` with ``clock`` one step on (no change without a clock)."""
+    if clock is None:
+        return dyn
+    return dyn._replace(clock=clock._replace(steps=clock.steps + 1))
+
+
+def vibrate_if(dyn: Dynamics, flag, p: Params) -> Dynamics:
+    """A just-initialised relaxation that vibrates only where ``flag``
+    (the engine: after a push, not at bump 0 or after an ejection). The
+    first force evaluation was at ``t = 0``, where the offset is 0 either
+    way, so only the clock's end changes."""
+    if dyn.clock is None:
+        return dyn
+    until = jnp.where(flag, p.vibration.duration, jnp.zeros_like(p.vibration.duration))
+    return dyn._replace(clock=dyn.clock._replace(until=until))
 
 
 class Relaxer(NamedTuple):
@@ -106,7 +169,13 @@ def accelerations(model: Model, b: Bodies, nbr_idx, p: Params):
 
 
 def make_init(model: Model):
+    """``init``: the forces evaluated once; a vibrating recess's clock
+    (:class:`Clock`) starts at 0, vibrating until ``vibration.duration``."""
     def init(b: Bodies, nbr_idx, p: Params) -> Dynamics:
+        clock = None
+        if model.vibration:
+            clock = Clock(steps=jnp.zeros_like(p.max_steps), until=p.vibration.duration)
+            p = vibrated(p, clock)
         acc, dacc, pe = accelerations(model, b, nbr_idx, p)
         # derived from the lane's data, not constants, so that inside
         # shard_map they vary over the lanes like the step's outputs
@@ -115,7 +184,7 @@ def make_init(model: Model):
         return Dynamics(pos=b.pos, vel=b.vel, dpos=b.dpos, dvel=b.dvel, acc=acc, dacc=dacc, pe=pe,
                         ke=kinetic_energy(b.vel, b.dvel, b.diam, p, model.stop_rule),
                         fire_dt=p.dt, fire_alpha=zero + FIRE_ALPHA_START, fire_npos=izero,
-                        phase=izero, stage=izero, prev_pos=b.pos, prev_dacc=dacc)
+                        phase=izero, stage=izero, prev_pos=b.pos, prev_dacc=dacc, clock=clock)
     return init
 
 
