@@ -230,6 +230,22 @@ def write_tables(data: dict) -> str:
         wt = " + ".join(str(r["within"]) if r else "-" for r in test)
         scored.append((s if math.isfinite(s) else math.inf, cand))
         lines.append(f"| {cand} | {info['what']} | {s:.0f} | {wf} | {wt} |")
+    lines += ["", "## Before and after", "",
+              "Per row, the columns within the paper's error bars at the presets and with each "
+              "candidate run on all four rows (fit: fitted on; test: held out), and the row's "
+              "wall time on two workers (min; a row resumed from checkpoints counts its last "
+              "leg only).", "",
+              "| candidate | row | role | within, presets | within, candidate | z^2 | wall (min) |",
+              "|---|---|---|---|---|---|---|"]
+    for cand in data["candidates"]:
+        rows = [by.get((cand, r)) for r in FIT_ROWS + TEST_ROWS]
+        if cand == "presets" or not all(rows):
+            continue
+        for row, r in zip(FIT_ROWS + TEST_ROWS, rows):
+            base = by.get(("presets", row))
+            role = "fit" if row in FIT_ROWS else "test"
+            lines.append(f"| {cand} | {row} | {role} | {base['within'] if base else '-'} of 6 | "
+                         f"{r['within']} of 6 | {r['z2']:.0f} | {r['wall_s'] / 60:.1f} |")
     lines += ["", "## Rows", "",
               "| candidate | row | N_eject^tot | N_push^tot | ΔL^max (D_d) | ΔN_push^max | m_ΔL | "
               "m_ΔN | within | f_R x, y | slows at (D_d, median) | furthest (D_d) | pushes / D_d "
