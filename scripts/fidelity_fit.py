@@ -16,7 +16,8 @@ three are then run, unchanged, on the 0.686 and 0.610 rows (the *test*),
 whose z's and columns within the paper's error bars are reported apart.
 
 ``run`` runs (candidate, row) pairs, each resumable from its checkpoint;
-``table`` writes ``benchmarks/results/fidelity_fit.{json,md}`` from the
+``table`` writes ``benchmarks/results/fidelity_fit.{json,md}`` (and the
+summary block between markers in README.md and docs/fidelity.md) from the
 runs on this machine (the committed rows of runs that are not here are
 kept): per candidate and row the six columns against the paper's, the
 count within its error bars, S on the fitted rows, the resistance force's
@@ -229,7 +230,8 @@ def write_tables(data: dict) -> str:
         wf = " + ".join(str(r["within"]) if r else "-" for r in fit)
         wt = " + ".join(str(r["within"]) if r else "-" for r in test)
         scored.append((s if math.isfinite(s) else math.inf, cand))
-        lines.append(f"| {cand} | {info['what']} | {s:.0f} | {wf} | {wt} |")
+        st = f"{s:.0f}" if math.isfinite(s) else ("not run" if not any(fit) else "partial")
+        lines.append(f"| {cand} | {info['what']} | {st} | {wf} | {wt} |")
     lines += ["", "## Before and after", "",
               "Per row, the columns within the paper's error bars at the presets and with each "
               "candidate run on all four rows (fit: fitted on; test: held out), and the row's "
@@ -267,6 +269,45 @@ def write_tables(data: dict) -> str:
     text = "\n".join(lines) + "\n"
     (RESULTS / "fidelity_fit.md").write_text(text)
     return text
+
+
+#: the files whose block between these markers ``table`` rewrites with
+#: :func:`summary_block` (the fit's summary is never typed by hand)
+SUMMARY_FILES = (ROOT / "README.md", ROOT / "docs" / "fidelity.md")
+MARK_BEGIN = "<!-- fidelity-fit: written by scripts/fidelity_fit.py table -->"
+MARK_END = "<!-- /fidelity-fit -->"
+
+
+def summary_block(data: dict) -> str:
+    """Per candidate that has run: S on the fitted rows and, row by row,
+    the columns within the paper's error bars, the fitted and the held-out
+    rows apart."""
+    by = {(r["candidate"], r["row"]): r for r in data["rows"]}
+    head = ["candidate", "S (fitted)"] + [f"{r} (fit)" for r in FIT_ROWS] \
+        + [f"{r} (held out)" for r in TEST_ROWS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    order = []
+    for cand in data["candidates"]:
+        fit = [by.get((cand, r)) for r in FIT_ROWS]
+        if all(fit):
+            order.append((sum(r["z2"] for r in fit), cand))
+    for s, cand in sorted(order, key=lambda t: (t[1] != "presets", t[0])):
+        cells = [str(by[(cand, r)]["within"]) if (cand, r) in by else "-"
+                 for r in FIT_ROWS + TEST_ROWS]
+        lines.append(f"| {cand} | {s:.0f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_summaries(data: dict) -> None:
+    block = summary_block(data)
+    for path in SUMMARY_FILES:
+        if not path.exists():
+            continue
+        text = path.read_text()
+        a, b = text.find(MARK_BEGIN), text.find(MARK_END)
+        if a < 0 or b < a:
+            continue
+        path.write_text(text[:a + len(MARK_BEGIN)] + "\n" + block + "\n" + text[b:])
 
 
 def keep(cand: str) -> None:
@@ -319,6 +360,7 @@ def main(argv=None) -> int:
     data = collect()
     (RESULTS / "fidelity_fit.json").write_text(json.dumps(data, indent=1, default=float))
     print(write_tables(data))
+    write_summaries(data)
     return 0
 
 
