@@ -339,9 +339,10 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         tab = sweep.sweep_table(source, **_analysis_options(args))
         print(analysis.render_table(tab, markdown=args.markdown, paper=False), end="")
         ds = sweep.load_sweep(source, **_analysis_options(args))
+        from jaxdig import results
         from jaxdig._checkpoint_io import atomic_write
 
-        atomic_write(out, "sweep analysis", lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"))
+        atomic_write(out, "sweep analysis", lambda tmp: results.write_netcdf(ds, tmp))
         print(f"jaxdig: sweep dataset written to {out}", file=sys.stderr)
         return 0
     out = _writable_file(args.out if args.out else

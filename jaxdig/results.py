@@ -52,6 +52,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
+import threading
 from importlib.metadata import PackageNotFoundError, version as _dist_version
 from numbers import Integral, Real
 from pathlib import Path
@@ -452,11 +453,24 @@ def save(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     out = _encodable(ds, path)
 
     def write(tmp):
-        out.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+        write_netcdf(out, tmp, format="NETCDF4")
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
 
     return atomic_write(path, "results", write)
+
+
+#: HDF5, under netCDF-4, is not safe for threads: two threads of one process
+#: reading or writing netCDF files at once can crash it (a sweep's points run
+#: from a thread pool do). Every netCDF read and write in jaxdig holds this
+#: lock; other processes are unaffected.
+NETCDF_LOCK = threading.RLock()
+
+
+def write_netcdf(ds: xr.Dataset, tmp, **kwargs) -> None:
+    """``ds.to_netcdf(tmp, engine="netcdf4", ...)`` under :data:`NETCDF_LOCK`."""
+    with NETCDF_LOCK:
+        ds.to_netcdf(tmp, engine="netcdf4", **kwargs)
 
 
 def _encodable(ds: xr.Dataset, path: Path) -> xr.Dataset:
@@ -511,7 +525,7 @@ def read_netcdf(path: Path, noun: str = "netCDF file", dir_noun: str | None = No
     if path.is_dir():
         raise JaxdigError(f"{path}: is a directory, not a {dir_noun or noun}")
     try:
-        with xr.open_dataset(path, engine="netcdf4", mask_and_scale=False) as src:
+        with NETCDF_LOCK, xr.open_dataset(path, engine="netcdf4", mask_and_scale=False) as src:
             return src.load()
     except Exception as exc:  # netCDF4/HDF5 raise OSError, RuntimeError, KeyError...
         raise JaxdigError(f"{path}: not a readable netCDF file ({reason(exc)})") from None

@@ -241,6 +241,24 @@ def test_round_trip_identical(ds, tmp_path):
     xr.testing.assert_identical(results.load(tmp_path / "part.nc"), part)
 
 
+def test_threads_saving_and_loading_at_once_get_their_own_data(ds, tmp_path):
+    """HDF5 is not safe for threads: without jaxdig's netCDF lock, threads
+    of one process saving and loading results at once (a sweep's points run
+    from a thread pool) crash the interpreter, as this test did."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def work(i):
+        out = []
+        for k in range(12):
+            part = ds.isel(realisation=[(i + k) % ds.sizes["realisation"]])
+            path = results.save(part, tmp_path / f"{i}_{k}.nc")
+            out.append(bool(results.load(path).identical(part)))
+        return all(out)
+
+    with ThreadPoolExecutor(8) as pool:
+        assert all(pool.map(work, range(8)))
+
+
 @pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="needs /proc/self/fd")
 def test_load_closes_the_file(ds, tmp_path):
     path = results.save(ds, tmp_path / "run.nc")
