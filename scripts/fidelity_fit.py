@@ -284,7 +284,7 @@ def summary_block(data: dict) -> str:
     rows apart."""
     by = {(r["candidate"], r["row"]): r for r in data["rows"]}
     head = ["candidate", "S (fitted)"] + [f"{r} (fit)" for r in FIT_ROWS] \
-        + [f"{r} (held out)" for r in TEST_ROWS]
+        + [f"{r} (held out)" for r in TEST_ROWS] + ["S (held out)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     order = []
     for cand in data["candidates"]:
@@ -294,6 +294,8 @@ def summary_block(data: dict) -> str:
     for s, cand in sorted(order, key=lambda t: (t[1] != "presets", t[0])):
         cells = [str(by[(cand, r)]["within"]) if (cand, r) in by else "-"
                  for r in FIT_ROWS + TEST_ROWS]
+        test = [by.get((cand, r)) for r in TEST_ROWS]
+        cells.append(f"{sum(r['z2'] for r in test):.0f}" if all(test) else "-")
         lines.append(f"| {cand} | {s:.0f} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -312,7 +314,8 @@ def write_summaries(data: dict) -> None:
 
 def keep(cand: str) -> None:
     """The candidate's runs in the archive form (``results.compact``) in
-    ``benchmarks/runs/fit/<candidate>/``."""
+    ``benchmarks/runs/fit/<candidate>/``, with the figure of its digger's
+    advance against the pushes (``caging_pushes.png``)."""
     import jaxdig
     from jaxdig import results
 
@@ -323,6 +326,16 @@ def keep(cand: str) -> None:
             dst.parent.mkdir(parents=True, exist_ok=True)
             results.save(results.compact(jaxdig.load(src)), dst)
             print(f"kept {dst}")
+    kept = [jaxdig.load(KEPT / cand / f"{row}.nc") for row in FIT_ROWS + TEST_ROWS
+            if (KEPT / cand / f"{row}.nc").exists()]
+    if kept:
+        # the paper's Fig. 8c against pushes: the stepwise, caged advance of
+        # the nearest and furthest realisation of each row, the paper's
+        # N_push^tot marked
+        from jaxdig import plots
+
+        plots.caging(kept, normalise=False, paper=True, path=KEPT / cand / "caging_pushes.png")
+        print(f"wrote {KEPT / cand / 'caging_pushes.png'}")
 
 
 def main(argv=None) -> int:

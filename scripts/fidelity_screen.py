@@ -29,7 +29,8 @@ length:
 ``table`` summarises every point with results into
 ``benchmarks/results/fidelity_screen.json`` (kept in git; a point whose run
 is not on this machine keeps its committed row) and writes
-``fidelity_screen.md``: every point beside the preset, and the check of
+``fidelity_screen.md``: every point beside the preset, each lever's range
+(also written between markers in docs/fidelity.md), and the check of
 the screen against the full rows (Spearman's rank correlation of each
 measure with its full-row counterpart over the validation points).
 
@@ -324,9 +325,52 @@ def write_tables(data: dict) -> str:
                          f"pace against the full first 0.3 D_d {rho_p:+.2f}, against pushes per "
                          f"D_d {rho_d:+.2f}; eaten {rho_g:+.2f}")
         lines.append("")
+    lines += ["## By lever", "", "Each lever's points against the preset's own point "
+              "(the range over its points).", "", lever_block(data), ""]
     text = "\n".join(lines) + "\n"
     (RESULTS / "fidelity_screen.md").write_text(text)
     return text
+
+
+#: the page whose block between these markers ``table`` rewrites with
+#: :func:`lever_block` (the screen's summary is never typed by hand)
+SUMMARY_FILE = ROOT / "docs" / "fidelity.md"
+MARK_BEGIN = "<!-- fidelity-screen: written by scripts/fidelity_screen.py table -->"
+MARK_END = "<!-- /fidelity-screen -->"
+
+
+def lever_block(data: dict) -> str:
+    """Per lever (the validation points aside): how many points and the
+    range over them of each measure against the preset's own point."""
+    by_key = {(p["lever"], p["point"]): p for p in data["points"]}
+    lines = ["| row | lever | points | ejected, x preset | pace, x preset | eaten, x preset |",
+             "|---|---|---|---|---|---|"]
+    for row in ("walls", "pbc", "t686", "t610"):
+        ref = by_key.get(PRESET_POINT[row])
+        if ref is None:
+            continue
+        for lever in lever_names():
+            if lever.startswith("validate-") or row_of(lever) != row:
+                continue
+            pts = [p for p in data["points"] if p["lever"] == lever]
+            if not pts:
+                continue
+            rng = []
+            for k in ("eject_rate", "pace", "eaten"):
+                v = [p[k] / ref[k] for p in pts if ref[k]]
+                rng.append(f"{min(v):.2f}-{max(v):.2f}" if len(v) > 1 else f"{v[0]:.2f}")
+            lines.append(f"| {row} | {lever} | {len(pts)} | " + " | ".join(rng) + " |")
+    return "\n".join(lines)
+
+
+def write_summary(data: dict) -> None:
+    if not SUMMARY_FILE.exists():
+        return
+    text = SUMMARY_FILE.read_text()
+    a, b = text.find(MARK_BEGIN), text.find(MARK_END)
+    if a >= 0 and b > a:
+        SUMMARY_FILE.write_text(text[:a + len(MARK_BEGIN)] + "\n" + lever_block(data) + "\n"
+                                + text[b:])
 
 
 def main(argv=None) -> int:
@@ -356,6 +400,7 @@ def main(argv=None) -> int:
     data = collect()
     (RESULTS / "fidelity_screen.json").write_text(json.dumps(data, indent=1, default=float))
     print(write_tables(data))
+    write_summary(data)
     return 0
 
 

@@ -50,8 +50,8 @@ def test_summary_block_orders_by_score_and_keeps_held_out_rows_apart(fit):
     assert "held out" in lines[0] and "(fit)" in lines[0]
     body = [ln.split("|")[1].strip() for ln in lines[2:]]
     assert body == ["presets", "L25-tol1e-5", "tol1e-5"]
-    assert lines[3].split("|")[2:7] == [" 100 ", " 0 ", " 3 ", " 1 ", " 0 "]
-    assert lines[4].split("|")[5:7] == [" - ", " - "]
+    assert lines[3].split("|")[2:8] == [" 100 ", " 0 ", " 3 ", " 1 ", " 0 ", " 100 "]
+    assert lines[4].split("|")[5:8] == [" - ", " - ", " - "]
 
 
 def test_summaries_rewrite_only_between_markers(fit, tmp_path, monkeypatch):
@@ -66,3 +66,28 @@ def test_summaries_rewrite_only_between_markers(fit, tmp_path, monkeypatch):
     assert text.startswith("before\n") and text.endswith(f"{fit.MARK_END}\nafter\n")
     assert "old table" not in text and "| presets | 2 |" in text
     assert plain.read_text() == "no markers here\n"
+
+
+@pytest.fixture(scope="module")
+def screen():
+    spec = importlib.util.spec_from_file_location("fidelity_screen",
+                                                  ROOT / "scripts" / "fidelity_screen.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_lever_block_gives_each_levers_range_against_the_preset_point(screen):
+    def point(lever, name, rate, pace, eaten):
+        return {"lever": lever, "point": name, "row": screen.row_of(lever),
+                "eject_rate": rate, "pace": pace, "eaten": eaten}
+
+    pts = [point("walls-recess", "digger.recess=2", 2.0, 1000.0, 1.0),
+           point("walls-recess", "digger.recess=3", 6.0, 500.0, 2.0),
+           point("walls-tol", "relax.tol_pe=1e-05", 4.0, 250.0, 3.0),
+           point("validate-walls-mu", "contact.mu=1", 9.0, 9.0, 9.0)]
+    lines = screen.lever_block({"points": pts}).splitlines()
+    rows = {ln.split("|")[2].strip(): [c.strip() for c in ln.split("|")[3:7]] for ln in lines[2:]}
+    assert rows["walls-recess"] == ["2", "1.00-3.00", "0.50-1.00", "1.00-2.00"]
+    assert rows["walls-tol"] == ["1", "2.00", "0.25", "3.00"]
+    assert "validate-walls-mu" not in rows          # validation points are not levers
