@@ -351,17 +351,17 @@ def digger_geometry(displacement, *, recess: bool, vibration: bool = False):
         x = dr[:, 0] * p.heading[0] + dr[:, 1] * p.heading[1]
         y = dr[:, 1] * p.heading[0] - dr[:, 0] * p.heading[1]
         bottom = None
-        if shifted:
-            with jax.named_scope("vibration"):
-                offset = p.vibration.offset
-                bottom = p.radius - p.recess + offset
-                strip = (x >= bottom) & (jnp.abs(y) <= 0.5 * p.recess)
-                rc = jnp.where(strip, bottom, p.radius)
-                in_square = strip & (x <= p.radius + offset)
-        elif recess:
-            strip = (x >= p.radius - p.recess) & (jnp.abs(y) <= 0.5 * p.recess)
-            rc = jnp.where(strip, p.radius - p.recess, p.radius)
-            in_square = strip & (x <= p.radius)
+        if recess:
+            # the carved surface x' = R - s and the square's mouth x' = R,
+            # both moved by the offset of a vibrating recess
+            floor, mouth = p.radius - p.recess, p.radius
+            if shifted:
+                with jax.named_scope("vibration"):
+                    floor = bottom = floor + p.vibration.offset
+                    mouth = mouth + p.vibration.offset
+            strip = (x >= floor) & (jnp.abs(y) <= 0.5 * p.recess)
+            rc = jnp.where(strip, floor, p.radius)
+            in_square = strip & (x <= mouth)
         else:
             rc = jnp.broadcast_to(p.radius, r.shape)
             in_square = jnp.zeros(r.shape, bool)

@@ -20,9 +20,9 @@ from jaxdig.physics.terms import Bodies, Params
 from jaxdig.relax.chebyshev import (CHEBYSHEV_DIGGER_FRACTION, chebyshev_advance,
                                     chebyshev_creep)
 from jaxdig.relax.fire import FIRE_DT_MAX_FACTOR, fire_mix
-from jaxdig.relax.state import (FIRE_ALPHA_START, Dynamics, Relaxer, clock_time, dot,
-                                drag_factors, make_init, make_init_exact_drag, masses, tick,
-                                vibrated)
+from jaxdig.relax.state import (FIRE_ALPHA_START, Dynamics, Relaxer, dot, drag_factors,
+                                make_init, make_init_exact_drag, masses, tick, vibrated,
+                                vibrating)
 
 #: the hybrid's FIRE phase never steps beyond this (time units at eps = 1):
 #: with unit masses the stiffest contact (two small grains, k = eps/d_s^2)
@@ -165,7 +165,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
         if dyn.clock is not None:
             # the offset at the end of the step, and whether the recess
             # still vibrates there (then no phase switch)
-            shaking = clock_time(dyn.clock, p, 1) < dyn.clock.until
+            shaking = vibrating(dyn, p, 1)
             p = vibrated(p, dyn.clock, 1)
         if phase is None:
             fire_on = dyn.phase == PHASE_FIRE

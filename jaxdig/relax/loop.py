@@ -30,9 +30,6 @@ def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -
                       creep=scene.creep_applies,
                       creep_stages=scene.relax.creep_stages)
     if scene.relax.method == "fire":
-        if model.vibration:
-            raise ValueError("a vibrating recess needs a relaxer with physical time "
-                             "(relax.method verlet or hybrid)")
         if conservative_model is None:
             raise ValueError("FIRE needs the conservative model (make_model(scene, conservative=True))")
         return fire(conservative_model)

@@ -94,13 +94,14 @@ def vibrated(p: Params, clock: Clock, ahead: int = 0) -> Params:
     return p._replace(vibration=v._replace(offset=offset.astype(v.offset.dtype)))
 
 
-def vibrating(dyn: Dynamics, p: Params) -> jax.Array:
-    """Whether the recess is still vibrating at the state's time (False
-    where the model has no vibration): the relaxation cannot end then,
-    the hybrid stays in its damped phase and no coast is taken."""
+def vibrating(dyn: Dynamics, p: Params, ahead: int = 0) -> jax.Array:
+    """Whether the recess is still vibrating ``ahead`` steps after the
+    state's time (False where the model has no vibration): the relaxation
+    cannot end then, the hybrid stays in its damped phase and no coast is
+    taken."""
     if dyn.clock is None:
         return jnp.zeros((), bool)
-    return clock_time(dyn.clock, p) < dyn.clock.until
+    return clock_time(dyn.clock, p, ahead) < dyn.clock.until
 
 
 def tick(dyn: Dynamics, clock: Clock | None) -> Dynamics:
