@@ -45,6 +45,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _pages import write_between  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "benchmarks" / "runs" / "fit_work"
 KEPT = ROOT / "benchmarks" / "runs" / "fit"
@@ -303,13 +306,7 @@ def summary_block(data: dict) -> str:
 def write_summaries(data: dict) -> None:
     block = summary_block(data)
     for path in SUMMARY_FILES:
-        if not path.exists():
-            continue
-        text = path.read_text()
-        a, b = text.find(MARK_BEGIN), text.find(MARK_END)
-        if a < 0 or b < a:
-            continue
-        path.write_text(text[:a + len(MARK_BEGIN)] + "\n" + block + "\n" + text[b:])
+        write_between(path, MARK_BEGIN, MARK_END, block)
 
 
 def keep(cand: str) -> None:
@@ -319,15 +316,16 @@ def keep(cand: str) -> None:
     import jaxdig
     from jaxdig import results
 
+    kept = []
     for row in FIT_ROWS + TEST_ROWS:
-        src = RUNS / cand / f"{row}.nc"
+        src, dst = RUNS / cand / f"{row}.nc", KEPT / cand / f"{row}.nc"
         if src.exists():
-            dst = KEPT / cand / f"{row}.nc"
             dst.parent.mkdir(parents=True, exist_ok=True)
-            results.save(results.compact(jaxdig.load(src)), dst)
+            kept.append(results.compact(jaxdig.load(src)))
+            results.save(kept[-1], dst)
             print(f"kept {dst}")
-    kept = [jaxdig.load(KEPT / cand / f"{row}.nc") for row in FIT_ROWS + TEST_ROWS
-            if (KEPT / cand / f"{row}.nc").exists()]
+        elif dst.exists():  # kept before, its working run gone
+            kept.append(jaxdig.load(dst))
     if kept:
         # the paper's Fig. 8c against pushes: the stepwise, caged advance of
         # the nearest and furthest realisation of each row, the paper's

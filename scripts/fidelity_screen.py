@@ -52,6 +52,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _pages import write_between  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 LEVERS = ROOT / "benchmarks" / "sweeps" / "screen"
 RUNS = ROOT / "benchmarks" / "runs" / "screen"
@@ -364,13 +367,7 @@ def lever_block(data: dict) -> str:
 
 
 def write_summary(data: dict) -> None:
-    if not SUMMARY_FILE.exists():
-        return
-    text = SUMMARY_FILE.read_text()
-    a, b = text.find(MARK_BEGIN), text.find(MARK_END)
-    if a >= 0 and b > a:
-        SUMMARY_FILE.write_text(text[:a + len(MARK_BEGIN)] + "\n" + lever_block(data) + "\n"
-                                + text[b:])
+    write_between(SUMMARY_FILE, MARK_BEGIN, MARK_END, lever_block(data))
 
 
 def main(argv=None) -> int:
