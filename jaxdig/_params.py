@@ -45,6 +45,22 @@ class Vibration(NamedTuple):
     offset: jax.Array
 
 
+class Automated(NamedTuple):
+    """The automated protocol's moves (``protocol.*``, docs/model.md §5.3), traced.
+
+    Attributes:
+      forward: one sub-move of a forward move along Theta (d_s): the
+        forward move over ``moves``.
+      retreat: the retreat back along Theta (d_s).
+      attempts: push attempts at one heading before the next (int).
+      moves: relaxed sub-moves a forward move is made of (int).
+    """
+    forward: jax.Array
+    retreat: jax.Array
+    attempts: jax.Array
+    moves: jax.Array
+
+
 class Params(NamedTuple):
     """Traced model coefficients: changing one never recompiles.
 
@@ -73,6 +89,10 @@ class Params(NamedTuple):
       vibration: the recess's :class:`Vibration`, or None (no leaves, so
         nothing in the traced program) where the scene has none
         (``Scene.effects().vibration``).
+      automated: the automated protocol's :class:`Automated`, or None where
+        the scene's protocol is the numerical one. In an automated scene
+        ``heading`` is the reference direction Theta = 0; the engine puts
+        each realisation's own heading in its place for the physics.
     """
     eps: jax.Array
     b_n: jax.Array
@@ -97,6 +117,7 @@ class Params(NamedTuple):
     max_travel: jax.Array
     chunk_steps: jax.Array
     vibration: Vibration | None = None
+    automated: Automated | None = None
 
 
 def params_from_scene(scene: Scene, dtype=None) -> Params:
@@ -118,7 +139,16 @@ def params_from_scene(scene: Scene, dtype=None) -> Params:
         max_travel=a(scene.stop.max_travel * d.diameter),
         chunk_steps=jnp.asarray(scene.numerics.chunk_steps, jnp.int32),
         vibration=_vibration(scene, a) if scene.effects().vibration else None,
+        automated=_automated(scene, a) if pr.automated else None,
     )
+
+
+def _automated(scene: Scene, a) -> Automated:
+    pr, d = scene.protocol, scene.digger.diameter
+    i = lambda v: jnp.asarray(v, jnp.int32)
+    return Automated(forward=a(pr.forward * d / pr.forward_moves),
+                     retreat=a(pr.retreat_distance * d),
+                     attempts=i(pr.attempts), moves=i(pr.forward_moves))
 
 
 def _vibration(scene: Scene, a) -> Vibration:
@@ -148,4 +178,6 @@ def static_part(scene: Scene) -> Scene:
         "digger.heading": 0.0, "digger.mass": 1.0, "numerics.chunk_steps": 1,
         "vibration.amplitude": 0.5 * scene.digger.recess if shakes else 0.0,
         "vibration.frequency": 1.0, "vibration.duration": 1.0 if shakes else 0.0,
+        "protocol.forward": 0.045, "protocol.retreat": 0.0, "protocol.attempts": 1,
+        "protocol.forward_moves": 1,
     })

@@ -18,7 +18,8 @@ the digger's heading).
 Per bump (``realisation, bump[, ...]``), docs/model.md §5-6: ``digger_position``,
 ``bump_kind``, ``n_ejected``, ``ejected_grains`` (``slot``), ``n_push``,
 ``relax_steps``, ``pe``, ``ke``, ``resistance_force``, ``resistance_abs``,
-``push_displacement``, ``relax_status``.
+``push_displacement``, ``relax_status``; an automated scene's results
+(docs/model.md §5.3) add ``heading_angle`` (Theta) and ``bump_phase``.
 Per grain (``realisation, grain[, xy]``): ``initial_positions``,
 ``diameters``, ``final_positions``, ``eject_count``.
 Per realisation: ``status``, ``stop_reason`` (the status as a name),
@@ -66,7 +67,7 @@ from jaxdig._checkpoint_io import (CHECKPOINT_VERSION, RUN_CHECKPOINT_KEYS,  # n
                                   save_checkpoint)
 from jaxdig.errors import JaxdigError
 from jaxdig.scene import Scene
-from jaxdig.status import BUMP_KIND_NAMES, STOP_REASONS, BumpKind, Status
+from jaxdig.status import BUMP_KIND_NAMES, MOVE_PHASE_NAMES, STOP_REASONS, BumpKind, Status
 
 __all__ = [
     "FORMAT_VERSION", "BUMP_PUSH", "BUMP_EJECTION", "BUMP_INITIAL", "BUMP_KINDS",
@@ -80,6 +81,7 @@ FORMAT_VERSION = 1
 #: the ``bump_kind`` codes (:class:`jaxdig.status.BumpKind`, which the engine writes)
 BUMP_PUSH, BUMP_EJECTION, BUMP_INITIAL = BumpKind.PUSH, BumpKind.EJECTION, BumpKind.INITIAL
 BUMP_KINDS = {int(k): name for k, name in BUMP_KIND_NAMES.items()}
+MOVE_PHASES = {int(k): name for k, name in MOVE_PHASE_NAMES.items()}
 
 _PADDING = -1
 _PER_BUMP = ("realisation", "bump")
@@ -168,6 +170,22 @@ FRAME_VARIABLES: dict[str, tuple] = {
                               np.nan, {}),
 }
 
+#: what an automated scene (``protocol.kind = "automated"``, docs/model.md
+#: §5.3) records of each bump besides :data:`VARIABLES`, present only in
+#: its results (same layout)
+AUTOMATED_VARIABLES: dict[str, tuple] = {
+    "heading_angle": (_PER_BUMP, "float64", "degree",
+                      "heading Theta of the bump's move, from digger.heading", np.nan,
+                      {"comment": "Theta = theta_1 + theta_2; bump 0 faces Theta = 0"}),
+    "bump_phase": (_PER_BUMP, "int8", "1", "move of the automated digger", _PADDING,
+                   {"flag_values": np.array(list(MOVE_PHASES), np.int8),
+                    "flag_meanings": " ".join(MOVE_PHASES.values())}),
+}
+
+#: the variables a record may hold beyond :data:`VARIABLES`, by group: all
+#: of a group or none
+OPTIONAL_GROUPS = (FRAME_VARIABLES, AUTOMATED_VARIABLES)
+
 _COORD_ATTRS = {
     "realisation": {"units": "1", "long_name": "realisation index"},
     "bump": {"units": "1", "long_name": "bump index (0 = the initial relaxation)"},
@@ -212,12 +230,16 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
         or values its dtype cannot hold.
     """
     names = set(VARIABLES) | {"realisation"}
+    optional = []
+    for group in OPTIONAL_GROUPS:
+        present = [name for name in group if name in record]
+        if present and len(present) != len(group):
+            raise ValueError(f"record has {', '.join(present)} but not all of "
+                             f"{', '.join(group)}")
+        optional += present
     framed = [name for name in FRAME_VARIABLES if name in record]
-    if framed and len(framed) != len(FRAME_VARIABLES):
-        raise ValueError(f"record has {', '.join(framed)} but not all of "
-                         f"{', '.join(FRAME_VARIABLES)}")
     missing = sorted(names - set(record))
-    unknown = sorted(set(record) - names - set(framed))
+    unknown = sorted(set(record) - names - set(optional))
     if missing:
         raise ValueError(f"record is missing {', '.join(missing)}")
     if unknown:
@@ -237,7 +259,8 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
     if framed:
         sizes["frame"] = _size(record, "frame_bump", 1)
     data_vars = {}
-    described = {**VARIABLES, **{name: FRAME_VARIABLES[name] for name in framed}}
+    described = {**VARIABLES, **{name: group[name] for group in OPTIONAL_GROUPS
+                                 for name in group if name in optional}}
     for name, (dims, dtype, units, long_name, fill, extra) in described.items():
         values = _cast(name, record[name], dtype)
         want = tuple(sizes[d] for d in dims)
@@ -408,7 +431,8 @@ def compact(ds: xr.Dataset) -> xr.Dataset:
     small = {"digger_position": np.float32, "resistance_force": np.float32,
              "resistance_abs": np.float32, "bump_kind": np.int8, "n_ejected": np.int16,
              "ejected_grains": np.int16 if ds.sizes.get("grain", 0) < 2 ** 15 else np.int32,
-             "frame_positions": np.float32, "frame_digger_position": np.float32}
+             "frame_positions": np.float32, "frame_digger_position": np.float32,
+             "heading_angle": np.float32}
     for name, dtype in small.items():
         if name in out:
             out[name] = out[name].astype(dtype)

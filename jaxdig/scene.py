@@ -418,6 +418,7 @@ class Contact:
 
 #: where the bump protocol looks for grains in the recess (:class:`Protocol`)
 CAPTURE_CHECKS = ("relaxed", "pushed")
+PROTOCOL_KINDS = ("numerical", "automated")
 
 
 _rules(
@@ -431,6 +432,17 @@ _rules(
                             choices=CAPTURE_CHECKS,
                             means={"relaxed": "§5, after relaxing",
                                    "pushed": "after each push"}),
+    kind=FieldRule("how the digger moves", kind="choice", choices=PROTOCOL_KINDS,
+                   means={"numerical": "§5, random pushes",
+                          "automated": "§5.3, the lab's digger"}),
+    forward=FieldRule("automated: an attempt's forward move along Theta", unit="D_d",
+                      lo=0.0, hi=1.0, lo_open=True),
+    retreat=FieldRule("automated: the retreat back along Theta", unit="D_d",
+                      lo=0.0, hi=1.0, derived=0.0, auto_doc="forward / 2"),
+    attempts=FieldRule("automated: attempts at one heading before the next", kind="integer",
+                       lo=1, hi=10**7),
+    forward_moves=FieldRule("automated: relaxed sub-moves of a forward move",
+                            kind="integer", lo=1, hi=1000),
 )
 
 
@@ -447,15 +459,46 @@ class Protocol:
     of quasi-static movement, the digger relocates granular particles whose
     centers fall into its recess area") pushes on every bump and looks right
     after the push, before relaxing, so one bump may push and eject.
+
+    ``kind``: ``numerical`` (docs/model.md §5, the default) or ``automated``
+    (§5.3, the paper's laboratory digger, not simulated in the paper): the
+    digger faces a heading Theta = theta_1 + theta_2 drawn from
+    {-90, -80, ..., 90} + {-30, ..., 30} degrees about ``digger.heading``
+    (a Theta beyond +-90 drawn again; seven theta_2 draws per theta_1), and
+    makes up to ``attempts`` push attempts there, each a ``forward`` move
+    along Theta (D_d; in ``forward_moves`` equal sub-moves, each relaxed)
+    and a ``retreat`` back (D_d, ``"auto"``: half the forward), every move
+    followed by a relaxation and the capture check; a capture ejects as in
+    §5 and starts the heading draws over. ``alpha_x``, ``alpha_y`` and
+    ``sigma`` play no part there; the others play none in ``numerical``.
     """
     alpha_x: float = 5.0
     alpha_y: float = 2.0
     sigma: float = 0.005
     eject_offset: float = 3.0
     capture_check: str = "relaxed"
+    kind: str = "numerical"
+    forward: float = 0.045
+    retreat: float = 0.0
+    attempts: int = 667
+    forward_moves: int = 1
 
     def __post_init__(self):
         _validate(self, "protocol")
+        if self.kind == "automated" and self.capture_check != "relaxed":
+            raise SceneError(f"protocol.capture_check = {self.capture_check!r}: the automated "
+                             f"protocol looks in the recess after each relaxation, must be "
+                             f"'relaxed'")
+
+    @property
+    def automated(self) -> bool:
+        return self.kind == "automated"
+
+    @property
+    def retreat_distance(self) -> float:
+        """The retreat in D_d (``retreat``, or half the forward move where
+        ``"auto"``)."""
+        return self.retreat if self.retreat > 0 else self.forward / 2
 
 
 RELAX_METHODS = ("verlet", "fire", "hybrid")
@@ -595,7 +638,9 @@ class Vibration:
     or ``hybrid``, which stays in its damped phase while the recess
     vibrates (its creep and FIRE phases have no time of their own);
     ``fire`` is refused. Coasting (``relax.coast``) takes no flight while
-    the recess vibrates (``jaxdig.relax.coasting``)."""
+    the recess vibrates (``jaxdig.relax.coasting``). In the automated
+    protocol (``protocol.kind``, §5.3) the recess vibrates in the
+    relaxation after each retreat, as the laboratory digger did."""
     amplitude: float = 0.0
     frequency: float = 0.05
     duration: float = 100.0
@@ -719,7 +764,9 @@ SECTIONS: dict[str, type] = {
 class Effects:
     """Which force terms exist in a scene: the static switches the force
     composer reads (docs/model.md §3-4), and whether the recess vibrates
-    (§5.2). A term that is False is absent from the compiled program."""
+    (§5.2), and whether the digger follows the automated protocol (§5.3:
+    its heading then is part of each realisation's state). A term that is
+    False is absent from the compiled program."""
     walls: bool
     periodic: bool
     normal_damping: bool
@@ -728,6 +775,7 @@ class Effects:
     recess: bool
     drag: bool
     vibration: bool = False
+    automated: bool = False
 
 
 @dataclass(frozen=True)
@@ -914,6 +962,7 @@ class Scene:
             recess=self.digger.recess > 0,
             drag=c.mu > 0,
             vibration=self.vibration.on and self.digger.recess > 0,
+            automated=self.protocol.automated,
         )
 
     @property
@@ -1229,6 +1278,19 @@ def _paper(name: str, **changes) -> Scene:
     return Scene(name=name).replace({**PAPER_PROGRAM, **changes})
 
 
+#: What the automated presets change from the paper presets: the
+#: laboratory digger's protocol (docs/model.md §5.3), its stop rule (50
+#: grains or a travel of D_d in a straight line, the heading being a draw)
+#: and a bump limit for its two relaxed moves per attempt.
+AUTOMATED: dict[str, Any] = {
+    "protocol.kind": "automated", "stop.travel": "distance", "stop.max_bumps": 2_000_000,
+}
+
+
+def _automated(name: str, **changes) -> Scene:
+    return _paper(name, **{**AUTOMATED, **changes})
+
+
 def _tiny() -> Scene:
     # Larger pushes (sigma 0.02 D_d), a larger step and loose tolerances so a laptop
     # sees ejections within seconds; not a physics scene.
@@ -1254,6 +1316,11 @@ PRESETS: dict[str, Any] = {
     "paper-0.686": lambda: _paper("paper-0.686", **{"grains.phi": 0.686, "grains.thin_fraction": 0.1}),
     "paper-0.610": lambda: _paper("paper-0.610", **{"grains.phi": 0.610, "grains.thin_fraction": 0.2}),
     "paper-0.762-pbc": lambda: _paper("paper-0.762-pbc", **{"container.boundary": "periodic"}),
+    "automated-0.762": lambda: _automated("automated-0.762"),
+    "automated-0.686": lambda: _automated("automated-0.686", **{"grains.phi": 0.686,
+                                                                "grains.thin_fraction": 0.1}),
+    "automated-0.610": lambda: _automated("automated-0.610", **{"grains.phi": 0.610,
+                                                                "grains.thin_fraction": 0.2}),
     "tiny": _tiny,
 }
 
@@ -1263,6 +1330,10 @@ PRESET_DESCRIPTIONS = {
     "paper-0.686": "thinned by 10 % from a 0.762 packing, walls",
     "paper-0.610": "thinned by 20 % from a 0.762 packing, walls",
     "paper-0.762-pbc": "phi 0.762 with periodic boundaries instead of walls",
+    "automated-0.762": ("the paper's automated laboratory digger (headings drawn over +-90 "
+                        "degrees, forward 0.045 D_d and back) on the paper-0.762 scene"),
+    "automated-0.686": "the automated digger on the paper-0.686 scene",
+    "automated-0.610": "the automated digger on the paper-0.610 scene",
     "tiny": "16 x 12 box, digger of 6 d_s, a few dozen grains, loose tolerances (demos, tests)",
 }
 
@@ -1280,7 +1351,7 @@ def is_preset(name: str) -> bool:
     """Whether ``name`` names a preset (a paper preset may carry
     :data:`SPEC_SUFFIX`)."""
     base = name[: -len(SPEC_SUFFIX)] if name.endswith(SPEC_SUFFIX) else name
-    return base in PRESETS and (base == name or base.startswith("paper-"))
+    return base in PRESETS and (base == name or base.startswith(("paper-", "automated-")))
 
 
 def preset(name: str) -> Scene:

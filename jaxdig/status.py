@@ -54,3 +54,20 @@ class BumpKind(enum.IntEnum):
 
 BUMP_KIND_NAMES = {BumpKind.PUSH: "push", BumpKind.EJECTION: "ejection",
                    BumpKind.INITIAL: "initial_relaxation"}
+
+
+class MovePhase(enum.IntEnum):
+    """Which move of the automated protocol (docs/model.md §5.3) a bump made
+    (the ``bump_phase`` of the results)."""
+    #: no move: bump 0, or an ejection
+    NONE = 0
+    #: a forward move (or sub-move) along Theta
+    FORWARD = 1
+    #: the retreat back along Theta
+    RETREAT = 2
+    #: padding: a bump the realisation did not reach
+    PAD = -1
+
+
+MOVE_PHASE_NAMES = {MovePhase.NONE: "none", MovePhase.FORWARD: "forward",
+                    MovePhase.RETREAT: "retreat"}

@@ -250,7 +250,9 @@ def test_custom_scene_round_trips(tmp_path):
         grains=Grains(size_ratio=1.4, small_fraction=0.3, count=120, thin_fraction=0.1),
         digger=Digger(diameter=9.0, recess=1.25, start=(14.0, 12.5), heading=-30.0, mass=50.0),
         contact=Contact(eps=2.0, b_n=0.0, b_t=0.35, mu=1e-3, digger_damping=True),
-        protocol=Protocol(alpha_x=4.0, alpha_y=0.0, sigma=0.01, eject_offset=2.5),
+        protocol=Protocol(alpha_x=4.0, alpha_y=0.0, sigma=0.01, eject_offset=2.5,
+                          kind="automated", forward=0.03, retreat=0.02, attempts=12,
+                          forward_moves=3),
         relax=Relax(method="fire", scheme="reference", dt=0.02, tol_pe=1e-14, tol_ke=3e-13,
                     max_steps=12345),
         stop=Stop(max_ejections=7, max_travel=0.5, max_bumps=999),
@@ -262,7 +264,7 @@ def test_custom_scene_round_trips(tmp_path):
     assert loaded == scene
     assert loaded.to_toml() == text
     assert Scene.from_dict(tomllib.loads(text)) == scene
-    # explicit count, start and mass are written as themselves, not "auto"
+    # explicit count, start, mass and retreat are written as themselves, not "auto"
     # (the name, with its odd characters, aside)
     values = "".join(line.partition("#")[0] for line in text.splitlines()
                      if not line.startswith("name"))

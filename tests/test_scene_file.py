@@ -21,7 +21,7 @@ from jaxdig.scene import (
 )
 
 #: the fields whose sentinel means "derived from others": path -> sentinel
-DERIVED = {"grains.count": 0, "digger.start": (), "digger.mass": 0.0}
+DERIVED = {"grains.count": 0, "digger.start": (), "digger.mass": 0.0, "protocol.retreat": 0.0}
 
 ALL_FIELDS = ["name"] + [f"{sec}.{f.name}" for sec, cls in SECTIONS.items()
                          for f in dataclasses.fields(cls)]
@@ -226,7 +226,8 @@ def test_old_sentinel_files_of_every_preset_still_load(tmp_path):
     for name in preset_names():
         scene = preset(name)
         old = scene.to_toml().replace('count = "auto"', "count = 0") \
-            .replace('start = "auto"', "start = []").replace('mass = "auto"', "mass = 0.0")
+            .replace('start = "auto"', "start = []").replace('mass = "auto"', "mass = 0.0") \
+            .replace('retreat = "auto"', "retreat = 0.0")
         assert f'= "{AUTO}"' not in old
         assert load_scene(_write(tmp_path, old, f"{name}.toml")) == scene
 

@@ -195,7 +195,7 @@ def test_at_amplitude_zero_nothing_of_it_is_traced():
     assert make_program(off) is make_program(HELD)
     assert params_from_scene(off).vibration is None
     assert len(jax.tree_util.tree_leaves(params_from_scene(off))) == \
-        len(params_from_scene(off)._fields) - 1
+        len(params_from_scene(off)._fields) - 2   # (nor the automated protocol's)
 
     def traced(scene):
         model, idx, b = _state(scene)

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdig._engine import records as rec
-from jaxdig._engine.program import Frames, Lane, Records, make_program
+from jaxdig._engine.program import Frames, Lane, make_program
 from jaxdig._engine.strategies import (STRATEGIES, compiled_chunk, compiled_init, default_strategy,
                                       lane_params, stack)
 from jaxdig._engine.progress import (COUNTS, Interrupted, StopSignals, ensemble_bar, estimate,
@@ -81,6 +81,8 @@ class Engine:
         self._chunk = compiled_chunk(self.program, strategy, n, self.push_table is not None)
         self._init = compiled_init(self.program)
         self.capacity = int(capacity) if capacity else self.program.model.capacity
+        #: the bump record fields this scene's lanes write
+        self.record_fields = rec.record_fields(scene)
 
     # -- lanes ------------------------------------------------------------
     def _neighbors(self, positions, capacity, diameters, digger_positions):
@@ -101,7 +103,7 @@ class Engine:
         keys = jnp.stack([realisation_key(self.seed, STREAM_PUSH, i) for i in self.indices])
         lanes = self._init(jnp.asarray(pk.positions, self.dtype), jnp.asarray(pk.diameters, self.dtype),
                            jnp.asarray(pk.digger_position, self.dtype), keys, nbrs, self.params)
-        records = {f: [[] for _ in self.indices] for f in Records._fields}
+        records = {f: [[] for _ in self.indices] for f in self.record_fields}
         return RunState(lanes, capacity, records, 0, 0.0, self._no_frames())
 
     def _no_frames(self) -> dict | None:
@@ -157,7 +159,7 @@ class Engine:
         arrays: dict[str, np.ndarray] = {}
         for k, leaf in enumerate(jax.tree_util.tree_leaves(jax.device_get(state.lanes))):
             arrays[f"lane_{k:03d}"] = np.asarray(leaf)
-        for f in Records._fields:
+        for f in self.record_fields:
             for r, parts in enumerate(state.records[f]):
                 arrays[f"rec_{f}_{r}"] = rec.concatenated(parts, f)
         for f, per_lane in (state.frames or {}).items():
@@ -185,7 +187,7 @@ class Engine:
                               f"version of jaxdig?)")
         lanes = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(a) for a in saved])
         records = {f: [[arrays[f"rec_{f}_{r}"]] if len(arrays[f"rec_{f}_{r}"]) else []
-                       for r in range(len(self.indices))] for f in Records._fields}
+                       for r in range(len(self.indices))] for f in self.record_fields}
         frames = template.frames
         if frames is not None:
             frames = {f: [[arrays[f"frame_{f}_{r}"]] if len(arrays[f"frame_{f}_{r}"]) else []
@@ -217,7 +219,7 @@ def _collected(so_far: dict, counts, buffers) -> dict:
     ``counts[lane]`` entries of a chunk's ``buffers`` (a NamedTuple of
     ``[lanes, capacity, ...]`` arrays) appended."""
     out = {f: [list(v) for v in vals] for f, vals in so_far.items()}
-    for f in buffers._fields:
+    for f in so_far:
         col = getattr(buffers, f)
         for r, k in enumerate(counts):
             if k:

@@ -24,17 +24,18 @@ from jaxdig import _backend  # x64 and XLA flags before JAX starts
 import jax
 import jax.numpy as jnp
 
-from jaxdig._engine.records import MAX_CAPTURE_IDS, RECORD_FIELDS
+from jaxdig._engine.records import AUTOMATED_RECORDS, MAX_CAPTURE_IDS, RECORD_FIELDS
 from jaxdig._params import Params, static_part
 from jaxdig.physics import api as physics_api
 from jaxdig.physics.compose import Model, make_model
 from jaxdig.physics.neighbors import needs_rebuild, overflowed, update_neighbors
 from jaxdig.physics.terms import Bodies, digger_geometry
-from jaxdig.protocol import capture, draw_push, push_digger, stop_status, travel
+from jaxdig.protocol import (automated_move, capture, draw_push, initial_heading, push_digger,
+                             stop_status, travel)
 from jaxdig.relax import (DIVERGENCE_KE, PHASE_ORDER, Dynamics, converged, make_relaxer, outcome,
                           vibrate_if)
 from jaxdig.scene import Scene
-from jaxdig.status import BumpKind, Status
+from jaxdig.status import BumpKind, MovePhase, Status
 
 #: integration steps per iteration of the batched loop. A lane that converges inside the
 #: block stops stepping at once (its state is that of the converging step)
@@ -45,7 +46,10 @@ UNROLL = 4
 
 
 class Records(NamedTuple):
-    """One lane's bump records within a chunk, ``[C, ...]`` each."""
+    """One lane's bump records within a chunk, ``[C, ...]`` each; ``theta``
+    (the heading Theta, degrees) and ``phase`` (the
+    :class:`jaxdig.status.MovePhase`) only in an automated scene (None,
+    no leaves, in a numerical one)."""
     bump: jax.Array
     kind: jax.Array
     n_ejected: jax.Array
@@ -59,6 +63,8 @@ class Records(NamedTuple):
     resistance_abs: jax.Array
     push_displacement: jax.Array
     relax_status: jax.Array
+    theta: Any = None
+    phase: Any = None
 
 
 assert Records._fields == tuple(RECORD_FIELDS)  # (the host side reads them by name)
@@ -83,7 +89,9 @@ class Lane(NamedTuple):
     ``bump`` is the index of the bump whose relaxation is under way; ``kind``,
     ``push``, ``n_captured``, ``captured``, ``res_net``/``res_abs`` describe it.
     ``frames``/``frame_count``: the kept configurations, or None (no leaves)
-    when the scene keeps none.
+    when the scene keeps none. ``heading``: an automated scene's
+    :class:`jaxdig.protocol.Heading` (docs/model.md §5.3), None in a
+    numerical one.
     """
     dyn: Dynamics
     nbrs: Any
@@ -107,6 +115,15 @@ class Lane(NamedTuple):
     rec: Records
     frames: Any = None
     frame_count: Any = None
+    heading: Any = None
+
+
+def physics_params(lane: Lane, p: Params) -> Params:
+    """The coefficients the physics of ``lane`` sees: in an automated scene
+    with the lane's own heading in place of the reference direction (the
+    recess, the capture and the ejection turn with it); ``p`` itself in a
+    numerical one. (The stop rule's travel keeps the reference.)"""
+    return p if lane.heading is None else p._replace(heading=lane.heading.vector)
 
 
 def step_due(model: Model, nbrs, dyn: Dynamics, steps, p: Params, *, sequenced: bool = True):
@@ -158,19 +175,24 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
     dtype = _backend.real_dtype(scene)
     capacity_c = scene.numerics.record_capacity
     frames_every = scene.numerics.frames_every
+    automated = scene.protocol.automated
 
     def empty_records():
         f = lambda *s: jnp.full((capacity_c,) + s, jnp.nan, dtype)
         i = lambda *s: jnp.full((capacity_c,) + s, -1, jnp.int32)
+        extra = dict(theta=f(), phase=i()) if automated else {}
+        assert tuple(extra) == (AUTOMATED_RECORDS if automated else ())
         return Records(bump=i(), kind=i(), n_ejected=i(), ejected=i(MAX_CAPTURE_IDS), n_push=i(),
                        relax_steps=i(), pe=f(), ke=f(), digger_position=f(2),
                        resistance_force=f(2), resistance_abs=f(2), push_displacement=f(2),
-                       relax_status=i())
+                       relax_status=i(), **extra)
 
     def init_lane(pos, diam, dpos, key, nbrs, p: Params) -> Lane:
         b = Bodies(pos, jnp.zeros_like(pos), diam, dpos, jnp.zeros_like(dpos))
-        # (bump 0 relaxes the packing with the recess still, docs/model.md §5.2)
+        # (bump 0 relaxes the packing with the recess still, docs/model.md §5.2;
+        # an automated digger faces the reference direction for it)
         dyn = vibrate_if(relaxer.init(b, nbrs.idx, p), False, p)
+        heading = initial_heading(p) if automated else None
         z = jnp.zeros((), jnp.int32)
         nan2 = jnp.full(2, jnp.nan, dtype)
         frames = frame_count = None
@@ -185,7 +207,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
                     n_captured=z, captured=jnp.full(MAX_CAPTURE_IDS, -1, jnp.int32),
                     res_net=nan2, res_abs=nan2, eject_count=jnp.zeros(pos.shape[0], jnp.int32),
                     total_steps=z, rec_count=z, rec=empty_records(), frames=frames,
-                    frame_count=frame_count)
+                    frame_count=frame_count, heading=heading)
 
     def keep_frame(lane: Lane) -> Lane:
         """Keep the relaxed configuration of a bump whose index is a multiple
@@ -210,11 +232,42 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
                          ejected=lane.captured, n_push=lane.n_push, relax_steps=lane.steps,
                          pe=lane.dyn.pe, ke=lane.dyn.ke, digger_position=lane.dyn.dpos,
                          resistance_force=lane.res_net, resistance_abs=lane.res_abs,
-                         push_displacement=lane.push, relax_status=relax_status)
+                         push_displacement=lane.push, relax_status=relax_status,
+                         **(dict(theta=lane.heading.theta, phase=lane.heading.phase)
+                            if automated else {}))
         k = lane.rec_count
         return jax.tree_util.tree_map(lambda buf, v: buf.at[k].set(v), lane.rec, values)
 
     after_push = scene.protocol.capture_check == "pushed"
+
+    def next_automated(lane: Lane, p: Params) -> Lane:
+        """docs/model.md §5.3: capture and eject, or the automated digger's
+        next move (a forward move or sub-move along its heading, or the
+        retreat), with the grains held; then reset the relaxation, which
+        vibrates (where the scene says so) after a retreat."""
+        d = lane.dyn
+        here = physics_params(lane, p)
+        cap = capture_fn(Bodies(d.pos, d.vel, lane.diam, d.dpos, d.dvel), here)
+        captured = cap.count > 0
+        heading, along, attempt = automated_move(lane.heading, captured, lane.key, p)
+        dpos = d.dpos + along * heading.vector
+        nbrs = update_neighbors(model, lane.nbrs, cap.pos, dpos)
+        nb = Bodies(cap.pos, d.vel, lane.diam, dpos, d.dvel)
+        there = p._replace(heading=heading.vector)
+        net, absum = physics_api.resistance_force(model.digger_contacts, nb, there)
+        moved = ~captured
+        nan2 = jnp.full(2, jnp.nan, dtype)
+        dyn = vibrate_if(relaxer.init(nb, nbrs.idx, there),
+                         heading.phase == MovePhase.RETREAT, there)
+        return lane._replace(
+            dyn=dyn, nbrs=nbrs, bump=lane.bump + 1, steps=jnp.zeros((), jnp.int32),
+            n_push=lane.n_push + attempt.astype(jnp.int32),
+            n_eject=lane.n_eject + cap.count,
+            kind=jnp.where(captured, int(BumpKind.EJECTION), int(BumpKind.PUSH)).astype(jnp.int32),
+            push=jnp.stack([along, jnp.zeros_like(along)]), n_captured=cap.count,
+            captured=cap.ids,
+            res_net=jnp.where(moved, net, nan2), res_abs=jnp.where(moved, absum, nan2),
+            eject_count=lane.eject_count + cap.mask.astype(jnp.int32), heading=heading)
 
     def next_bump(lane: Lane, p: Params, table) -> Lane:
         """docs/model.md §5 steps 2-4: capture and eject, or push; then reset the
@@ -266,7 +319,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         moved = travel(lane.dyn.dpos, lane.start, p, scene.stop.travel)
         stop = stop_status(lane.n_eject, moved, lane.bump + 1, p)
         status = jnp.where(relax_status != Status.RUNNING, relax_status, stop)
-        going = next_bump(lane_rec, p, table)
+        going = next_automated(lane_rec, p) if automated else next_bump(lane_rec, p, table)
         out = _where(status == Status.RUNNING, going, lane_rec._replace(status=status))
         return _where(flag, out, lane)
 
@@ -286,9 +339,11 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
             it, L = c
             running = L.status == Status.RUNNING
 
+            here = jax.vmap(physics_params)(L, params) if automated else params
+
             def substep(_, carry):
                 dyn, nbrs, steps, active = carry
-                new = jax.vmap(relaxer.step)(dyn, L.diam, nbrs.idx, params)
+                new = jax.vmap(relaxer.step)(dyn, L.diam, nbrs.idx, here)
                 dyn = _where(active, new, dyn)
                 steps = steps + active.astype(jnp.int32)
                 finished = jax.vmap(converged)(dyn, params) | (steps >= params.max_steps)
@@ -342,10 +397,12 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         phase and nothing else is due, so a lane whose phase changed goes
         straight on into the next phase's loop.
         """
-        def steps_in(phase, step, dyn, nbrs, steps, it, due, before=()):
+        def steps_in(phase, step, dyn, nbrs, steps, it, due, lane_p, before=()):
             """Step while in ``phase`` (None: always) and nothing is ``due``
             (a stale list, convergence, the step limit, a blow-up), at most
             up to the chunk's budget; returns what is due at the exit.
+            ``lane_p``: the coefficients the lane's physics sees
+            (:func:`physics_params`).
             ``before``: the phases of the loops before this one, if this is
             the last; it then takes any phase but those (only its own in a
             valid state), so a pass always steps unless something is due
@@ -362,7 +419,7 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
 
             def advance(c):
                 dyn, steps, it, _ = c
-                dyn = step(dyn, lane.diam, nbrs.idx, p)
+                dyn = step(dyn, lane.diam, nbrs.idx, lane_p)
                 steps = steps + 1
                 return dyn, steps, it + 1, step_due(model, nbrs, dyn, steps, p)
 
@@ -381,7 +438,8 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
             for n, (k, step) in enumerate(lane_steps):
                 last = n == len(lane_steps) - 1 and n > 0
                 before = tuple(c for c, _ in lane_steps[:n]) if last else ()
-                dyn, steps, it, due = steps_in(k, step, dyn, L.nbrs, steps, it, due, before)
+                dyn, steps, it, due = steps_in(k, step, dyn, L.nbrs, steps, it, due,
+                                               physics_params(L, p), before)
             nbrs = update_neighbors(model, L.nbrs, dyn.pos, dyn.dpos)  # jax-md's skin/2 rule
             relax_status = outcome(dyn, steps, p)
             # at the step limit unconverged, outcome() says STEP_LIMIT

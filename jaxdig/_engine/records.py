@@ -16,7 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
-from jaxdig.status import BumpKind, Status
+from jaxdig.status import BumpKind, MovePhase, Status
 
 #: indices of captured grains kept per bump (the count is always exact)
 MAX_CAPTURE_IDS = 8
@@ -27,7 +27,18 @@ RECORD_FIELDS = {
     "bump": (), "kind": (), "n_ejected": (), "ejected": (MAX_CAPTURE_IDS,), "n_push": (),
     "relax_steps": (), "pe": (), "ke": (), "digger_position": (2,), "resistance_force": (2,),
     "resistance_abs": (2,), "push_displacement": (2,), "relax_status": (),
+    "theta": (), "phase": (),
 }
+
+#: the record fields only an automated scene has (docs/model.md §5.3)
+AUTOMATED_RECORDS = ("theta", "phase")
+
+
+def record_fields(scene) -> tuple[str, ...]:
+    """The record fields a scene's lanes write: :data:`RECORD_FIELDS`, less
+    :data:`AUTOMATED_RECORDS` in a numerical scene."""
+    skip = () if scene.protocol.automated else AUTOMATED_RECORDS
+    return tuple(f for f in RECORD_FIELDS if f not in skip)
 
 #: the per-bump variables of a plain record: name -> (record field, fill of
 #: the bumps a realisation did not reach, dtype)
@@ -44,7 +55,12 @@ PER_BUMP = {
     "resistance_abs": ("resistance_abs", np.nan, np.float64),
     "push_displacement": ("push_displacement", np.nan, np.float64),
     "relax_status": ("relax_status", -1, np.int64),
+    "heading_angle": ("theta", np.nan, np.float64),
+    "bump_phase": ("phase", int(MovePhase.PAD), np.int8),
 }
+
+#: the per-bump variables only an automated scene's record has
+AUTOMATED_VARIABLES = ("heading_angle", "bump_phase")
 
 
 #: the kept configurations (``numerics.frames_every``): the variable of a
@@ -83,7 +99,8 @@ def assemble(entries: dict, lanes, packings, indices: Sequence[int], heading,
     padded likewise into the :data:`FRAME_VARIABLES`; None when the scene
     keeps none (the record then has none of them)."""
     n = len(indices)
-    cat = {f: [concatenated(parts, f) for parts in entries[f]] for f in RECORD_FIELDS}
+    cat = {f: [concatenated(parts, f) for parts in entries[f]] for f in RECORD_FIELDS
+           if f in entries}
     n_bumps = np.array([len(c) for c in cat["bump"]], dtype=np.int64)
     nb = int(n_bumps.max()) if n else 0
 
@@ -109,7 +126,8 @@ def assemble(entries: dict, lanes, packings, indices: Sequence[int], heading,
         "realisation": np.asarray(indices, dtype=np.int64),
         "status": np.asarray(lanes.status, dtype=np.int64),
         "n_bumps": n_bumps,
-        **{name: pad(field, fill, dtype) for name, (field, fill, dtype) in PER_BUMP.items()},
+        **{name: pad(field, fill, dtype) for name, (field, fill, dtype) in PER_BUMP.items()
+           if field in cat},
         "initial_positions": np.asarray(packings.positions, np.float64),
         "initial_digger_position": np.asarray(packings.digger_position, np.float64),
         "diameters": np.asarray(packings.diameters, np.float64),

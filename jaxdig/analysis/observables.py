@@ -17,6 +17,7 @@ from jaxdig.analysis._inputs import check_number, require
 from jaxdig.analysis.fits import fit_power_laws, line_fit, log_binned_density, pooled_extreme_fit
 from jaxdig.errors import JaxdigError
 from jaxdig.scene import SceneError
+from jaxdig.status import MovePhase
 
 __all__ = ["ANALYSIS_FORMAT", "REQUIRED", "events", "analyze", "save", "open_dataset", "load"]
 
@@ -120,6 +121,8 @@ def _force_values(ds: xr.Dataset, force: str, until: int | None) -> np.ndarray:
         f = np.abs(ds["resistance_force"].transpose("realisation", "bump", "xy").values
                    .astype(float))
     keep = valid & (kind == results.BUMP_PUSH)
+    if "bump_phase" in ds:   # the automated digger's retreats push nothing (§5.3)
+        keep &= ds["bump_phase"].transpose("realisation", "bump").values == MovePhase.FORWARD
     if until is not None:
         ejected = np.where(valid, ds["n_ejected"].transpose("realisation", "bump").values, 0)
         before = np.cumsum(ejected, axis=1) - ejected

@@ -15,7 +15,7 @@ from jaxdig.analysis.observables import analyze
 from jaxdig.errors import JaxdigError
 from jaxdig.scene import SceneError
 
-__all__ = ["PAPER_TABLE_I", "PAPER_REALISATIONS", "PAPER_FORCE_SLOPES", "COMPARED", "table", "render_table", "paper_comparison", "render_comparison"]
+__all__ = ["PAPER_TABLE_I", "PAPER_REALISATIONS", "PAPER_EXPERIMENT_ROWS", "PAPER_FORCE_SLOPES", "COMPARED", "table", "render_table", "paper_comparison", "render_comparison"]
 
 #: The simulation rows of the paper's Table I (docs/model.md §7): (mean, sd) pairs and
 #: (mean, sd, pooled) for the slopes; sd None where the paper gives none.
@@ -38,6 +38,24 @@ PAPER_TABLE_I: dict[str, dict[str, Any]] = {
                     "m_delta_N": (-0.79, 0.09, -0.84)},
 }
 PAPER_REALISATIONS = 10
+#: The experimental rows of the paper's Table I (its automated laboratory
+#: digger, 3 realisations each), beside which the automated presets
+#: (docs/model.md §5.3) are shown; same layout, with their own realisations.
+PAPER_EXPERIMENT_ROWS: dict[str, dict[str, Any]] = {
+    "automated-0.762": {"label": "0.762 automated", "n_eject_total": (50.0, None),
+                        "n_push_total": (105333.3, 39570.1), "delta_L_max": (0.21, 0.02),
+                        "delta_N_max": (14351.9, 4100.7), "m_delta_L": (-0.59, 0.13, -0.67),
+                        "m_delta_N": (-1.17, 0.06, -1.15)},
+    "automated-0.686": {"label": "0.686 automated", "n_eject_total": (49.0, 1.4),
+                        "n_push_total": (55670.4, 14820.1), "delta_L_max": (0.33, 0.01),
+                        "delta_N_max": (10955.6, 1726.0), "m_delta_L": (-0.69, 0.08, -0.64),
+                        "m_delta_N": (-1.20, 0.18, -1.16)},
+    "automated-0.610": {"label": "0.610 automated", "n_eject_total": (35.0, 2.2),
+                        "n_push_total": (19314.8, 7731.3), "delta_L_max": (0.30, 0.06),
+                        "delta_N_max": (4707.4, 1960.4), "m_delta_L": (-1.02, 0.46, -0.86),
+                        "m_delta_N": (-1.40, 0.24, -1.27)},
+}
+PAPER_EXPERIMENT_REALISATIONS = 3
 #: the paper's log-linear slopes of the density of f_R / f_R^max along x and
 #: y (its Fig. 7: phi 0.762 with walls, after about (D_d / d_L)^2 = 49
 #: relocations; docs/model.md §6), by Table I row
@@ -84,7 +102,10 @@ def table(datasets: Sequence[xr.Dataset] | Mapping[str, xr.Dataset],
       slopes of the resistance force's densities ``f_R_slope`` (``xy``; from
       the pushes :func:`analyze`'s ``force_until_ejections`` keeps); and the
       paper's values as ``paper_*`` (NaN for scenes that are not in Table I,
-      and for the force slopes of rows its Fig. 7 does not show).
+      and for the force slopes of rows its Fig. 7 does not show): its
+      simulation rows for the paper presets, its experimental rows for the
+      automated ones (``paper_source`` says which, ``paper_realisations``
+      how many realisations it averaged).
     """
     if isinstance(datasets, xr.Dataset):
         raise JaxdigError("datasets: must be a list (or a mapping) of datasets, one per scene, "
@@ -135,7 +156,11 @@ def table(datasets: Sequence[xr.Dataset] | Mapping[str, xr.Dataset],
         put("f_R_slope", [float(v) for v in a["slope_force_pooled"].values])
         put("paper_f_R_slope", list(PAPER_FORCE_SLOPES.get(str(a.attrs.get("scene_name", "")),
                                                           (math.nan, math.nan))))
-        paper = PAPER_TABLE_I.get(str(a.attrs.get("scene_name", "")), {})
+        name = str(a.attrs.get("scene_name", ""))
+        paper = PAPER_TABLE_I.get(name) or PAPER_EXPERIMENT_ROWS.get(name, {})
+        put("paper_realisations", PAPER_EXPERIMENT_REALISATIONS if name in PAPER_EXPERIMENT_ROWS
+            else PAPER_REALISATIONS)
+        put("paper_source", "experiment" if name in PAPER_EXPERIMENT_ROWS else "paper")
         for col in ("n_eject_total", "n_push_total", "delta_L_max", "delta_N_max",
                     "m_delta_L", "m_delta_N"):
             value = paper.get(col, (None, None, None))
@@ -150,7 +175,8 @@ def table(datasets: Sequence[xr.Dataset] | Mapping[str, xr.Dataset],
     data = {}
     for name, values in rows.items():
         dims = ("scene", "xy") if name.endswith("f_R_slope") else ("scene",)
-        data[name] = (dims, np.array(values), {"units": units.get(name, "1")})
+        data[name] = (dims, np.array(values), {} if name == "paper_source"
+                      else {"units": units.get(name, "1")})
     out = xr.Dataset(data, coords={"scene": ("scene", np.array(labels)), "xy": ["x", "y"]})
     out.attrs = {"jaxdig_kind": "table", "sd": "sample standard deviation (ddof 1)",
                  "paper_realisations": PAPER_REALISATIONS}
@@ -211,7 +237,8 @@ def _table_rows(tab: xr.Dataset, paper: bool) -> list[tuple[str, ...]]:
             eject = (f"{v['paper_n_eject_total_mean']:.0f}" if not
                      np.isfinite(v["paper_n_eject_total_sd"]) else
                      _pm(v["paper_n_eject_total_mean"], v["paper_n_eject_total_sd"], 1))
-            rows.append((str(label), "paper", str(PAPER_REALISATIONS), eject,
+            rows.append((str(label), str(v.get("paper_source", "paper")),
+                         str(int(v.get("paper_realisations", PAPER_REALISATIONS))), eject,
                          _pm(v["paper_n_push_total_mean"], v["paper_n_push_total_sd"], 1),
                          _pm(v["paper_delta_L_max_mean"], v["paper_delta_L_max_sd"], 2, " D_d"),
                          _pm(v["paper_delta_N_max_mean"], v["paper_delta_N_max_sd"], 1),
@@ -284,8 +311,10 @@ def paper_comparison(tab: xr.Dataset) -> xr.Dataset:
     om, osd = get("", "mean"), get("", "sd")
     pm, psd = get("paper_", "mean"), get("paper_", "sd")
     r_ours = tab["realisations"].values.astype(float)[:, None]
+    r_paper = (tab["paper_realisations"].values.astype(float)[:, None]
+               if "paper_realisations" in tab else PAPER_REALISATIONS)
     var = np.where(np.isfinite(osd), osd ** 2, 0.0) / r_ours \
-        + np.where(np.isfinite(psd), psd ** 2, 0.0) / PAPER_REALISATIONS
+        + np.where(np.isfinite(psd), psd ** 2, 0.0) / r_paper
     diff = om - pm
     with np.errstate(divide="ignore", invalid="ignore"):
         z = np.where(var > 0, diff / np.sqrt(var), np.where(diff == 0, 0.0, np.sign(diff) * np.inf))
