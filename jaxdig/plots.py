@@ -233,7 +233,9 @@ def trajectory(ds: xr.Dataset, realisation: int | None = None, *,
                path: str | os.PathLike | None = None) -> Figure:
     """The digger's relaxed positions after every bump (grey) and the
     trajectory after each ejection (green dots joined by a black line), and
-    the x component against N_push / N_push^tot (paper Fig. 9a, b)."""
+    the x component against N_push / N_push^tot (paper Fig. 9a, b). An
+    automated run (docs/model.md §5.3) colours the positions by the heading
+    Theta of their bump and adds Theta against N_push / N_push^tot."""
     r = _realisation_index(ds, realisation)
     valid = results.valid_bumps(ds).values[r]
     pos = ds["digger_position"].values[r][valid]
@@ -241,8 +243,20 @@ def trajectory(ds: xr.Dataset, realisation: int | None = None, *,
     total = max(float(ds["n_push_total"].values[r]), 1.0)
     kind = ds["bump_kind"].values[r][valid]
     event = kind == results.BUMP_EJECTION
-    fig, (ax, bx) = _figure(10.0, 4.2, 2)
-    ax.plot(pos[:, 0], pos[:, 1], ".", color="0.6", markersize=3, label="after each bump")
+    theta = ds["heading_angle"].values[r][valid] if "heading_angle" in ds else None
+    if theta is None:
+        fig, (ax, bx) = _figure(10.0, 4.2, 2)
+        ax.plot(pos[:, 0], pos[:, 1], ".", color="0.6", markersize=3, label="after each bump")
+    else:
+        fig, (ax, bx, cx) = _figure(14.0, 4.2, 3)
+        dots = ax.scatter(pos[:, 0], pos[:, 1], c=theta, cmap="coolwarm", vmin=-90, vmax=90,
+                          s=4, label="after each bump (colour: Theta)")
+        fig.colorbar(dots, ax=ax, shrink=0.8).set_label("Theta [degrees]")
+        cx.plot(n_push / total, theta, ".", color="0.4", markersize=2)
+        cx.plot(n_push[event] / total, theta[event], "o", color="tab:green", markersize=4)
+        cx.set_xlabel("N_push / N_push^tot")
+        cx.set_ylabel("Theta [degrees]")
+        cx.set_ylim(-95, 95)
     track = np.vstack([pos[:1], pos[event]])
     ax.plot(track[:, 0], track[:, 1], "-", color="black", linewidth=1)
     ax.plot(pos[event, 0], pos[event, 1], "o", color="tab:green", markersize=4,
@@ -290,7 +304,7 @@ def caging(datasets: xr.Dataset | Sequence[xr.Dataset], *, normalise: bool = Tru
                     label=f"{label} {name} (r={int(ds['realisation'].values[r])})")
             ax.plot(frac[event], x[event], marker, color=colour, markersize=4,
                     markerfacecolor="none")
-        row = analysis.PAPER_TABLE_I.get(label)
+        row = analysis.PAPER_TABLE_I.get(label) or analysis.PAPER_EXPERIMENT_ROWS.get(label)
         if paper and not normalise and row is not None:
             ax.axvline(row["n_push_total"][0], color=colour, linestyle=":", linewidth=1.2,
                        label=f"{label}: the paper's N_push^tot")

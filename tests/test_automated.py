@@ -16,6 +16,7 @@ for the numerical protocol.
 from __future__ import annotations
 
 import collections
+import json
 
 import numpy as np
 import pytest
@@ -366,3 +367,40 @@ def test_the_analysis_takes_the_straight_line_between_ejections(auto_runs):
             continue
         p = pos[r][np.all(np.isfinite(pos[r]), axis=-1)]
         np.testing.assert_allclose(dl[ok], np.linalg.norm(np.diff(p, axis=0), axis=-1)[:ok.sum()])
+
+
+def test_the_trajectory_plot_shows_theta(auto_runs, tmp_path):
+    """The trajectory of an automated run: positions coloured by Theta (a
+    colour bar over [-90, 90]) and Theta against N_push / N_push^tot, at
+    every bump's recorded heading."""
+    from jaxdig import plots
+    ens, _ = auto_runs
+    fig = plots.trajectory(ens, 0, path=tmp_path / "t.png")
+    assert (tmp_path / "t.png").stat().st_size > 0
+    xy, xn, th, bar = fig.axes
+    assert th.get_ylabel() == "Theta [degrees]" and bar.get_ylabel() == "Theta [degrees]"
+    dots = xy.collections[0]
+    n = int(ens.n_bumps[0])
+    np.testing.assert_array_equal(dots.get_array(), ens.heading_angle.values[0, :n])
+    assert dots.norm.vmin == -90 and dots.norm.vmax == 90
+    np.testing.assert_array_equal(th.lines[0].get_ydata(), ens.heading_angle.values[0, :n])
+
+
+def test_the_table_puts_the_experimental_rows_beside_the_automated_presets(auto_runs):
+    """An automated preset's row sits beside the paper's experimental row
+    (3 realisations), which the comparison's z uses."""
+    from jaxdig import analysis
+    ens, _ = auto_runs
+    scene = results.scene_of(ens).replace(name="automated-0.610")
+    named = ens.assign_attrs(scene_json=json.dumps(scene.to_json_dict()))
+    tab = analysis.table([named])
+    assert str(tab.paper_source.values[0]) == "experiment"
+    assert int(tab.paper_realisations.values[0]) == 3
+    assert float(tab.paper_n_push_total_mean.values[0]) == 19314.8
+    text = analysis.render_table(tab)
+    assert "| experiment | 3 |" in text.replace("  ", " ")
+    cmp = analysis.paper_comparison(tab)
+    j = [c for c, _ in analysis.COMPARED].index("n_push_total")
+    ours_mean, ours_sd = float(cmp.ours_mean[0, j]), float(cmp.ours_sd[0, j])
+    want = (ours_mean - 19314.8) / np.sqrt(ours_sd ** 2 / 3 + 7731.3 ** 2 / 3)
+    assert float(cmp.z[0, j]) == pytest.approx(want)

@@ -110,12 +110,13 @@ from jaxdig.analysis.fits import (fit_power_law, fit_power_laws, line_fit, log_b
                                   pooled_extreme_fit)
 from jaxdig.analysis.observables import (ANALYSIS_FORMAT, REQUIRED, analyze, events, load,
                                          open_dataset, save)
-from jaxdig.analysis.table import (COMPARED, PAPER_REALISATIONS, PAPER_TABLE_I, paper_comparison,
-                                   render_comparison, render_table, table)
+from jaxdig.analysis.table import (COMPARED, PAPER_EXPERIMENT_ROWS, PAPER_REALISATIONS,
+                                   PAPER_TABLE_I, paper_comparison, render_comparison,
+                                   render_table, table)
 
 __all__ = [
     "ANALYSIS_FORMAT", "PAPER_TABLE_I", "analyze", "table", "render_table", "paper_comparison",
     "render_comparison", "log_binned_density", "line_fit", "pooled_extreme_fit", "fit_power_law",
     "fit_power_laws", "events", "save", "load", "open_dataset", "REQUIRED", "COMPARED",
-    "PAPER_REALISATIONS",
+    "PAPER_REALISATIONS", "PAPER_EXPERIMENT_ROWS",
 ]
