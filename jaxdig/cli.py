@@ -411,10 +411,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from jaxdig import _compile_cache
 
     _compile_cache.enable()
+    every = args.checkpoint_every
+    if not every >= 0 or every == float("inf"):
+        raise JaxdigError(f"--checkpoint-every = {every!r}: must be a finite number of "
+                          f"seconds >= 0")
     report = sweep.run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
-                             progress=not args.quiet)
-    print(f"jaxdig: {len(report.computed)} points computed, {len(report.reused)} found done, "
-          f"{len(report.failed)} failed, in {report.wall_s:.1f} s", file=sys.stderr)
+                             progress=not args.quiet, checkpoint_every=every)
+    resumed = f" ({len(report.resumed)} from a checkpoint)" if report.resumed else ""
+    print(f"jaxdig: {len(report.computed)} points computed{resumed}, {len(report.reused)} found "
+          f"done, {len(report.failed)} failed, in {report.wall_s:.1f} s", file=sys.stderr)
     if report.failed:
         print(f"jaxdig: run the same command again to retry the failed points", file=sys.stderr)
         return 1
@@ -616,6 +621,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                     help="worker processes of the local cluster (default: one per core)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
+                    help="compute time between a point's checkpoints, what a lost worker "
+                         "costs at most (default: %(default)s)")
     sw.set_defaults(handler=_cmd_sweep)
 
     ic = sub.add_parser("export-ic", help="a state in the authors' initial-condition format",

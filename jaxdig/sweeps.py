@@ -357,29 +357,38 @@ def load_spec(path: str | os.PathLike) -> Sweep:
 @dataclass
 class SweepReport:
     """What a sweep did: the points computed now, those found done, those
-    that failed (name -> one-line reason), and the wall time."""
+    that failed (name -> one-line reason), and the wall time; ``resumed``:
+    the points computed now that went on from a checkpoint (of an earlier
+    sweep, or of a worker lost in this one, whose point Dask ran again)."""
     computed: list[str]
     reused: list[str]
     failed: dict[str, str]
     wall_s: float
     out: Path
+    resumed: list[str] = field(default_factory=list)
 
 
-def _run_point(scene_dict: dict, realisations: int, seed: int, path: str) -> tuple[str, float]:
+def _run_point(scene_dict: dict, realisations: int, seed: int, path: str,
+               checkpoint_every: float = 30.0) -> tuple[str, float, bool]:
     """One point on a worker: its realisations in one process, to the
-    results file ``path`` (resuming from its checkpoint), which is written
-    atomically; the checkpoint is removed once it is."""
+    results file ``path`` (resuming from its checkpoint, saved every
+    ``checkpoint_every`` seconds of compute), which is written atomically;
+    the checkpoint is removed once it is. Returns the point's name, its
+    wall time and whether it resumed. A worker lost mid-point leaves the
+    checkpoint, and the task Dask runs again goes on from it: a resumed run
+    is the uninterrupted one bit for bit."""
     from jaxdig import results
     from jaxdig.api import run
 
     t0 = time.perf_counter()
     out = Path(path)
     ckpt = out.with_name(out.name + ".ckpt")
+    resumed = ckpt.exists()
     ds = run(Scene.from_dict(scene_dict), realisations, seed, workers=1, progress=False,
-             checkpoint=ckpt, resume=True)
+             checkpoint=ckpt, resume=True, checkpoint_every=checkpoint_every)
     results.save(ds, out)
     ckpt.unlink(missing_ok=True)
-    return out.stem, time.perf_counter() - t0
+    return out.stem, time.perf_counter() - t0, resumed
 
 
 def _done(path: Path, scene: Scene, realisations: int, seed: int) -> bool:
@@ -412,7 +421,8 @@ def _local_client(workers: int | None):
 
 
 def run_sweep(spec: Sweep, out: str | os.PathLike, *, client=None, scheduler: str | None = None,
-              workers: int | None = None, progress: bool = True) -> SweepReport:
+              workers: int | None = None, progress: bool = True,
+              checkpoint_every: float = 30.0) -> SweepReport:
     """Run every missing point of ``spec`` as one task on a Dask cluster.
 
     Args:
@@ -423,6 +433,8 @@ def run_sweep(spec: Sweep, out: str | os.PathLike, *, client=None, scheduler: st
         neither: a ``LocalCluster`` of ``workers`` single-threaded worker
         processes (default one per core), closed at the end.
       progress: a bar of points done / total with an estimate.
+      checkpoint_every: seconds of compute between a point's checkpoints:
+        what a lost worker costs at most (its point goes on from there).
 
     Returns:
       A :class:`SweepReport`; failed points are in it (and on stderr with
@@ -450,6 +462,7 @@ def run_sweep(spec: Sweep, out: str | os.PathLike, *, client=None, scheduler: st
                  lambda tmp: Path(tmp).write_text(json.dumps(manifest, indent=1, default=str)))
     failed: dict[str, str] = {}
     computed: list[str] = []
+    resumed: list[str] = []
     if todo:
         own = None
         if client is None:
@@ -462,18 +475,18 @@ def run_sweep(spec: Sweep, out: str | os.PathLike, *, client=None, scheduler: st
                 client, cluster = _local_client(workers)
                 own = (client, cluster)
         try:
-            computed, failed = _submit(client, spec, todo, progress)
+            computed, failed, resumed = _submit(client, spec, todo, progress, checkpoint_every)
         finally:
             if own is not None:
                 own[0].close()
                 if own[1] is not None:
                     own[1].close()
-    return SweepReport(computed, reused, failed, time.perf_counter() - t0, out)
+    return SweepReport(computed, reused, failed, time.perf_counter() - t0, out, resumed)
 
 
 def sweep(spec: Sweep | str | os.PathLike | Mapping, out: str | os.PathLike, *, client=None,
           scheduler: str | None = None, workers: int | None = None,
-          progress: bool = True) -> SweepReport:
+          progress: bool = True, checkpoint_every: float = 30.0) -> SweepReport:
     """``jaxdig.sweep``: run a sweep (a :class:`Sweep`, a sweep file's path,
     or its tables as a mapping) into the directory ``out`` on a Dask
     cluster (:func:`run_sweep`); read it back with :func:`load_sweep`."""
@@ -484,28 +497,31 @@ def sweep(spec: Sweep | str | os.PathLike | Mapping, out: str | os.PathLike, *, 
     elif not isinstance(spec, Sweep):
         raise SweepError(f"spec: a Sweep, a sweep file or a mapping, got {type(spec).__name__}")
     return run_sweep(spec, out, client=client, scheduler=scheduler, workers=workers,
-                     progress=progress)
+                     progress=progress, checkpoint_every=checkpoint_every)
 
 
-def _submit(client, spec: Sweep, todo: list, progress: bool) -> tuple[list[str], dict[str, str]]:
+def _submit(client, spec: Sweep, todo: list, progress: bool,
+            checkpoint_every: float) -> tuple[list[str], dict[str, str], list[str]]:
     from distributed import as_completed
 
     futures = {}
     for p, scene, path in todo:
         f = client.submit(_run_point, scene.to_dict(), spec.realisations, spec.seed, str(path),
-                          pure=False, key=f"jaxdig-point-{point_name(p)}-{time.time_ns()}")
+                          checkpoint_every, pure=False,
+                          key=f"jaxdig-point-{point_name(p)}-{time.time_ns()}")
         futures[f] = p
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(futures), desc=f"sweep {spec.name}", unit="point", file=sys.stderr)
-    computed, failed = [], {}
+    computed, failed, resumed = [], {}, []
     for f in as_completed(futures):
         p = futures[f]
         name = point_name(p)
         try:
-            f.result()
+            if f.result()[2]:
+                resumed.append(name)
             computed.append(name)
         except Exception as exc:   # a failed point is reported; the others go on
             text = " ".join(str(exc).split()) or type(exc).__name__
@@ -515,7 +531,7 @@ def _submit(client, spec: Sweep, todo: list, progress: bool) -> tuple[list[str],
             bar.update(1)
     if bar is not None:
         bar.close()
-    return computed, failed
+    return computed, failed, resumed
 
 
 # --------------------------------------------------------------------------

@@ -230,3 +230,50 @@ def test_analyze_and_plot_a_sweep_directory(swept, tmp_path, capsys):
     assert cli.main(["plot", str(out), "--out", str(tmp_path / "figs"), "--bootstrap", "0"]) == 0
     written = capsys.readouterr().out.split()
     assert sorted(written) == sorted(str(tmp_path / "figs" / f"sweep_{f}.png") for f in spec.vary)
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_point_leaves_the_others_running_and_the_point_resumes(tmp_path):
+    """Two points on two worker processes. Once one point has saved a
+    checkpoint, its worker is killed (SIGKILL, as a lost machine): the
+    other point runs on, Dask runs the lost point again on a worker (its
+    nanny restarts the dead one), the point goes on from its checkpoint
+    (the report says it resumed), and both points' results are those of
+    runs that were never interrupted, bit for bit."""
+    import os
+    import signal
+    import threading
+    import time
+
+    spec = from_dict({"name": "kill", "base": "tiny", "realisations": 1, "seed": 2,
+                      "vary": {"protocol.alpha_x": [4.0, 6.0]},
+                      "set": {"stop.max_bumps": 150, "numerics.chunk_steps": 400}})
+    out = tmp_path / "out"
+    names = [point_name(p) for p in spec.points()]
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as c, distributed.Client(c) as client:
+        box = {}
+        worker = threading.Thread(target=lambda: box.setdefault("report", jaxdig.sweep(
+            spec, out, client=client, progress=False, checkpoint_every=0.0)))
+        worker.start()
+        victim, deadline = None, time.monotonic() + 300
+        while victim is None and time.monotonic() < deadline and worker.is_alive():
+            for name in names:
+                if (out / f"{name}.nc.ckpt").exists() and not (out / f"{name}.nc").exists():
+                    for address, keys in client.processing().items():
+                        if any(name in str(k) for k in keys):
+                            victim = (name, address)
+            time.sleep(0.02)
+        assert victim is not None, "no point was caught mid-run"
+        pid = client.run(os.getpid, workers=[victim[1]])[victim[1]]
+        os.kill(pid, signal.SIGKILL)
+        worker.join(timeout=600)
+        report = box["report"]
+    assert report.failed == {} and sorted(report.computed) == sorted(names)
+    assert report.resumed == [victim[0]]
+    assert not list(out.glob("*.ckpt"))
+    for p in spec.points():
+        alone = jaxdig.run(spec.scene_at(p), 1, spec.seed, workers=1, progress=False)
+        ds = results.load(out / f"{point_name(p)}.nc")
+        for name in COMPARED:
+            assert np.array_equal(ds[name].values, alone[name].values, equal_nan=True), name
