@@ -404,3 +404,20 @@ def test_the_table_puts_the_experimental_rows_beside_the_automated_presets(auto_
     ours_mean, ours_sd = float(cmp.ours_mean[0, j]), float(cmp.ours_sd[0, j])
     want = (ours_mean - 19314.8) / np.sqrt(ours_sd ** 2 / 3 + 7731.3 ** 2 / 3)
     assert float(cmp.z[0, j]) == pytest.approx(want)
+
+
+def test_a_vibrating_recess_vibrates_after_the_retreats():
+    """With the recess vibrating (docs/model.md §5.2), the automated digger
+    vibrates it in the relaxation after each retreat, as the laboratory
+    digger did, and not after a forward move: only the retreats' relaxations
+    last at least the vibration's duration."""
+    duration = 200.0
+    shaken = AUTO.replace({"vibration.amplitude": 0.5, "vibration.frequency": 0.2,
+                           "vibration.duration": duration})
+    ds = run(shaken, 1, seed=0, max_bumps=30, strategy="map", workers=1)
+    phase, steps = ds.bump_phase.values[0], ds.relax_steps.values[0]
+    n = shaken.relax.dt
+    retreat, forward = phase == MovePhase.RETREAT, phase == MovePhase.FORWARD
+    assert retreat.sum() >= 5 and forward.sum() >= 5
+    assert np.all(steps[retreat] * n >= duration)
+    assert np.mean(steps[forward] * n < duration) > 0.5
