@@ -70,7 +70,8 @@ class Params(NamedTuple):
       mu: base-plate drag coefficient (force per velocity), on every body.
       radius: digger radius R = D_d/2.
       recess: recess side s.
-      heading: unit heading vector e [2].
+      heading: unit heading vector e [2]; with several diggers
+        (``digger.others``, docs/model.md §5.4) one per digger [K, 2].
       digger_mass: the digger's mass.
       dt: integration time step.
       tol_pe, tol_ke: relaxation tolerances on mean PE and KE per body.
@@ -128,7 +129,8 @@ def params_from_scene(scene: Scene, dtype=None) -> Params:
     a = lambda v: jnp.asarray(v, dtype)
     return Params(
         eps=a(c.eps), b_n=a(c.b_n), b_t=a(c.b_t), mu=a(c.mu),
-        radius=a(d.diameter / 2), recess=a(d.recess), heading=a(scene.heading_vector),
+        radius=a(d.diameter / 2), recess=a(d.recess),
+        heading=a(scene.heading_vector if not d.others else scene.heading_vectors),
         digger_mass=a(scene.digger_mass), dt=a(rx.dt), tol_pe=a(rx.tol_pe), tol_ke=a(rx.tol_ke),
         switch=a(rx.switch), creep_switch=a(rx.creep_switch), creep_dt=a(rx.creep_dt),
         push_x=a(pr.alpha_x * sigma), push_y=a(pr.alpha_y * sigma),
@@ -180,4 +182,7 @@ def static_part(scene: Scene) -> Scene:
         "vibration.frequency": 1.0, "vibration.duration": 1.0 if shakes else 0.0,
         "protocol.forward": 0.045, "protocol.retreat": 0.0, "protocol.attempts": 1,
         "protocol.forward_moves": 1,
+        # several diggers: their count and starts stay, their headings are traced
+        **({"digger.others": [[x, y, 0.0] for x, y, _ in scene.digger.others]}
+           if scene.digger.others else {}),
     })

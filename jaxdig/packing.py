@@ -145,7 +145,8 @@ class Packings(NamedTuple):
     Attributes:
       positions: grain centres [n, N, 2] (wrapped into the box if periodic).
       diameters: grain diameters [n, N]; small grains first.
-      digger_position: the digger centre [n, 2] (``scene.digger_start``).
+      digger_position: the digger centre [n, 2] (``scene.digger_start``);
+        with several diggers (docs/model.md §5.4) every centre [n, K, 2].
       phi: achieved ``phi_2D`` [n] (docs/model.md §2, digger area excluded).
       max_overlap: largest overlap [n] over grain-grain (``d_ij - r_ij``),
         grain-digger (``D_d/2 + d_i/2 - r``, the full disk) and grain-wall
@@ -319,7 +320,8 @@ def growth_scene(scene: Scene) -> Scene:
         grains=Grains(size_ratio=g.size_ratio, small_fraction=g.small_fraction,
                       count=scene.n_base_grains, growth_steps=g.growth_steps,
                       phi_start=g.phi_start, minimizer=g.minimizer),
-        digger=Digger(diameter=scene.digger.diameter, recess=0.0, start=scene.digger_start),
+        digger=Digger(diameter=scene.digger.diameter, recess=0.0, start=scene.digger_start,
+                      others=scene.digger.others),
         contact=Contact(eps=scene.contact.eps, b_n=0.0, b_t=0.0, mu=0.0),
         # the dense list: the growth's packings do not depend on the engine's
         # neighbour format (packing_capacity counts slots per grain)
@@ -351,6 +353,7 @@ def _overlap_fn(scene: Scene):
     dpos = jnp.asarray(scene.digger_start, dtype)
     radius = scene.digger.diameter / 2
     pair_disp = jax.vmap(jax.vmap(displacement, (None, 0)), (0, None))
+    others = [jnp.asarray(x, dtype) for x in scene.digger_starts[1:]]
     digger_disp = jax.vmap(displacement, (0, None))
 
     def max_overlap(pos, diam):
@@ -359,6 +362,10 @@ def _overlap_fn(scene: Scene):
         worst = jnp.max(jnp.where(jnp.eye(pos.shape[0], dtype=bool), -jnp.inf, pair))
         dd = digger_disp(pos, dpos)
         worst = jnp.maximum(worst, jnp.max(radius + 0.5 * diam - jnp.sqrt(jnp.sum(dd * dd, -1))))
+        for other in others:   # several diggers (docs/model.md §5.4)
+            dd = digger_disp(pos, other)
+            worst = jnp.maximum(worst, jnp.max(radius + 0.5 * diam
+                                               - jnp.sqrt(jnp.sum(dd * dd, -1))))
         if not scene.periodic:
             half = 0.5 * diam[:, None]
             worst = jnp.maximum(worst, jnp.max(jnp.maximum(half - pos, half - (box - pos))))
@@ -380,6 +387,9 @@ def compiled_growth(gscene: Scene, opts: PackingOptions, capacity: int):
     dpos = jnp.asarray(gscene.digger_start, dtype)
     radius = gscene.digger.diameter / 2
     periodic = gscene.periodic
+    # several diggers (docs/model.md §5.4): the growth holds them all
+    several = gscene.n_diggers > 1
+    centres = jnp.asarray(gscene.digger_starts, dtype)
 
     d_final_np = _base_diameters(gscene)
     n_base = d_final_np.shape[0]
@@ -394,6 +404,8 @@ def compiled_growth(gscene: Scene, opts: PackingOptions, capacity: int):
     scales = jnp.asarray(scales, dtype)
     zeros = jnp.zeros((n_base, 2), dtype)
     dzero = jnp.zeros(2, dtype)
+    if several:
+        dpos, dzero = centres, jnp.zeros_like(centres)
 
     def energy(pos, diam, nbr_idx):
         return model.forces(Bodies(pos, zeros, diam, dpos, dzero), nbr_idx, params).energy
@@ -414,6 +426,9 @@ def compiled_growth(gscene: Scene, opts: PackingOptions, capacity: int):
                 return lo_i + (hi_i - lo_i) * u
 
             def inside_digger(p):
+                if several:
+                    near = jax.vmap(lambda c: space.distance(displacement(p, c)))(centres)
+                    return jnp.any(near < radius + 0.5 * d_i)
                 return space.distance(displacement(p, dpos)) < radius + 0.5 * d_i
 
             def body(c):
@@ -581,7 +596,9 @@ def make_packings(scene: Scene, n: int | None = None, seed: int = 0, *,
     stage_steps = np.asarray(grown["stage_steps"])
     result = dict(
         positions=np.asarray(grown["positions"]), diameters=diam_base,
-        digger_position=np.tile(np.asarray(scene.digger_start, np.float64), (n_real, 1)),
+        digger_position=(np.tile(np.asarray(scene.digger_start, np.float64), (n_real, 1))
+                         if scene.n_diggers == 1 else
+                         np.tile(np.asarray(scene.digger_starts, np.float64), (n_real, 1, 1))),
         phi=phi_2d(scene, diam_base), max_overlap=np.asarray(grown["max_overlap"]),
         indices=idx, converged=np.asarray(grown["converged"]),
         steps=stage_steps.sum(axis=1), stage_steps=stage_steps,

@@ -199,3 +199,79 @@ def automated_move(h: Heading, captured, key: jax.Array, p: Params):
                   n_draw=h.n_draw + redraw.astype(jnp.int32),
                   vector=jnp.where(redraw, rotate(p.heading, theta), h.vector))
     return new, along.astype(p.heading.dtype), begin
+
+
+# --------------------------------------------------------------------------
+# several diggers (docs/model.md §5.4)
+# --------------------------------------------------------------------------
+
+#: the random stream of the diggers beyond the first (``digger.others``):
+#: digger k >= 1 of a realisation draws its pushes from this stream of the
+#: realisation folded with k; the first digger keeps STREAM_PUSH, as alone
+STREAM_DIGGERS = 3
+
+
+def digger_keys(seed: int, index, n_diggers: int) -> jax.Array:
+    """The push streams of a realisation's diggers [K, 2]: the first
+    digger's is the one-digger scene's (:data:`STREAM_PUSH`), digger k's
+    the realisation's :data:`STREAM_DIGGERS` key folded with k."""
+    others = realisation_key(seed, STREAM_DIGGERS, index)
+    return jnp.stack([realisation_key(seed, STREAM_PUSH, index)]
+                     + [jax.random.fold_in(others, k) for k in range(1, n_diggers)])
+
+
+def capture_each(digger_geometry, max_ids: int):
+    """The capture check of docs/model.md §5 step 2 for each digger
+    (§5.4): ``fn(bodies, params, active [K]) -> Capture`` with ``mask``
+    [K, N], ``count`` [K] and ``ids`` [K, max_ids], the grain positions
+    after every capture. Only the diggers still ``active`` capture; a grain
+    whose centre lies in two recesses at once goes to the first of them.
+    Each captured grain moves back along its own digger's heading by
+    ``eject_distance``, from where it is."""
+    def in_square(b, p, dpos, heading):
+        return digger_geometry(b._replace(dpos=dpos), p._replace(heading=heading)).in_square
+
+    squares = jax.vmap(in_square, (None, None, 0, 0))
+
+    def fn(b: Bodies, p: Params, active) -> Capture:
+        mask = squares(b, p, b.dpos, p.heading) & active[:, None]
+        mask = mask & (jnp.cumsum(mask.astype(jnp.int32), axis=0) == 1)
+        back = jnp.sum(jnp.where(mask[:, :, None], p.heading[:, None, :], 0.0), axis=0)
+        pos = b.pos - p.eject_distance * back
+        ids = jax.vmap(lambda m: jnp.nonzero(m, size=max_ids, fill_value=-1)[0])(mask)
+        return Capture(mask, jnp.sum(mask, axis=1).astype(jnp.int32), ids.astype(jnp.int32), pos)
+    return fn
+
+
+def push_each(dpos: jax.Array, draws: jax.Array, p: Params) -> jax.Array:
+    """Move each digger [K, 2] by its draw [K, 2] (along, across its own
+    heading)."""
+    return dpos + draws[:, :1] * p.heading + draws[:, 1:] * _perp(p.heading)
+
+
+def travel_each(dpos: jax.Array, start: jax.Array, p: Params, measure: str = "heading"):
+    """Each digger's travel since its start [K], as :func:`travel` measures
+    one digger's (along its own heading, or the straight-line distance)."""
+    d = dpos - start
+    if measure == "distance":
+        return jnp.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    return d[:, 0] * p.heading[:, 0] + d[:, 1] * p.heading[:, 1]
+
+
+def stop_each(n_eject, travelled, stopped, bumps_done, p: Params):
+    """The stop rule with several diggers (docs/model.md §5.4): ``(each
+    [K], run [])``. A digger stops at its own ``max_ejections`` grains
+    ejected or ``max_travel`` (the first that applies; a stopped digger
+    keeps its code in ``stopped``, RUNNING for one still going). The run
+    stops once every digger has, with the code of the first digger among
+    those that stopped last, or at ``max_bumps`` bumps (bump 0 counted)
+    with the diggers still going left RUNNING."""
+    own = jnp.where(n_eject >= p.max_ejections, Status.MAX_EJECTIONS,
+                    jnp.where(travelled >= p.max_travel, Status.MAX_TRAVEL, Status.RUNNING))
+    each = jnp.where(stopped != Status.RUNNING, stopped, own).astype(jnp.int32)
+    newly = (stopped == Status.RUNNING) & (each != Status.RUNNING)
+    last = each[jnp.argmax(newly)]
+    all_done = jnp.all(each != Status.RUNNING)
+    run = jnp.where(all_done, last,
+                    jnp.where(bumps_done >= p.max_bumps, Status.MAX_BUMPS, Status.RUNNING))
+    return each, run.astype(jnp.int32)

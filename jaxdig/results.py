@@ -67,7 +67,8 @@ from jaxdig._checkpoint_io import (CHECKPOINT_VERSION, RUN_CHECKPOINT_KEYS,  # n
                                   save_checkpoint)
 from jaxdig.errors import JaxdigError
 from jaxdig.scene import Scene
-from jaxdig.status import BUMP_KIND_NAMES, MOVE_PHASE_NAMES, STOP_REASONS, BumpKind, Status
+from jaxdig.status import (BUMP_KIND_NAMES, DIGGER_BUMP_KIND_NAMES, MOVE_PHASE_NAMES, STOP_REASONS,
+                           BumpKind, Status)
 
 __all__ = [
     "FORMAT_VERSION", "BUMP_PUSH", "BUMP_EJECTION", "BUMP_INITIAL", "BUMP_KINDS",
@@ -182,9 +183,47 @@ AUTOMATED_VARIABLES: dict[str, tuple] = {
                     "flag_meanings": " ".join(MOVE_PHASES.values())}),
 }
 
+#: what a scene with several diggers (``digger.others``, docs/model.md §5.4)
+#: records beside :data:`VARIABLES`, present only in its results; those
+#: results also put a ``digger`` dimension on :data:`PER_DIGGER`
+DIGGER_VARIABLES: dict[str, tuple] = {
+    "digger_status": (("realisation", "digger"), "int32", "1",
+                      "why each digger stopped (jaxdig.status.Status code)", None,
+                      {"flag_values": np.array(list(STOP_REASONS), np.int32),
+                       "flag_meanings": " ".join(STOP_REASONS.values()),
+                       "comment": "running: still digging when the run stopped"}),
+}
+
+#: the variables that hold one entry per digger in the results of a scene
+#: with several diggers (docs/model.md §5.4): a ``digger`` dimension after
+#: ``realisation`` and ``bump`` (or ``frame``); digger 0 is the main
+#: ``[digger]``, digger k the (k-1)-th of ``digger.others``
+PER_DIGGER = ("digger_position", "bump_kind", "n_ejected", "ejected_grains", "n_push",
+              "resistance_force", "resistance_abs", "push_displacement",
+              "initial_digger_position", "final_digger_position", "n_push_total",
+              "n_eject_total", "travel", "frame_digger_position")
+
 #: the variables a record may hold beyond :data:`VARIABLES`, by group: all
 #: of a group or none
-OPTIONAL_GROUPS = (FRAME_VARIABLES, AUTOMATED_VARIABLES)
+OPTIONAL_GROUPS = (FRAME_VARIABLES, AUTOMATED_VARIABLES, DIGGER_VARIABLES)
+
+
+def _per_digger(dims: tuple) -> tuple:
+    """``dims`` with ``digger`` after ``realisation`` and ``bump`` / ``frame``."""
+    at = 1 + sum(d in ("bump", "frame") for d in dims[1:2])
+    return dims[:at] + ("digger",) + dims[at:]
+
+
+def _several(name: str, entry: tuple) -> tuple:
+    """A variable's description in the results of several diggers."""
+    dims, dtype, units, long_name, fill, extra = entry
+    if name not in PER_DIGGER:
+        return entry
+    if name == "bump_kind":
+        kinds = {int(k): v for k, v in DIGGER_BUMP_KIND_NAMES.items()}
+        extra = {**extra, "flag_values": np.array(list(kinds), np.int8),
+                 "flag_meanings": " ".join(kinds.values())}
+    return (_per_digger(dims), dtype, units, long_name, fill, extra)
 
 _COORD_ATTRS = {
     "realisation": {"units": "1", "long_name": "realisation index"},
@@ -193,6 +232,8 @@ _COORD_ATTRS = {
     "slot": {"units": "1", "long_name": "slot in the list of grains captured at one bump"},
     "xy": {"long_name": "lab-frame component"},
     "frame": {"units": "1", "long_name": "kept configuration"},
+    "digger": {"units": "1", "long_name": "digger index (0: the main digger, k: "
+                                          "digger.others[k - 1])"},
 }
 
 _PADDING_NOTE = (
@@ -249,18 +290,23 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
     realisation = _cast("realisation", record["realisation"], "int32")
     if realisation.ndim != 1:
         raise ValueError(f"record['realisation']: must be 1-D, got shape {realisation.shape}")
-    sizes = {
-        "realisation": realisation.shape[0],
-        "bump": _size(record, "bump_kind", 1),
-        "grain": _size(record, "diameters", 1),
-        "slot": _size(record, "ejected_grains", 2),
-        "xy": 2,
-    }
-    if framed:
-        sizes["frame"] = _size(record, "frame_bump", 1)
-    data_vars = {}
     described = {**VARIABLES, **{name: group[name] for group in OPTIONAL_GROUPS
                                  for name in group if name in optional}}
+    several = "digger_status" in record
+    if several:
+        described = {name: _several(name, entry) for name, entry in described.items()}
+    sizes = {
+        "realisation": realisation.shape[0],
+        "bump": _size(record, "bump_kind", 1, described),
+        "grain": _size(record, "diameters", 1, described),
+        "slot": _size(record, "ejected_grains", 3 if several else 2, described),
+        "xy": 2,
+    }
+    if several:
+        sizes["digger"] = _size(record, "digger_status", 1, described)
+    if framed:
+        sizes["frame"] = _size(record, "frame_bump", 1, described)
+    data_vars = {}
     for name, (dims, dtype, units, long_name, fill, extra) in described.items():
         values = _cast(name, record[name], dtype)
         want = tuple(sizes[d] for d in dims)
@@ -292,15 +338,18 @@ def to_dataset(record: Mapping[str, Any], scene: Scene, *, seed: int,
     if framed:
         coords["frame"] = ("frame", np.arange(sizes["frame"], dtype=np.int32),
                            _COORD_ATTRS["frame"])
+    if several:
+        coords["digger"] = ("digger", np.arange(sizes["digger"], dtype=np.int32),
+                            _COORD_ATTRS["digger"])
     ds = xr.Dataset(data_vars, coords=coords, attrs=_netcdf_attrs(_global_attrs(scene, seed, sizes, extra_attrs)))
     for var in ds.variables.values():
         var.attrs = _netcdf_attrs(var.attrs)
     return ds
 
 
-def _size(record: Mapping[str, Any], name: str, axis: int) -> int:
+def _size(record: Mapping[str, Any], name: str, axis: int, described: Mapping) -> int:
     """The length of the dimension that ``record[name]`` has along ``axis``."""
-    dims = {**VARIABLES, **FRAME_VARIABLES}[name][0]
+    dims = described[name][0]
     shape = np.shape(record[name])
     if len(shape) != len(dims):
         raise ValueError(f"record[{name!r}]: shape {shape}, expected ({', '.join(dims)})")

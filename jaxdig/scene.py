@@ -142,6 +142,31 @@ def _point(path: str, value: Any) -> tuple:
     return tuple(_num(f"{path}[{i}]", v) for i, v in enumerate(point))
 
 
+#: how many diggers ``digger.others`` may add to the main one
+MAX_OTHER_DIGGERS = 15
+
+
+def _diggers(path: str, value: Any) -> tuple:
+    """``[[x, y, heading], ...]`` (lists or tuples of three numbers: a
+    centre in d_s and a heading in degrees from +x within [-360, 360]) as a
+    tuple of float triples; ``()`` (``[]``) for none."""
+    items = tuple(value) if isinstance(value, (list, tuple)) else None
+    if items is None:
+        raise SceneError(f"{path} = {value!r}: must be a list of [x, y, heading], [] for none")
+    if len(items) > MAX_OTHER_DIGGERS:
+        raise SceneError(f"{path}: {len(items)} diggers, out of range, must be at most "
+                         f"{MAX_OTHER_DIGGERS}")
+    out = []
+    for k, item in enumerate(items):
+        triple = tuple(item) if isinstance(item, (list, tuple)) else None
+        if triple is None or len(triple) != 3:
+            raise SceneError(f"{path}[{k}] = {item!r}: must be [x, y, heading] (d_s, d_s, degrees)")
+        x, y = (_num(f"{path}[{k}][{i}]", v) for i, v in enumerate(triple[:2]))
+        heading = _range(f"{path}[{k}][2]", triple[2], -360.0, 360.0)
+        out.append((x, y, heading))
+    return tuple(out)
+
+
 # --------------------------------------------------------------------------
 # the field table: one rule per field, read by the validation and by the
 # comments of Scene.to_toml
@@ -162,7 +187,8 @@ class FieldRule:
     where ``lo_open`` / ``hi_open``; ``hi`` may be a function of the section,
     its earlier fields already checked, with ``hi_text`` the bound in
     words), ``choice`` (one of ``choices``, each glossed in ``means``),
-    ``bool``, ``string`` (non-empty) or ``point`` (``[x, y]``).
+    ``bool``, ``string`` (non-empty), ``point`` (``[x, y]``) or
+    ``diggers`` (a list of ``[x, y, heading]``, :func:`_diggers`).
     ``derived``: for a field derived from others when left at a sentinel,
     that sentinel, which ``"auto"`` stands for (``auto_doc`` says how it is
     derived). ``unit``: ``""`` for a pure number. ``note``: what a special
@@ -205,6 +231,8 @@ class FieldRule:
             return value
         if self.kind == "point":
             return _point(path, value)
+        if self.kind == "diggers":
+            return _diggers(path, value)
         hi = self.hi(section) if callable(self.hi) else self.hi
         return _range(path, value, self.lo, hi, lo_open=self.lo_open, hi_open=self.hi_open,
                       integer=self.kind == "integer", auto=self.auto)
@@ -224,6 +252,9 @@ class FieldRule:
             either = f'"{AUTO}" ({self.auto_doc}) or ' if self.auto_doc else f'"{AUTO}" or '
         if self.kind == "point":
             return f"{either}[x, y]"
+        if self.kind == "diggers":
+            return (f"a list of at most {MAX_OTHER_DIGGERS} [x, y, heading] (d_s, d_s, "
+                    f"degrees in [-360, 360]), [] for none")
         hi = self.hi_text if callable(self.hi) else self.hi
         return either + ("an integer " if self.kind == "integer" else "") + _bounds_text(
             self.lo, hi, lo_open=self.lo_open, hi_open=self.hi_open)
@@ -349,6 +380,10 @@ _rules(
     heading=FieldRule("digging direction, from +x", unit="degrees", lo=-360.0, hi=360.0),
     mass=FieldRule("digger mass", unit="m_s", lo=0.0, hi=1e12, derived=0.0,
                    auto_doc="area rule (D_d / d_s)^2", note=f'0: also "{AUTO}"'),
+    others=FieldRule("more diggers beside this one (§5.4), each [x, y, heading] at bump 0: "
+                     "its centre and digging direction", kind="diggers",
+                     note="the same diameter, recess and mass; inside the walls, not "
+                          "overlapping; numerical protocol, no coast, the mean stop rule"),
 )
 
 
@@ -360,12 +395,18 @@ class Digger:
     (0: no recess); ``start`` the centre at bump 0, ``()`` (written
     ``"auto"``) meaning (0.35 L_c, W_c/2); ``heading`` the digging direction
     in degrees from +x; ``mass`` 0 (written ``"auto"``) means the area rule
-    m = (D_d/d_s)^2."""
+    m = (D_d/d_s)^2.
+
+    ``others`` (docs/model.md §5.4): more diggers, ``[[x, y, heading],
+    ...]``, each with its own centre at bump 0 (d_s) and heading (degrees
+    from +x), the same diameter, recess and mass as this one; ``()``
+    (written ``[]``, the default) for none, the one-digger scene."""
     diameter: float = 11.667
     recess: float = 2.0
     start: tuple = ()
     heading: float = 0.0
     mass: float = 0.0
+    others: tuple = ()
 
     def __post_init__(self):
         _validate(self, "digger")
@@ -776,6 +817,9 @@ class Effects:
     drag: bool
     vibration: bool = False
     automated: bool = False
+    #: how many diggers (``digger.others``, docs/model.md §5.4): 1 compiles
+    #: the one-digger program, more the diggers' arrays and their contacts
+    diggers: int = 1
 
 
 @dataclass(frozen=True)
@@ -833,6 +877,46 @@ class Scene:
                 f"grains.count = {self.grains.count!r}: the grains cannot fit, must be "
                 f"< {int(PHI_MAX * free / self.mean_grain_area)}")
         self._check_vibration()
+        if self.digger.others:
+            self._check_diggers()
+
+    def _check_diggers(self) -> None:
+        """Several diggers (docs/model.md §5.4): each inside the walls, no two
+        overlapping at bump 0, and only what is defined for several of them
+        (the numerical protocol with its capture check on the relaxed state,
+        no coasting, the mean stopping rule)."""
+        c, d = self.container, self.digger
+        r = d.diameter / 2
+        starts = self.digger_starts
+        for k, (x, y) in enumerate(starts[1:]):
+            if c.boundary == "walls" and not (r <= x <= c.length - r and r <= y <= c.width - r):
+                raise SceneError(
+                    f"digger.others[{k}] = [{x:g}, {y:g}, ...]: the digger must lie inside the "
+                    f"container, x in [{r:g}, {c.length - r:g}] and y in [{r:g}, {c.width - r:g}]")
+        for i in range(len(starts)):
+            for j in range(i + 1, len(starts)):
+                dx, dy = starts[i][0] - starts[j][0], starts[i][1] - starts[j][1]
+                if self.periodic:
+                    dx -= c.length * round(dx / c.length)
+                    dy -= c.width * round(dy / c.width)
+                if math.hypot(dx, dy) < d.diameter:
+                    name = lambda k: "digger.start" if k == 0 else f"digger.others[{k - 1}]"
+                    raise SceneError(
+                        f"{name(j)}: overlaps {name(i)} at bump 0 (centres "
+                        f"{math.hypot(dx, dy):.3g} apart), must be >= digger.diameter "
+                        f"({d.diameter:g}) apart")
+        refused = (
+            (self.protocol.automated, "protocol.kind = \"automated\""),
+            (self.protocol.capture_check != "relaxed", f"protocol.capture_check = "
+                                                       f"{self.protocol.capture_check!r}"),
+            (self.relax.coast, "relax.coast = true"),
+            (self.relax.stop_rule != "mean", f"relax.stop_rule = {self.relax.stop_rule!r}"),
+        )
+        for bad, what in refused:
+            if bad:
+                raise SceneError(f"digger.others: several diggers run the numerical protocol "
+                                 f"with the mean stopping rule and no coasting (docs/model.md "
+                                 f"§5.4), not {what}; use digger.others = [] for it")
 
     def _check_vibration(self) -> None:
         """The vibration's bounds that other sections set (docs/model.md §5.2):
@@ -861,7 +945,8 @@ class Scene:
     @property
     def free_area(self) -> float:
         """Container area minus the digger's area (the phi_2D denominator)."""
-        return self.container.length * self.container.width - math.pi * self.digger.diameter ** 2 / 4
+        return (self.container.length * self.container.width
+                - self.n_diggers * math.pi * self.digger.diameter ** 2 / 4)
 
     @property
     def mean_grain_area(self) -> float:
@@ -935,6 +1020,28 @@ class Scene:
         return (0.35 * self.container.length, 0.5 * self.container.width)
 
     @property
+    def n_diggers(self) -> int:
+        """How many diggers the scene has: the main one and ``digger.others``."""
+        return 1 + len(self.digger.others)
+
+    @property
+    def digger_starts(self) -> tuple:
+        """Every digger's centre at bump 0, ``((x, y), ...)``: the main
+        digger's first."""
+        return (tuple(self.digger_start),) + tuple((x, y) for x, y, _ in self.digger.others)
+
+    @property
+    def digger_headings(self) -> tuple:
+        """Every digger's heading in degrees, the main digger's first."""
+        return (self.digger.heading,) + tuple(h for _, _, h in self.digger.others)
+
+    @property
+    def heading_vectors(self) -> tuple:
+        """Every digger's unit heading, ``((e_x, e_y), ...)``."""
+        return tuple((math.cos(math.radians(a)), math.sin(math.radians(a)))
+                     for a in self.digger_headings)
+
+    @property
     def digger_mass(self) -> float:
         return self.digger.mass if self.digger.mass > 0 else self.digger.diameter ** 2
 
@@ -963,6 +1070,7 @@ class Scene:
             drag=c.mu > 0,
             vibration=self.vibration.on and self.digger.recess > 0,
             automated=self.protocol.automated,
+            diggers=self.n_diggers,
         )
 
     @property
@@ -1311,6 +1419,12 @@ def _tiny() -> Scene:
     )
 
 
+def _several(name: str, others, **changes) -> Scene:
+    # several diggers (docs/model.md §5.4) at SPEC's reading of the physics,
+    # whose default relaxer (the hybrid) needs no coasting
+    return Scene(name=name).replace({"digger.others": others, **changes})
+
+
 PRESETS: dict[str, Any] = {
     "paper-0.762": lambda: _paper("paper-0.762"),
     "paper-0.686": lambda: _paper("paper-0.686", **{"grains.phi": 0.686, "grains.thin_fraction": 0.1}),
@@ -1321,6 +1435,12 @@ PRESETS: dict[str, Any] = {
                                                                 "grains.thin_fraction": 0.1}),
     "automated-0.610": lambda: _automated("automated-0.610", **{"grains.phi": 0.610,
                                                                 "grains.thin_fraction": 0.2}),
+    "two-diggers": lambda: _several(
+        "two-diggers", [[10.5, 22.5, 0.0]],
+        **{"container.width": 30.0, "digger.start": [10.5, 7.5]}),
+    "digger-chain": lambda: _several(
+        "digger-chain", [[24.0, 12.5, 0.0], [10.0, 12.5, 0.0]],
+        **{"container.length": 55.0, "container.width": 25.0, "digger.start": [38.0, 12.5]}),
     "tiny": _tiny,
 }
 
@@ -1334,6 +1454,10 @@ PRESET_DESCRIPTIONS = {
                         "degrees, forward 0.045 D_d and back) on the paper-0.762 scene"),
     "automated-0.686": "the automated digger on the paper-0.686 scene",
     "automated-0.610": "the automated digger on the paper-0.610 scene",
+    "two-diggers": ("two diggers side by side heading +x, 15 d_s apart, in a 30 x 30 box "
+                    "at phi 0.762 (SPEC's physics; docs/model.md §5.4)"),
+    "digger-chain": ("three diggers in file heading +x, each into the wake of the one "
+                     "ahead, in a 55 x 25 box at phi 0.762 (SPEC's physics; §5.4)"),
     "tiny": "16 x 12 box, digger of 6 d_s, a few dozen grains, loose tolerances (demos, tests)",
 }
 

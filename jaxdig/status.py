@@ -50,10 +50,15 @@ class BumpKind(enum.IntEnum):
     INITIAL = 2
     #: padding: a bump the realisation did not reach
     PAD = -1
+    #: several diggers (docs/model.md §5.4): a digger that has stopped made
+    #: no move (it is still a body the others and the grains push)
+    HELD = 3
 
 
 BUMP_KIND_NAMES = {BumpKind.PUSH: "push", BumpKind.EJECTION: "ejection",
                    BumpKind.INITIAL: "initial_relaxation"}
+#: the names of a several-digger scene's bump kinds (docs/model.md §5.4)
+DIGGER_BUMP_KIND_NAMES = {**BUMP_KIND_NAMES, BumpKind.HELD: "held"}
 
 
 class MovePhase(enum.IntEnum):

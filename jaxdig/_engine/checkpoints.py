@@ -66,7 +66,7 @@ def peek_records(checkpoint: str | os.PathLike, *, loaded: list | None = None):
             engine = Engine(scene, [int(i) for i in meta["indices"]], seed, strategy="map",
                             packings=packings_from(arrays), capacity=int(meta["capacity"]))
             parts.append(to_recorded_bumps(engine.record(engine.restore(arrays, meta)),
-                                           scene.heading_vector))
+                                           engine.heading()))
         except JaxdigError as exc:
             raise JaxdigError(f"{path}: {exc}") from None
         except (TypeError, ValueError, KeyError, IndexError) as exc:

@@ -29,7 +29,7 @@ from jaxdig._engine.progress import (COUNTS, Interrupted, StopSignals, ensemble_
                                     lane_travel, show_counts)
 from jaxdig.packing import Packings, make_packings
 from jaxdig.physics.neighbors import allocate_neighbors, grow_capacity, overflowed
-from jaxdig.protocol import STREAM_PUSH, realisation_key
+from jaxdig.protocol import STREAM_PUSH, digger_keys, realisation_key
 from jaxdig.scene import Scene
 from jaxdig.status import Status
 
@@ -83,12 +83,22 @@ class Engine:
         self.capacity = int(capacity) if capacity else self.program.model.capacity
         #: the bump record fields this scene's lanes write
         self.record_fields = rec.record_fields(scene)
+        #: how many diggers (docs/model.md §5.4)
+        self.n_diggers = scene.n_diggers
+
+    def heading(self):
+        """The heading(s) the records measure travel along: the digger's
+        [2], or one per digger [K, 2]."""
+        return self.scene.heading_vector if self.n_diggers == 1 else self.scene.heading_vectors
 
     # -- lanes ------------------------------------------------------------
     def _neighbors(self, positions, capacity, diameters, digger_positions):
         model = self.program.model
+        # several diggers (docs/model.md §5.4): the lists keep no digger
+        # candidates, every grain is evaluated against each digger
+        one = self.n_diggers == 1
         return stack([allocate_neighbors(model, jnp.asarray(p, self.dtype), capacity, d,
-                                         jnp.asarray(x, self.dtype))
+                                         jnp.asarray(x, self.dtype) if one else None)
                       for p, d, x in zip(positions, diameters, digger_positions)])
 
     def initial_state(self, capacity: int | None = None) -> RunState:
@@ -100,7 +110,10 @@ class Engine:
             if not bool(jnp.any(jax.vmap(overflowed)(nbrs))):
                 break
             capacity = grow_capacity(capacity)
-        keys = jnp.stack([realisation_key(self.seed, STREAM_PUSH, i) for i in self.indices])
+        if self.n_diggers == 1:
+            keys = jnp.stack([realisation_key(self.seed, STREAM_PUSH, i) for i in self.indices])
+        else:
+            keys = jnp.stack([digger_keys(self.seed, i, self.n_diggers) for i in self.indices])
         lanes = self._init(jnp.asarray(pk.positions, self.dtype), jnp.asarray(pk.diameters, self.dtype),
                            jnp.asarray(pk.digger_position, self.dtype), keys, nbrs, self.params)
         records = {f: [[] for _ in self.indices] for f in self.record_fields}
@@ -147,7 +160,11 @@ class Engine:
         L = state.lanes
         n_eject, bump, n_push, steps, dpos, start, status = jax.device_get(
             (L.n_eject, L.bump, L.n_push, L.total_steps, L.dyn.dpos, L.start, L.status))
-        cols = [n_eject, bump, n_push, steps, lane_travel(self.scene, dpos, start),
+        travel = lane_travel(self.scene, dpos, start)
+        if self.n_diggers > 1:
+            # several diggers: the progress of the one farthest from its stop
+            n_eject, n_push, travel = np.min(n_eject, -1), np.sum(n_push, -1), np.min(travel, -1)
+        cols = [n_eject, bump, n_push, steps, travel,
                 np.asarray(status) != Status.RUNNING]
         assert len(cols) == len(COUNTS)
         return np.stack([np.asarray(c, float) for c in cols], axis=-1)
@@ -161,7 +178,7 @@ class Engine:
             arrays[f"lane_{k:03d}"] = np.asarray(leaf)
         for f in self.record_fields:
             for r, parts in enumerate(state.records[f]):
-                arrays[f"rec_{f}_{r}"] = rec.concatenated(parts, f)
+                arrays[f"rec_{f}_{r}"] = rec.concatenated(parts, f, self.n_diggers)
         for f, per_lane in (state.frames or {}).items():
             for r, parts in enumerate(per_lane):
                 arrays[f"frame_{f}_{r}"] = self._frame_entries(parts, f)
@@ -200,7 +217,7 @@ class Engine:
         if parts:
             return np.concatenate(parts)
         n = np.shape(self.packings.positions)[1]
-        return np.zeros((0,) + rec.frame_shape(field, n))
+        return np.zeros((0,) + rec.frame_shape(field, n, self.n_diggers))
 
     def record(self, state: RunState) -> dict[str, np.ndarray]:
         """The plain record :func:`jaxdig.results.to_dataset` reads
@@ -210,7 +227,7 @@ class Engine:
             frames = {f: [self._frame_entries(parts, f) for parts in per_lane]
                       for f, per_lane in state.frames.items()}
         return rec.assemble(state.records, jax.device_get(state.lanes), self.packings,
-                            self.indices, self.scene.heading_vector, state.wall_time,
+                            self.indices, self.heading(), state.wall_time,
                             frames=frames)
 
 

@@ -391,8 +391,8 @@ def report_done(futures, indices, t0: float, scene: Scene, board: ProgressBoard 
                 ended[k] = True
                 done += 1
                 say(f"jaxdig: realisation {indices[k]} done: {int(record['n_bumps'][0])} bumps, "
-                    f"{int(record['n_eject_total'][0])} ejected, travel "
-                    f"{float(record['travel'][0]) / scene.digger.diameter:.3f} D_d "
+                    f"{int(np.sum(record['n_eject_total'][0]))} ejected, travel "
+                    f"{float(np.min(record['travel'][0])) / scene.digger.diameter:.3f} D_d "
                     f"({done}/{len(futures)} realisations, {time.perf_counter() - t0:.0f} s)")
             if bar is not None:
                 show_counts(bar, scene, counts)

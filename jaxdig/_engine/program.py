@@ -29,9 +29,10 @@ from jaxdig._params import Params, static_part
 from jaxdig.physics import api as physics_api
 from jaxdig.physics.compose import Model, make_model
 from jaxdig.physics.neighbors import needs_rebuild, overflowed, update_neighbors
+from jaxdig.physics.diggers import resistance_each
 from jaxdig.physics.terms import Bodies, digger_geometry
-from jaxdig.protocol import (automated_move, capture, draw_push, initial_heading, push_digger,
-                             stop_status, travel)
+from jaxdig.protocol import (automated_move, capture, capture_each, draw_push, initial_heading,
+                             push_digger, push_each, stop_each, stop_status, travel, travel_each)
 from jaxdig.relax import (DIVERGENCE_KE, PHASE_ORDER, Dynamics, converged, make_relaxer, outcome,
                           vibrate_if)
 from jaxdig.scene import Scene
@@ -91,7 +92,10 @@ class Lane(NamedTuple):
     ``frames``/``frame_count``: the kept configurations, or None (no leaves)
     when the scene keeps none. ``heading``: an automated scene's
     :class:`jaxdig.protocol.Heading` (docs/model.md §5.3), None in a
-    numerical one.
+    numerical one. ``digger_status``: with several diggers (docs/model.md
+    §5.4) each digger's own stop code [K] (RUNNING while it still digs),
+    None with one; the per-bump fields and ``key``, ``start``, ``n_push``,
+    ``n_eject`` then hold one entry per digger.
     """
     dyn: Dynamics
     nbrs: Any
@@ -116,6 +120,7 @@ class Lane(NamedTuple):
     frames: Any = None
     frame_count: Any = None
     heading: Any = None
+    digger_status: Any = None
 
 
 def physics_params(lane: Lane, p: Params) -> Params:
@@ -172,20 +177,26 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
     relaxer = make_relaxer(scene, model, cons)
     dgeom = digger_geometry(model.displacement, recess=scene.digger.recess > 0)
     capture_fn = capture(dgeom, MAX_CAPTURE_IDS)
+    capture_each_fn = capture_each(dgeom, MAX_CAPTURE_IDS)
     dtype = _backend.real_dtype(scene)
     capacity_c = scene.numerics.record_capacity
     frames_every = scene.numerics.frames_every
     automated = scene.protocol.automated
+    # several diggers (docs/model.md §5.4): K of them, every per-digger
+    # field with a leading [K]; one digger keeps its scalars and [2] arrays
+    several = scene.n_diggers > 1
+    each = (scene.n_diggers,) if several else ()
 
     def empty_records():
         f = lambda *s: jnp.full((capacity_c,) + s, jnp.nan, dtype)
         i = lambda *s: jnp.full((capacity_c,) + s, -1, jnp.int32)
         extra = dict(theta=f(), phase=i()) if automated else {}
         assert tuple(extra) == (AUTOMATED_RECORDS if automated else ())
-        return Records(bump=i(), kind=i(), n_ejected=i(), ejected=i(MAX_CAPTURE_IDS), n_push=i(),
-                       relax_steps=i(), pe=f(), ke=f(), digger_position=f(2),
-                       resistance_force=f(2), resistance_abs=f(2), push_displacement=f(2),
-                       relax_status=i(), **extra)
+        return Records(bump=i(), kind=i(*each), n_ejected=i(*each),
+                       ejected=i(*each, MAX_CAPTURE_IDS), n_push=i(*each),
+                       relax_steps=i(), pe=f(), ke=f(), digger_position=f(*each, 2),
+                       resistance_force=f(*each, 2), resistance_abs=f(*each, 2),
+                       push_displacement=f(*each, 2), relax_status=i(), **extra)
 
     def init_lane(pos, diam, dpos, key, nbrs, p: Params) -> Lane:
         b = Bodies(pos, jnp.zeros_like(pos), diam, dpos, jnp.zeros_like(dpos))
@@ -194,26 +205,34 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         dyn = vibrate_if(relaxer.init(b, nbrs.idx, p), False, p)
         heading = initial_heading(p) if automated else None
         z = jnp.zeros((), jnp.int32)
-        nan2 = jnp.full(2, jnp.nan, dtype)
+        ze = jnp.zeros(each, jnp.int32)
+        nan2 = jnp.full(each + (2,), jnp.nan, dtype)
         frames = frame_count = None
         if frames_every:
             frames = Frames(bump=jnp.full(FRAME_CAPACITY, -1, jnp.int32),
                             positions=jnp.full((FRAME_CAPACITY,) + pos.shape, jnp.nan, dtype),
-                            digger_position=jnp.full((FRAME_CAPACITY, 2), jnp.nan, dtype))
+                            digger_position=jnp.full((FRAME_CAPACITY,) + dpos.shape, jnp.nan,
+                                                     dtype))
             frame_count = z
         return Lane(dyn=dyn, nbrs=nbrs, diam=diam, key=key, start=dpos, bump=z, steps=z,
-                    n_push=z, n_eject=z, status=jnp.asarray(Status.RUNNING, jnp.int32),
-                    kind=jnp.asarray(int(BumpKind.INITIAL), jnp.int32), push=jnp.zeros(2, dtype),
-                    n_captured=z, captured=jnp.full(MAX_CAPTURE_IDS, -1, jnp.int32),
+                    n_push=ze, n_eject=ze, status=jnp.asarray(Status.RUNNING, jnp.int32),
+                    kind=jnp.full(each, int(BumpKind.INITIAL), jnp.int32),
+                    push=jnp.zeros(each + (2,), dtype),
+                    n_captured=ze, captured=jnp.full(each + (MAX_CAPTURE_IDS,), -1, jnp.int32),
                     res_net=nan2, res_abs=nan2, eject_count=jnp.zeros(pos.shape[0], jnp.int32),
                     total_steps=z, rec_count=z, rec=empty_records(), frames=frames,
-                    frame_count=frame_count, heading=heading)
+                    frame_count=frame_count, heading=heading,
+                    digger_status=jnp.full(each, int(Status.RUNNING), jnp.int32) if several
+                    else None)
 
     def keep_frame(lane: Lane) -> Lane:
         """Keep the relaxed configuration of a bump whose index is a multiple
         of ``frames_every``, or of an ejection event (written outside the
         dynamics: nothing here feeds back into the state)."""
-        want = ((lane.bump % frames_every) == 0) | (lane.kind == int(BumpKind.EJECTION))
+        ejected = lane.kind == int(BumpKind.EJECTION)
+        if several:
+            ejected = jnp.any(ejected)
+        want = ((lane.bump % frames_every) == 0) | ejected
         k = lane.frame_count
         values = Frames(bump=lane.bump, positions=lane.dyn.pos, digger_position=lane.dyn.dpos)
         # (slot k is written either way; it is kept only if the count moves on)
@@ -311,15 +330,53 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
             res_net=jnp.where(did_push, net, nan2), res_abs=jnp.where(did_push, absum, nan2),
             eject_count=lane.eject_count + cap.mask.astype(jnp.int32))
 
+    def next_bumps(lane: Lane, p: Params) -> Lane:
+        """docs/model.md §5.4: every digger still digging takes its own step
+        of §5 steps 2-4 from the relaxed state, with the grains and the
+        other diggers held: it captures and ejects the grains in its
+        recess, or else is pushed by a draw from its own stream; a stopped
+        digger is held. Then the relaxation is reset once for all (the
+        recesses vibrate, where the scene says so, if any digger pushed)."""
+        d = lane.dyn
+        going = lane.digger_status == Status.RUNNING
+        draws = jax.vmap(lambda k, n: draw_push(jax.random.fold_in(k, n), p))(lane.key, lane.n_push)
+        cap = capture_each_fn(Bodies(d.pos, d.vel, lane.diam, d.dpos, d.dvel), p, going)
+        captured = cap.count > 0
+        pushes = going & ~captured
+        draws = jnp.where(pushes[:, None], draws, 0.0)
+        dpos = jnp.where(pushes[:, None], push_each(d.dpos, draws, p), d.dpos)
+        nbrs = update_neighbors(model, lane.nbrs, cap.pos, dpos)
+        nb = Bodies(cap.pos, d.vel, lane.diam, dpos, d.dvel)
+        net, absum = resistance_each(model.digger_contacts, nb, p)
+        nan2 = jnp.full(each + (2,), jnp.nan, dtype)
+        dyn = vibrate_if(relaxer.init(nb, nbrs.idx, p), jnp.any(pushes), p)
+        kind = jnp.where(captured, int(BumpKind.EJECTION),
+                         jnp.where(pushes, int(BumpKind.PUSH), int(BumpKind.HELD)))
+        return lane._replace(
+            dyn=dyn, nbrs=nbrs, bump=lane.bump + 1, steps=jnp.zeros((), jnp.int32),
+            n_push=lane.n_push + pushes.astype(jnp.int32), n_eject=lane.n_eject + cap.count,
+            kind=kind.astype(jnp.int32), push=draws, n_captured=cap.count, captured=cap.ids,
+            res_net=jnp.where(pushes[:, None], net, nan2),
+            res_abs=jnp.where(pushes[:, None], absum, nan2),
+            eject_count=lane.eject_count + jnp.sum(cap.mask, axis=0).astype(jnp.int32))
+
     def finish(lane: Lane, flag, relax_status, p: Params, table) -> Lane:
         """Record the relaxed bump; stop the lane or start its next bump."""
         lane_rec = lane._replace(rec=record(lane, relax_status), rec_count=lane.rec_count + 1)
         if frames_every:
             lane_rec = keep_frame(lane_rec)
-        moved = travel(lane.dyn.dpos, lane.start, p, scene.stop.travel)
-        stop = stop_status(lane.n_eject, moved, lane.bump + 1, p)
+        if several:
+            moved = travel_each(lane.dyn.dpos, lane.start, p, scene.stop.travel)
+            each_stop, stop = stop_each(lane.n_eject, moved, lane.digger_status, lane.bump + 1, p)
+            lane_rec = lane_rec._replace(digger_status=each_stop)
+        else:
+            moved = travel(lane.dyn.dpos, lane.start, p, scene.stop.travel)
+            stop = stop_status(lane.n_eject, moved, lane.bump + 1, p)
         status = jnp.where(relax_status != Status.RUNNING, relax_status, stop)
-        going = next_automated(lane_rec, p) if automated else next_bump(lane_rec, p, table)
+        if several:
+            going = next_bumps(lane_rec, p)
+        else:
+            going = next_automated(lane_rec, p) if automated else next_bump(lane_rec, p, table)
         out = _where(status == Status.RUNNING, going, lane_rec._replace(status=status))
         return _where(flag, out, lane)
 

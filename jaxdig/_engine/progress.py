@@ -141,6 +141,9 @@ def lane_travel(scene: Scene, dpos, start) -> np.ndarray:
     moved = np.asarray(dpos, float) - np.asarray(start, float)
     if scene.stop.travel == "distance":
         return np.linalg.norm(moved, axis=-1)
+    if scene.n_diggers > 1:
+        # several diggers [..., K, 2] (docs/model.md §5.4): each along its own heading
+        return np.sum(moved * np.asarray(scene.heading_vectors, float), axis=-1)
     return moved @ np.asarray(scene.heading_vector, float)
 
 
@@ -159,6 +162,10 @@ def counts_of_record(record: dict) -> np.ndarray:
     """:data:`COUNTS` of a finished task's plain record, per realisation
     ``[R, len(COUNTS)]``."""
     cols = [np.asarray(record[name], float) for name in RECORD_COUNTS[:-1]]
+    # several diggers (docs/model.md §5.4): per-digger totals [R, K] as the
+    # lanes' counts (Engine.counts): the least ejections and travel, all pushes
+    cols = [c if c.ndim == 1 else (np.sum(c, -1) if name == "n_push_total" else np.min(c, -1))
+            for name, c in zip(RECORD_COUNTS, cols)]
     cols.append((np.asarray(record["status"]) != Status.RUNNING).astype(float))
     return np.stack(cols, axis=-1)
 

@@ -33,6 +33,28 @@ RECORD_FIELDS = {
 #: the record fields only an automated scene has (docs/model.md §5.3)
 AUTOMATED_RECORDS = ("theta", "phase")
 
+#: the record fields that hold one entry per digger in a scene with
+#: several (docs/model.md §5.4): their entries gain a leading [K]
+PER_DIGGER_RECORDS = ("kind", "n_ejected", "ejected", "n_push", "digger_position",
+                      "resistance_force", "resistance_abs", "push_displacement")
+
+
+def entry_shape(field: str, n_diggers: int = 1) -> tuple:
+    """The shape of one bump's entry of a record field: :data:`RECORD_FIELDS`'s,
+    with a leading [K] for a per-digger field of a scene with K > 1 diggers."""
+    shape = RECORD_FIELDS[field]
+    return ((n_diggers,) + shape) if n_diggers > 1 and field in PER_DIGGER_RECORDS else shape
+
+
+def along(moved: np.ndarray, heading) -> np.ndarray:
+    """Displacements [..., 2] along the heading: one digger's [2] (a
+    product with it), or several diggers' [K, 2] (each along its own,
+    ``moved`` [..., K, 2])."""
+    heading = np.asarray(heading, np.float64)
+    if heading.ndim == 1:
+        return moved @ heading
+    return np.sum(moved * heading, axis=-1)
+
 
 def record_fields(scene) -> tuple[str, ...]:
     """The record fields a scene's lanes write: :data:`RECORD_FIELDS`, less
@@ -73,19 +95,20 @@ FRAME_VARIABLES = {
 }
 
 
-def frame_shape(field: str, n_grains: int) -> tuple:
+def frame_shape(field: str, n_grains: int, n_diggers: int = 1) -> tuple:
     """The shape of one kept entry of a :class:`~jaxdig._engine.program.Frames` field."""
-    return {"bump": (), "positions": (n_grains, 2), "digger_position": (2,)}[field]
+    digger = (n_diggers, 2) if n_diggers > 1 else (2,)
+    return {"bump": (), "positions": (n_grains, 2), "digger_position": digger}[field]
 
 
-def empty_entries(field: str) -> np.ndarray:
+def empty_entries(field: str, n_diggers: int = 1) -> np.ndarray:
     """No entries of a record field (a realisation that recorded none)."""
-    return np.zeros((0,) + RECORD_FIELDS[field])
+    return np.zeros((0,) + entry_shape(field, n_diggers))
 
 
-def concatenated(parts: list, field: str) -> np.ndarray:
+def concatenated(parts: list, field: str, n_diggers: int = 1) -> np.ndarray:
     """One realisation's entries of ``field``, its chunks joined."""
-    return np.concatenate(parts) if parts else empty_entries(field)
+    return np.concatenate(parts) if parts else empty_entries(field, n_diggers)
 
 
 def assemble(entries: dict, lanes, packings, indices: Sequence[int], heading,
@@ -97,15 +120,18 @@ def assemble(entries: dict, lanes, packings, indices: Sequence[int], heading,
     (host arrays of :class:`jaxdig._engine.program.Lane`). ``frames``: the
     kept configurations (``frames[field][r]``, one array per realisation),
     padded likewise into the :data:`FRAME_VARIABLES`; None when the scene
-    keeps none (the record then has none of them)."""
+    keeps none (the record then has none of them). With several diggers
+    (``heading`` [K, 2], one per digger, docs/model.md §5.4) the per-digger
+    fields have a digger axis, and the record adds ``digger_status`` [R, K]."""
     n = len(indices)
-    cat = {f: [concatenated(parts, f) for parts in entries[f]] for f in RECORD_FIELDS
+    k_diggers = 1 if np.ndim(heading) == 1 else np.shape(heading)[0]
+    cat = {f: [concatenated(parts, f, k_diggers) for parts in entries[f]] for f in RECORD_FIELDS
            if f in entries}
     n_bumps = np.array([len(c) for c in cat["bump"]], dtype=np.int64)
     nb = int(n_bumps.max()) if n else 0
 
     def pad(field, fill, dtype):
-        out = np.full((n, nb) + RECORD_FIELDS[field], fill, dtype=dtype)
+        out = np.full((n, nb) + entry_shape(field, k_diggers), fill, dtype=dtype)
         for r, c in enumerate(cat[field]):
             out[r, : n_bumps[r]] = c
         return out
@@ -116,13 +142,17 @@ def assemble(entries: dict, lanes, packings, indices: Sequence[int], heading,
         n_frames = [len(f) for f in frames["bump"]]
         nf = max(n_frames, default=0)
         for name, (field, fill, dtype) in FRAME_VARIABLES.items():
-            shape = frame_shape(field, np.shape(packings.positions)[1])
+            shape = frame_shape(field, np.shape(packings.positions)[1], k_diggers)
             out = np.full((n, nf) + shape, fill, dtype=dtype)
             for r, c in enumerate(frames[field]):
                 out[r, : n_frames[r]] = c
             kept[name] = out
+    several = {}
+    if k_diggers > 1:
+        several["digger_status"] = np.asarray(lanes.digger_status, np.int64)
     return {
         **kept,
+        **several,
         "realisation": np.asarray(indices, dtype=np.int64),
         "status": np.asarray(lanes.status, dtype=np.int64),
         "n_bumps": n_bumps,
@@ -136,7 +166,7 @@ def assemble(entries: dict, lanes, packings, indices: Sequence[int], heading,
         "eject_count": np.asarray(lanes.eject_count, np.int64),
         "n_push_total": np.asarray(lanes.n_push, np.int64),
         "n_eject_total": np.asarray(lanes.n_eject, np.int64),
-        "travel": (final_dpos - np.asarray(packings.digger_position)) @ np.asarray(heading),
+        "travel": along(final_dpos - np.asarray(packings.digger_position), heading),
         "packing_phi": np.asarray(packings.phi, np.float64),
         "packing_max_overlap": np.asarray(packings.max_overlap, np.float64),
         "total_steps": np.asarray(lanes.total_steps, np.int64),
@@ -178,19 +208,27 @@ def to_recorded_bumps(record: dict, heading) -> dict:
     for name in ("n_push_total", "n_eject_total", "eject_count", "total_steps",
                  "final_digger_position", "travel"):
         out[name] = np.array(record[name], copy=True)
+    several = heading.ndim == 2
     for r in np.nonzero(record["status"] == Status.RUNNING)[0]:
         n = int(record["n_bumps"][r])
         kind = record["bump_kind"][r, :n]
         ejected = record["ejected_grains"][r, :n][kind == BumpKind.EJECTION]
+        if several:
+            # (several diggers, docs/model.md §5.4: per digger, kind [n, K])
+            out["n_push_total"][r] = record["n_push"][r, n - 1] if n else 0
+            out["n_eject_total"][r] = np.sum(np.where(kind == BumpKind.EJECTION,
+                                                      record["n_ejected"][r, :n], 0), axis=0)
+        else:
+            out["n_push_total"][r] = record["n_push"][r, n - 1] if n else 0
+            out["n_eject_total"][r] = np.sum(
+                record["n_ejected"][r, :n][kind == BumpKind.EJECTION])
         # (the pushes so far as recorded: a bump of protocol.capture_check
         # "pushed" can push and eject)
-        out["n_push_total"][r] = record["n_push"][r, n - 1] if n else 0
-        out["n_eject_total"][r] = np.sum(record["n_ejected"][r, :n][kind == BumpKind.EJECTION])
         out["eject_count"][r] = np.bincount(ejected[ejected >= 0],
                                             minlength=out["eject_count"].shape[1])
         out["total_steps"][r] = np.sum(record["relax_steps"][r, :n])
         if n:
             out["final_digger_position"][r] = record["digger_position"][r, n - 1]
-            out["travel"][r] = (record["digger_position"][r, n - 1]
-                                - record["initial_digger_position"][r]) @ heading
+            out["travel"][r] = along(record["digger_position"][r, n - 1]
+                                     - record["initial_digger_position"][r], heading)
     return out

@@ -17,6 +17,7 @@ import numpy as np
 from jax_md import partition, space
 
 from jaxdig import _backend  # noqa: F401  (x64 before JAX computes)
+from jaxdig.physics import diggers as D
 from jaxdig.physics import neighbors as N
 from jaxdig.physics import terms as T
 from jaxdig._params import params_from_scene  # noqa: F401  (re-exported)
@@ -85,6 +86,10 @@ class Model(NamedTuple):
     digger_ratio: float = 1.0
     stop_rule: str = "mean"
     vibration: bool = False
+    #: how many diggers (``digger.others``, docs/model.md §5.4): with more
+    #: than one, ``digger_contacts`` gives rows per digger [K, C, N, 2]
+    #: (:func:`jaxdig.physics.diggers.each_contacts`)
+    diggers: int = 1
 
 
 def make_space(scene: Scene):
@@ -162,6 +167,9 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
         active.append(("container_walls", T.container_walls(scene.box, law)))
     if fx.drag:
         active.append(("base_drag", T.base_drag()))
+    if fx.diggers > 1:
+        active = _several_diggers(active, displacement, fx.diggers)
+        dcontacts = D.each_contacts(dcontacts)
 
     if isinstance(leave_out, str) or not isinstance(leave_out, (tuple, list, set, frozenset)):
         raise ValueError(f"leave_out = {leave_out!r}: must be a tuple of term names")
@@ -243,7 +251,7 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
             if reaction is not None:
                 df = df + sums[-2:]
         if stop_energy_fn is None:
-            return Forces(gf, df, energy, energy / (b.pos.shape[0] + 1))
+            return Forces(gf, df, energy, energy / (b.pos.shape[0] + fx.diggers))
         walls = parts.get("container_walls")
         with jax.named_scope("authors_stop_energy"):
             pairs_total = pair_energy if se is None else pair_energy + jnp.sum(se)
@@ -259,7 +267,23 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
                  pruned=pruned, prune_ratio=N.prune_ratio(scene) if pruned else 1.0,
                  digger_radius=scene.digger.diameter / 2, digger_corner=N.digger_corner(scene),
                  digger_ratio=N.digger_ratio(scene) if pruned else 1.0, stop_rule=stop_rule,
-                 vibration=fx.vibration)
+                 vibration=fx.vibration, diggers=fx.diggers)
+
+
+def _several_diggers(active: list, displacement, n_diggers: int) -> list:
+    """The terms of a scene with several diggers (docs/model.md §5.4): the
+    grain-digger terms applied to each digger, the walls' energy summed over
+    them, and the digger-digger contacts after the digger's own terms."""
+    out = []
+    for name, term in active:
+        if name in ("digger_elastic", "digger_damping"):
+            term = D.each_digger(term)
+        elif name == "container_walls":
+            term = D.summed_energy(term)
+        out.append((name, term))
+        if name == "digger_elastic":
+            out.append(("digger_pairs", D.digger_pairs(displacement, n_diggers)))
+    return out
 
 
 def authors_stop_energy(geometry, *, recess: bool, wall_law: str = "mirror"):

@@ -8,8 +8,8 @@ import jax.numpy as jnp
 
 from jaxdig.physics.compose import Model
 from jaxdig.physics.terms import Bodies, Params
-from jaxdig.relax.state import (FIRE_ALPHA_START, Dynamics, Relaxer, accelerations, dot,
-                                kinetic_energy, make_init, masses)
+from jaxdig.relax.state import (FIRE_ALPHA_START, Dynamics, Relaxer, accelerations,
+                                digger_total, dot, kinetic_energy, make_init, masses)
 
 # FIRE constants (Bitzek et al. 2006); dt_start is the scene's relax.dt.
 FIRE_N_MIN = 5
@@ -33,9 +33,9 @@ def fire_mix(dyn: Dynamics, dt, dt_max, vel, dvel, f, fd, sums=None):
     """
     if sums is None:
         sums = jnp.sum(jnp.stack([dot(f, vel), dot(vel, vel), dot(f, f)]), axis=1)
-    power = sums[0] + dot(fd, dvel)
-    vv = sums[1] + dot(dvel, dvel)
-    ff = sums[2] + dot(fd, fd)
+    power = sums[0] + digger_total(dot(fd, dvel))
+    vv = sums[1] + digger_total(dot(dvel, dvel))
+    ff = sums[2] + digger_total(dot(fd, fd))
     a = 1 - dyn.fire_alpha
     scale = dyn.fire_alpha * jnp.sqrt(vv) / jnp.where(ff > 0, jnp.sqrt(ff), 1.0)
     uphill = power < 0

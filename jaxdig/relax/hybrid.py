@@ -20,9 +20,9 @@ from jaxdig.physics.terms import Bodies, Params
 from jaxdig.relax.chebyshev import (CHEBYSHEV_DIGGER_FRACTION, chebyshev_advance,
                                     chebyshev_creep)
 from jaxdig.relax.fire import FIRE_DT_MAX_FACTOR, fire_mix
-from jaxdig.relax.state import (FIRE_ALPHA_START, Dynamics, Relaxer, dot, drag_factors,
-                                make_init, make_init_exact_drag, masses, tick, vibrated,
-                                vibrating)
+from jaxdig.relax.state import (FIRE_ALPHA_START, Dynamics, Relaxer, digger_total, dot,
+                                drag_factors, make_init, make_init_exact_drag, masses,
+                                n_diggers, tick, vibrated, vibrating)
 
 #: the hybrid's FIRE phase never steps beyond this (time units at eps = 1):
 #: with unit masses the stiffest contact (two small grains, k = eps/d_s^2)
@@ -159,7 +159,7 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
         # phase None: read from the state; a phase code: fixed at trace time,
         # the flags become constants and XLA folds the other phases' selects
         # (and the arithmetic only they used) away
-        n_bodies = diam.shape[0] + 1
+        n_bodies = diam.shape[0] + n_diggers(dyn.dvel)
         phase_code, given = phase, dyn
         shaking = None
         if dyn.clock is not None:
@@ -254,11 +254,11 @@ def hybrid(model: Model, scheme: str = "one-eval", creep: bool = False,
                                                                  sums[:3])
         if model.stop_rule == "authors":
             n = diam.shape[0]
-            ke_damped = 0.5 * sums[3] / n + 0.5 * p.digger_mass * dot(dvel, dvel)
-            ke_fire = (0.5 * jnp.maximum(mixed_sq - dot(dmixed, dmixed), 0.0) / n
-                       + 0.5 * dot(dmixed, dmixed))
+            ke_damped = 0.5 * sums[3] / n + 0.5 * p.digger_mass * digger_total(dot(dvel, dvel))
+            d_sq = digger_total(dot(dmixed, dmixed))
+            ke_fire = 0.5 * jnp.maximum(mixed_sq - d_sq, 0.0) / n + 0.5 * d_sq
         else:
-            ke_damped = 0.5 * (sums[3] + p.digger_mass * dot(dvel, dvel)) / n_bodies
+            ke_damped = 0.5 * (sums[3] + p.digger_mass * digger_total(dot(dvel, dvel))) / n_bodies
             ke_fire = 0.5 * mixed_sq / n_bodies
         vel = jnp.where(fire_on, mixed, vel)
         dvel = jnp.where(fire_on, dmixed, dvel)

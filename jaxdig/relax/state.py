@@ -156,7 +156,7 @@ def kinetic_energy(vel, dvel, diam, p: Params, rule: str = "mean"):
         n = diam.shape[0]
         return 0.5 * jnp.sum(m[:, None] * vel ** 2) / n + 0.5 * md * jnp.sum(dvel ** 2)
     total = 0.5 * jnp.sum(m[:, None] * vel ** 2) + 0.5 * md * jnp.sum(dvel ** 2)
-    return total / (diam.shape[0] + 1)
+    return total / (diam.shape[0] + n_diggers(dvel))
 
 
 def bodies(dyn: Dynamics, diam) -> Bodies:
@@ -208,6 +208,18 @@ def make_init_exact_drag(model: Model):
     def init(b: Bodies, nbr_idx, p: Params) -> Dynamics:
         return base(b, nbr_idx, without_drag(p))
     return init
+
+
+def n_diggers(dvel) -> int:
+    """How many diggers a state holds (static): 1 for one digger's [2]
+    arrays, K for several diggers' [K, 2] (docs/model.md §5.4)."""
+    return 1 if dvel.ndim == 1 else dvel.shape[0]
+
+
+def digger_total(x):
+    """A per-digger quantity (a :func:`dot` of digger vectors) summed over
+    the diggers: one digger's scalar as it is, several diggers' [K] summed."""
+    return x if x.ndim == 0 else jnp.sum(x)
 
 
 def dot(a, b):
