@@ -383,7 +383,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
             print(path)
         return 0
     ds = _open_netcdf_arg(args.results, want_results=True)
-    result = _analyse_arg(args.results, ds, _analysis_options(args))
+    # (several diggers, docs/model.md §5.4: their tracks only, no analysis)
+    result = (None if "digger" in ds.dims
+              else _analyse_arg(args.results, ds, _analysis_options(args)))
     from jaxdig import plots
 
     out.mkdir(exist_ok=True)

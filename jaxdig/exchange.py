@@ -61,9 +61,11 @@ class Configuration(NamedTuple):
       bump: the bump after whose relaxation the state is (-1: the packing as
         generated, before bump 0).
       kind: the bump's kind (:class:`jaxdig.status.BumpKind` name).
-      n_push: pushes so far.
+      n_push: pushes so far (with several diggers, docs/model.md §5.4: of
+        all of them; ``kind`` then names each digger's, joined by commas).
       positions: grain centres [N, 2].
-      digger_position: the digger centre [2] (unwrapped).
+      digger_position: the digger centre [2] (unwrapped); several diggers'
+        centres [K, 2].
       ejected: [N] True for the grains captured and ejected so far.
     """
     bump: int
@@ -100,7 +102,11 @@ def _ejected_by(one: xr.Dataset, bump: int, n_grains: int) -> np.ndarray:
     return out
 
 
-def _kind_name(code: int) -> str:
+def _kind_name(code) -> str:
+    """A bump kind's name; several diggers' kinds (docs/model.md §5.4), one
+    per digger, joined by commas."""
+    if np.ndim(code):
+        return ",".join(BumpKind(int(c)).name.lower() for c in np.ravel(code))
     return BumpKind(int(code)).name.lower()
 
 
@@ -135,9 +141,9 @@ def configurations(ds: xr.Dataset, realisation: int = 0, every: int | None = Non
             b = int(b)
             if b < 0:
                 continue
-            if b % every and kinds[b] != BumpKind.EJECTION:
+            if b % every and not np.any(kinds[b] == BumpKind.EJECTION):
                 continue
-            out.append(Configuration(b, _kind_name(kinds[b]), int(pushes[b]),
+            out.append(Configuration(b, _kind_name(kinds[b]), int(np.sum(pushes[b])),
                                      one.frame_positions.values[f],
                                      one.frame_digger_position.values[f],
                                      _ejected_by(one, b, n_grains)))
@@ -151,7 +157,7 @@ def configurations(ds: xr.Dataset, realisation: int = 0, every: int | None = Non
     # (a realisation still running, in the results so far of `jaxdig peek`:
     # its final positions are those of a bump still relaxing, so not a state)
     if last >= 0 and (not out or out[-1].bump != last) and not _running(one):
-        out.append(Configuration(last, _kind_name(kinds[last]), int(pushes[last]),
+        out.append(Configuration(last, _kind_name(kinds[last]), int(np.sum(pushes[last])),
                                  one.final_positions.values, one.final_digger_position.values,
                                  _ejected_by(one, last, n_grains)))
     return out
@@ -402,7 +408,10 @@ def write_xyz(ds: xr.Dataset, path: str | os.PathLike, *, realisation: int = 0,
 
     In a periodic scene the grains are written wrapped into the box and the
     digger too (its unwrapped position is in the header as
-    ``digger_unwrapped``); ``pbc="T T F"``.
+    ``digger_unwrapped``); ``pbc="T T F"``. With several diggers (docs/model.md
+    §5.4) every digger is an ``X`` line after the grains, in digger order
+    (``digger_unwrapped`` lists them all), and ``kind`` each digger's bump
+    kind, joined by commas.
     """
     from jaxdig import results
     from jaxdig._checkpoint_io import atomic_write
@@ -418,10 +427,12 @@ def write_xyz(ds: xr.Dataset, path: str | os.PathLike, *, realisation: int = 0,
     props = "species:S:1:pos:R:3:diameter:R:1:ejected:I:1"
     out = []
     for c in states:
-        dpos = np.asarray(c.digger_position, np.float64)
+        # one digger [2], or several [K, 2] (docs/model.md §5.4): one X line each
+        dpos = np.atleast_2d(np.asarray(c.digger_position, np.float64))
         shown = np.mod(dpos, [L, W]) if periodic else dpos
-        extra = (f' digger_unwrapped="{dpos[0]:.10f} {dpos[1]:.10f}"' if periodic else "")
-        out.append(str(len(diam) + 1))
+        unwrapped = " ".join(f"{x:.10f} {y:.10f}" for x, y in dpos)
+        extra = f' digger_unwrapped="{unwrapped}"' if periodic else ""
+        out.append(str(len(diam) + len(dpos)))
         out.append(f'Lattice="{L:.10g} 0.0 0.0 0.0 {W:.10g} 0.0 0.0 0.0 1.0" '
                    f'Properties={props} pbc={pbc} realisation={int(realisation)} '
                    f'bump={c.bump} kind={c.kind} n_push={c.n_push} '
@@ -429,8 +440,8 @@ def write_xyz(ds: xr.Dataset, path: str | os.PathLike, *, realisation: int = 0,
         grains = np.mod(c.positions, [L, W]) if periodic else c.positions
         for s, (x, y), d, e in zip(species, grains, diam, c.ejected):
             out.append(f"{s} {x:.10f} {y:.10f} 0.0 {d:.6f} {int(e)}")
-        out.append(f"{XYZ_SPECIES[2]} {shown[0]:.10f} {shown[1]:.10f} 0.0 "
-                   f"{scene.digger.diameter:.6f} 0")
+        for x, y in shown:
+            out.append(f"{XYZ_SPECIES[2]} {x:.10f} {y:.10f} 0.0 {scene.digger.diameter:.6f} 0")
     text = "\n".join(out) + "\n"
 
     def write(tmp):

@@ -177,7 +177,8 @@ class Packings(NamedTuple):
     @classmethod
     def from_arrays(cls, positions, diameters, digger_position, scene: Scene | None = None,
                     indices=None) -> "Packings":
-        """Wrap given configurations ([n, N, 2], [n, N], [n, 2]) as packings
+        """Wrap given configurations ([n, N, 2], [n, N], [n, 2]; with a scene
+        of several diggers [n, K, 2], docs/model.md §5.4) as packings
         (hand-made or external starting states); phi is computed when a
         scene is given, otherwise NaN; so is the largest overlap (grain
         pairs, the full digger disk, the walls), otherwise NaN. A wrong
@@ -188,8 +189,14 @@ class Packings(NamedTuple):
         n, grains = positions.shape[:2]
         diameters = checked_array("diameters", diameters, (n, grains),
                                   f"[n, N] = [{n}, {grains}], as positions")
-        digger_position = checked_array("digger_position", digger_position, (n, 2),
-                                        f"[n, 2] = [{n}, 2], as positions")
+        k = scene.n_diggers if scene is not None else 1
+        if k == 1:
+            digger_position = checked_array("digger_position", digger_position, (n, 2),
+                                            f"[n, 2] = [{n}, 2], as positions")
+        else:   # several diggers (docs/model.md §5.4): every centre
+            digger_position = checked_array("digger_position", digger_position, (n, k, 2),
+                                            f"[n, K, 2] = [{n}, {k}, 2], as positions and "
+                                            f"the scene's diggers")
         if indices is not None:
             indices = np.asarray(indices)
             if indices.shape != (n,) or (n and not np.issubdtype(indices.dtype, np.integer)):
@@ -214,11 +221,13 @@ def _overlap_np(scene: Scene, pos, diam, dpos) -> float:
         dr -= box * np.round(dr / box)
     pair = 0.5 * (diam[:, None] + diam[None, :]) - np.linalg.norm(dr, axis=-1)
     np.fill_diagonal(pair, -np.inf)
-    dd = pos - dpos
-    if scene.periodic:
-        dd -= box * np.round(dd / box)
-    worst = max(np.max(pair, initial=-np.inf),
-                np.max(scene.digger.diameter / 2 + 0.5 * diam - np.linalg.norm(dd, axis=-1)))
+    worst = np.max(pair, initial=-np.inf)
+    for centre in np.reshape(dpos, (-1, 2)):   # one digger, or several (§5.4)
+        dd = pos - centre
+        if scene.periodic:
+            dd -= box * np.round(dd / box)
+        worst = max(worst, np.max(scene.digger.diameter / 2 + 0.5 * diam
+                                  - np.linalg.norm(dd, axis=-1)))
     if not scene.periodic:
         half = 0.5 * diam[:, None]
         worst = max(worst, np.max(np.maximum(half - pos, half - (box - pos))))

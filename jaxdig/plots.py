@@ -235,7 +235,11 @@ def trajectory(ds: xr.Dataset, realisation: int | None = None, *,
     trajectory after each ejection (green dots joined by a black line), and
     the x component against N_push / N_push^tot (paper Fig. 9a, b). An
     automated run (docs/model.md §5.3) colours the positions by the heading
-    Theta of their bump and adds Theta against N_push / N_push^tot."""
+    Theta of their bump and adds Theta against N_push / N_push^tot. With
+    several diggers (docs/model.md §5.4) one track per digger, in its own
+    colour, and each digger's x against its own N_push."""
+    if "digger" in ds.dims:
+        return _trajectories(ds, realisation, path)
     r = _realisation_index(ds, realisation)
     valid = results.valid_bumps(ds).values[r]
     pos = ds["digger_position"].values[r][valid]
@@ -270,6 +274,39 @@ def trajectory(ds: xr.Dataset, realisation: int | None = None, *,
     bx.set_xlabel("N_push / N_push^tot")
     bx.set_ylabel("x [d_s]")
     fig.suptitle(f"{_scene_label(ds)}, realisation {int(ds['realisation'].values[r])}")
+    return _finish(fig, path)
+
+
+def _trajectories(ds: xr.Dataset, realisation, path) -> Figure:
+    """:func:`trajectory` of several diggers: each digger's relaxed positions
+    after every bump (small dots) and its track through its ejections
+    (circles joined by a line), in one colour per digger; its start is a
+    cross. Beside it each digger's x against N_push / N_push^tot (its own)."""
+    r = _realisation_index(ds, realisation)
+    valid = results.valid_bumps(ds).values[r]
+    fig, (ax, bx) = _figure(10.0, 4.2, 2)
+    for k in range(ds.sizes["digger"]):
+        colour = _CYCLE[k % len(_CYCLE)]
+        pos = ds["digger_position"].values[r][valid][:, k]
+        n_push = ds["n_push"].values[r][valid][:, k].astype(float)
+        total = max(float(ds["n_push_total"].values[r, k]), 1.0)
+        event = ds["bump_kind"].values[r][valid][:, k] == results.BUMP_EJECTION
+        ax.plot(pos[:, 0], pos[:, 1], ".", color=colour, alpha=0.35, markersize=2)
+        track = np.vstack([pos[:1], pos[event]])
+        ax.plot(track[:, 0], track[:, 1], "-", color=colour, linewidth=1)
+        ax.plot(pos[event, 0], pos[event, 1], "o", color=colour, markersize=3,
+                label=f"digger {k}: {int(np.sum(ds['n_eject_total'].values[r, k]))} ejected")
+        ax.plot(pos[:1, 0], pos[:1, 1], "x", color="black", markersize=6)
+        bx.plot(n_push / total, pos[:, 0], "-", color=colour, linewidth=0.8)
+        bx.plot(n_push[event] / total, pos[event, 0], "o", color=colour, markersize=3)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [d_s]")
+    ax.set_ylabel("y [d_s]")
+    _legend(ax, 8)
+    bx.set_xlabel("N_push / N_push^tot (each digger's own)")
+    bx.set_ylabel("x [d_s]")
+    fig.suptitle(f"{_scene_label(ds)}, realisation {int(ds['realisation'].values[r])}, "
+                 f"{ds.sizes['digger']} diggers")
     return _finish(fig, path)
 
 
@@ -418,6 +455,14 @@ def plot_all(ds: xr.Dataset, out_dir: str | os.PathLike, *, analysed: xr.Dataset
       The paths written.
     """
     out = Path(out_dir)
+    if "digger" in ds.dims:
+        # several diggers (docs/model.md §5.4): their tracks; the analysis
+        # and its figures are the one-digger scene's
+        if realisation is None:
+            travel = np.nansum(ds["travel"].values, axis=1)
+            realisation = int(ds["realisation"].values[int(np.nanargmax(travel))])
+        return [_finish(trajectory(ds, realisation), out / "trajectory.png", dpi) and
+                out / "trajectory.png"]
     a = analysed if analysed is not None else analysis.analyze(ds)
     if realisation is None:
         realisation = int(ds["realisation"].values[int(np.nanargmax(ds["travel"].values))])

@@ -69,6 +69,10 @@ def _check_run_arguments(scene, seed, strategy, push_table, packings, n_lanes, c
         raise ArgumentError(f"seed = {seed!r}: must be an integer in [0, 2**63)")
     if strategy != "auto" and strategy not in STRATEGIES:
         raise ArgumentError(f"strategy = {strategy!r}: must be one of auto, {', '.join(STRATEGIES)}")
+    if push_table is not None and scene.n_diggers > 1:
+        raise ArgumentError(f"push_table: the scene has {scene.n_diggers} diggers "
+                            f"(digger.others), each drawing its pushes from its own stream; a "
+                            f"push table is for one digger")
     if push_table is not None:
         shape = np.shape(push_table)
         if len(shape) != 3 or shape[0] != n_lanes or shape[1] < 1 or shape[2] != 2:
