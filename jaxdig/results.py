@@ -20,6 +20,11 @@ Per bump (``realisation, bump[, ...]``), docs/model.md §5-6: ``digger_position`
 ``relax_steps``, ``pe``, ``ke``, ``resistance_force``, ``resistance_abs``,
 ``push_displacement``, ``relax_status``; an automated scene's results
 (docs/model.md §5.3) add ``heading_angle`` (Theta) and ``bump_phase``.
+A scene with several diggers (``digger.others``, docs/model.md §5.4) adds a
+``digger`` dimension to the per-digger variables (:data:`PER_DIGGER`: the
+digger's track, bump kinds, which may then be ``held``, captures, pushes,
+forces, its start, end and totals) and ``digger_status`` (realisation,
+digger), each digger's stop code.
 Per grain (``realisation, grain[, xy]``): ``initial_positions``,
 ``diameters``, ``final_positions``, ``eject_count``.
 Per realisation: ``status``, ``stop_reason`` (the status as a name),

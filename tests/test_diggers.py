@@ -351,3 +351,12 @@ def test_export_xyz_writes_every_digger(two_runs, tmp_path):
     got = np.array([[float(v) for v in line.split()[1:3]] for line in last])
     np.testing.assert_allclose(got, ens.final_digger_position.values[0], atol=1e-9)
     assert "kind=" in lines[frames * 0 + 1]
+
+
+def test_the_analysis_refuses_several_diggers_in_one_line(two_runs):
+    from jaxdig import analysis
+    from jaxdig.errors import JaxdigError
+    ens, _ = two_runs
+    with pytest.raises(JaxdigError) as info:
+        analysis.analyze(ens)
+    assert "2 diggers" in _one_line(info.value, "digger.others")

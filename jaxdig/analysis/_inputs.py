@@ -29,6 +29,11 @@ def check_number(name: str, value: Any, lo: float, hi: float = math.inf, *, inte
 
 
 def require(ds: xr.Dataset, names: Sequence[str]) -> None:
+    if "digger" in ds.dims:
+        # several diggers (docs/model.md §5.4): the paper's statistics are
+        # of one digger's run
+        raise JaxdigError(f"the results hold {ds.sizes['digger']} diggers (digger.others, "
+                          f"docs/model.md §5.4): the analysis reads one digger's results")
     missing = [n for n in names if n not in ds.variables]
     if missing:
         raise JaxdigError(f"dataset lacks {', '.join(missing)}: not a jaxdig results dataset")
