@@ -260,8 +260,8 @@ def _cmd_peek(args: argparse.Namespace) -> int:
     for r in range(ds.sizes["realisation"]):
         one = ds.isel(realisation=r)
         print(f"realisation {int(one.realisation)}: {int(one.n_bumps)} bumps, "
-              f"{int(one.n_eject_total)} ejected, {int(one.n_push_total)} pushes, travel "
-              f"{float(one.travel) / diameter:.3f} D_d, {one.stop_reason.item()}")
+              f"{int(one.n_eject_total.sum())} ejected, {int(one.n_push_total.sum())} pushes, "
+              f"travel {float(one.travel.min()) / diameter:.3f} D_d, {one.stop_reason.item()}")
     print(f"{ds.sizes['realisation']} realisations, {int(ds.n_bumps.sum())} bumps, "
           f"{int(ds.total_steps.sum())} steps, {float(ds.wall_time):.0f} s of compute "
           f"(the longest task)")
@@ -774,14 +774,17 @@ def resume_command(args, out: Path) -> str:
 
 
 def _summary(ds) -> None:
+    """One line per realisation; with several diggers (docs/model.md §5.4)
+    the pushes and ejections of all of them and the least travel."""
     from jaxdig.status import STOP_REASONS
 
     print(f"{'realisation':>11} {'bumps':>6} {'pushes':>7} {'ejected':>7} {'travel/D_d':>10}  stop",
           file=sys.stderr)
     d = float(ds.attrs.get("scene.digger.diameter", 1.0))
     for r in range(ds.sizes["realisation"]):
-        print(f"{int(ds.realisation[r]):>11} {int(ds.n_bumps[r]):>6} {int(ds.n_push_total[r]):>7} "
-              f"{int(ds.n_eject_total[r]):>7} {float(ds.travel[r]) / d:>10.3f}  "
+        print(f"{int(ds.realisation[r]):>11} {int(ds.n_bumps[r]):>6} "
+              f"{int(ds.n_push_total[r].sum()):>7} {int(ds.n_eject_total[r].sum()):>7} "
+              f"{float(ds.travel[r].min()) / d:>10.3f}  "
               f"{STOP_REASONS.get(int(ds.status[r]), '?')}", file=sys.stderr)
 
 

@@ -360,3 +360,19 @@ def test_the_analysis_refuses_several_diggers_in_one_line(two_runs):
     with pytest.raises(JaxdigError) as info:
         analysis.analyze(ens)
     assert "2 diggers" in _one_line(info.value, "digger.others")
+
+
+def test_jaxdig_run_and_export_xyz_on_the_command_line(tmp_path, capsys):
+    """``jaxdig run`` of a several-digger scene file (its summary sums the
+    diggers' pushes and ejections) and ``export-xyz`` of its results."""
+    scene = tmp_path / "two.toml"
+    scene.write_text(TWO.to_toml())
+    out = tmp_path / "run.nc"
+    assert jaxdig.cli.main(["run", "--scene", str(scene), "--realisations", "1",
+                            "--max-bumps", "6", "--workers", "1", "--strategy", "map",
+                            "--quiet", "--out", str(out)]) == 0
+    ds = results.load(out)
+    assert ds.sizes["digger"] == 2 and int(ds.n_bumps[0]) == 6
+    xyz = tmp_path / "two.xyz"
+    assert jaxdig.cli.main(["export-xyz", str(out), str(xyz)]) == 0
+    assert int(xyz.read_text().splitlines()[0]) == ds.sizes["grain"] + 2
