@@ -253,8 +253,7 @@ class FieldRule:
         if self.kind == "point":
             return f"{either}[x, y]"
         if self.kind == "diggers":
-            return (f"a list of at most {MAX_OTHER_DIGGERS} [x, y, heading] (d_s, d_s, "
-                    f"degrees in [-360, 360]), [] for none")
+            return f"at most {MAX_OTHER_DIGGERS} [x, y, heading], [] for none"
         hi = self.hi_text if callable(self.hi) else self.hi
         return either + ("an integer " if self.kind == "integer" else "") + _bounds_text(
             self.lo, hi, lo_open=self.lo_open, hi_open=self.hi_open)
@@ -380,10 +379,9 @@ _rules(
     heading=FieldRule("digging direction, from +x", unit="degrees", lo=-360.0, hi=360.0),
     mass=FieldRule("digger mass", unit="m_s", lo=0.0, hi=1e12, derived=0.0,
                    auto_doc="area rule (D_d / d_s)^2", note=f'0: also "{AUTO}"'),
-    others=FieldRule("more diggers beside this one (§5.4), each [x, y, heading] at bump 0: "
-                     "its centre and digging direction", kind="diggers",
-                     note="the same diameter, recess and mass; inside the walls, not "
-                          "overlapping; numerical protocol, no coast, the mean stop rule"),
+    # (several diggers share the diameter, recess and mass; Scene refuses
+    # what they do not run: docs/model.md §5.4)
+    others=FieldRule("more diggers (§5.4)", unit="d_s, d_s, deg", kind="diggers"),
 )
 
 

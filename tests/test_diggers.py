@@ -101,7 +101,7 @@ def test_what_several_diggers_do_not_run_is_refused(change, words):
 def test_toml_round_trip_show_scene_and_old_files(tmp_path, capsys):
     path = tmp_path / "two.toml"
     text = TWO.to_toml()
-    assert "others = [[26.0, 6.0, 180.0]]" in text and "more diggers beside this one" in text
+    assert "others = [[26.0, 6.0, 180.0]]" in text and "more diggers (§5.4) [d_s, d_s, deg]" in text
     assert "others = []" in TINY.to_toml()
     path.write_text(text)
     assert load_scene(path) == TWO
