@@ -45,6 +45,23 @@ class Vibration(NamedTuple):
     offset: jax.Array
 
 
+class SleepParams(NamedTuple):
+    """Sleeping grains' thresholds (``sleep.*``, docs/model.md §5.3), traced.
+
+    Attributes:
+      speed, force: a grain may sleep below both (d_s / t0, eps / d_s).
+      interval: steps between looks for grains that may sleep (int).
+      room: how far the digger may fly (coasting) before it could reach a
+        sleeping grain outside the integrated region (d_s): infinite in the
+        scene's values; the sleeping relaxer sets it per step
+        (``jaxdig.relax.sleeping``).
+    """
+    speed: jax.Array
+    force: jax.Array
+    interval: jax.Array
+    room: jax.Array
+
+
 class Params(NamedTuple):
     """Traced model coefficients: changing one never recompiles.
 
@@ -73,6 +90,8 @@ class Params(NamedTuple):
       vibration: the recess's :class:`Vibration`, or None (no leaves, so
         nothing in the traced program) where the scene has none
         (``Scene.effects().vibration``).
+      sleep: sleeping grains' :class:`SleepParams`, or None (no leaves)
+        where the scene integrates every grain (``Scene.effects().sleeping``).
     """
     eps: jax.Array
     b_n: jax.Array
@@ -97,6 +116,7 @@ class Params(NamedTuple):
     max_travel: jax.Array
     chunk_steps: jax.Array
     vibration: Vibration | None = None
+    sleep: SleepParams | None = None
 
 
 def params_from_scene(scene: Scene, dtype=None) -> Params:
@@ -118,7 +138,14 @@ def params_from_scene(scene: Scene, dtype=None) -> Params:
         max_travel=a(scene.stop.max_travel * d.diameter),
         chunk_steps=jnp.asarray(scene.numerics.chunk_steps, jnp.int32),
         vibration=_vibration(scene, a) if scene.effects().vibration else None,
+        sleep=_sleep(scene, a) if scene.effects().sleeping else None,
     )
+
+
+def _sleep(scene: Scene, a) -> SleepParams:
+    s = scene.sleep
+    return SleepParams(speed=a(s.speed), force=a(s.force),
+                       interval=jnp.asarray(s.interval, jnp.int32), room=a(math.inf))
 
 
 def _vibration(scene: Scene, a) -> Vibration:
@@ -148,4 +175,5 @@ def static_part(scene: Scene) -> Scene:
         "digger.heading": 0.0, "digger.mass": 1.0, "numerics.chunk_steps": 1,
         "vibration.amplitude": 0.5 * scene.digger.recess if shakes else 0.0,
         "vibration.frequency": 1.0, "vibration.duration": 1.0 if shakes else 0.0,
+        "sleep.speed": 1.0, "sleep.force": 1.0, "sleep.interval": 1,
     })

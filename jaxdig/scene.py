@@ -36,7 +36,7 @@ from typing import Any, Mapping
 
 __all__ = [
     "SceneError", "Container", "Grains", "Digger", "Contact", "Protocol",
-    "Relax", "Vibration", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
+    "Relax", "Vibration", "Sleep", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
     "load_scene", "PRESETS", "AUTO", "FIELD_RULES", "FieldRule", "PAPER_PROGRAM", "SPEC_READING",
     "SPEC_SUFFIX", "is_preset",
 ]
@@ -610,6 +610,43 @@ class Vibration:
         return self.amplitude > 0 and self.duration > 0
 
 
+_rules(
+    "sleep",
+    enabled=FieldRule("integrate only the grains that are awake", kind="bool",
+                      note="false: every grain, the exact integration"),
+    speed=FieldRule("a grain may sleep below this speed", unit="d_s / t0", lo=0.0, hi=1e3),
+    force=FieldRule("and below this net force", unit="eps / d_s", lo=0.0, hi=1e3),
+    interval=FieldRule("steps between looks for grains that may sleep", kind="integer",
+                       lo=1, hi=10**6),
+)
+
+
+@dataclass(frozen=True)
+class Sleep:
+    """Sleeping grains (docs/model.md §5.3; off by default).
+
+    With ``enabled`` the damped dynamics integrates only the grains that
+    are awake: a grain whose speed is below ``speed`` and whose net force
+    is below ``force`` (and that no such grain, nor the digger, is near)
+    falls asleep with its velocity set to zero and its position held; it
+    wakes when an awake grain or the digger comes within its contact range
+    plus the neighbour-list skin. ``interval``: the steps between looks for
+    grains that may fall asleep (wake-ups do not wait for it). The
+    defaults keep a push's relaxed digger within ~1e-6 d_s of the full
+    integration's (``benchmarks/sleeping.py``). Needs ``relax.method =
+    "verlet"`` (with or without ``coast``), ``relax.stop_rule = "mean"``,
+    ``numerics.neighbor_format = "half-pruned"`` and a still recess.
+    Off, nothing of it is compiled and a run is bit for bit the plain
+    one."""
+    enabled: bool = False
+    speed: float = 1e-8
+    force: float = 1e-8
+    interval: int = 64
+
+    def __post_init__(self):
+        _validate(self, "sleep")
+
+
 TRAVEL_MEASURES = ("heading", "distance")
 
 
@@ -713,6 +750,7 @@ SECTIONS: dict[str, type] = {
     "protocol": Protocol, "relax": Relax, "vibration": Vibration, "stop": Stop,
     "numerics": Numerics,
 }
+SECTIONS["sleep"] = Sleep
 
 
 @dataclass(frozen=True)
@@ -728,6 +766,7 @@ class Effects:
     recess: bool
     drag: bool
     vibration: bool = False
+    sleeping: bool = False
 
 
 @dataclass(frozen=True)
@@ -747,6 +786,7 @@ class Scene:
     stop: Stop = field(default_factory=Stop)
     numerics: Numerics = field(default_factory=Numerics)
     vibration: Vibration = field(default_factory=Vibration)
+    sleep: Sleep = field(default_factory=Sleep)
 
     def __post_init__(self):
         FIELD_RULES["name"].check("name", self.name)
@@ -785,6 +825,21 @@ class Scene:
                 f"grains.count = {self.grains.count!r}: the grains cannot fit, must be "
                 f"< {int(PHI_MAX * free / self.mean_grain_area)}")
         self._check_vibration()
+        self._check_sleep()
+
+    def _check_sleep(self) -> None:
+        """What sleeping grains need of the other sections (docs/model.md §5.3)."""
+        if not self.sleep.enabled:
+            return
+        needs = (("relax.method", self.relax.method, "verlet"),
+                 ("relax.stop_rule", self.relax.stop_rule, "mean"),
+                 ("numerics.neighbor_format", self.numerics.neighbor_format, "half-pruned"))
+        for path, value, want in needs:
+            if value != want:
+                raise SceneError(f"sleep.enabled = true: needs {path} = \"{want}\", got {value!r}")
+        if self.vibration.on:
+            raise SceneError(f"sleep.enabled = true: needs a still recess, got vibration.amplitude "
+                             f"= {self.vibration.amplitude!r}")
 
     def _check_vibration(self) -> None:
         """The vibration's bounds that other sections set (docs/model.md §5.2):
@@ -914,6 +969,7 @@ class Scene:
             recess=self.digger.recess > 0,
             drag=c.mu > 0,
             vibration=self.vibration.on and self.digger.recess > 0,
+            sleeping=self.sleep.enabled,
         )
 
     @property

@@ -117,6 +117,10 @@ def step_due(model: Model, nbrs, dyn: Dynamics, steps, p: Params, *, sequenced: 
     the skin check after the step's energy (``needs_rebuild(...,
     after=pe)``); (the benchmarks time it without)."""
     ok = jnp.isfinite(dyn.pe) & (dyn.ke < DIVERGENCE_KE)
+    if dyn.sleep is not None:
+        # sleeping grains (docs/model.md §5.3): the relaxer checks its awake
+        # grains against the list itself, and is due whenever it would be stale
+        return converged(dyn, p) | (steps >= p.max_steps) | ~ok | dyn.sleep.due
     return (converged(dyn, p) | (steps >= p.max_steps) | ~ok
             | needs_rebuild(model, nbrs, dyn.pos, after=dyn.pe if sequenced else None,
                             dpos=dyn.dpos))
@@ -320,7 +324,8 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
     # (each carries only its phase's arithmetic), in the order a relaxation
     # passes through them (the hybrid: damped, creep, FIRE), or the
     # relaxer's one step
-    lane_steps = (tuple(sorted(enumerate(relaxer.phases), key=lambda ks: PHASE_ORDER.index(ks[0])))
+    lane_steps = (tuple(sorted(enumerate(relaxer.phases),
+                               key=lambda ks: (PHASE_ORDER + (ks[0],)).index(ks[0])))
                   or ((None, relaxer.step),))
 
     def lane_chunk(lane: Lane, p: Params, table) -> Lane:
@@ -378,11 +383,20 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
             # (False, derived from the lane's data so that inside shard_map it
             # varies over the lanes like the loops' outputs)
             dyn, steps, due = L.dyn, L.steps, L.steps < 0
+            if relaxer.prepare is not None:
+                dyn = relaxer.prepare(dyn, L.diam, L.nbrs.idx, p)
             for n, (k, step) in enumerate(lane_steps):
                 last = n == len(lane_steps) - 1 and n > 0
                 before = tuple(c for c, _ in lane_steps[:n]) if last else ()
                 dyn, steps, it, due = steps_in(k, step, dyn, L.nbrs, steps, it, due, before)
-            nbrs = update_neighbors(model, L.nbrs, dyn.pos, dyn.dpos)  # jax-md's skin/2 rule
+            if dyn.sleep is None:
+                nbrs = update_neighbors(model, L.nbrs, dyn.pos, dyn.dpos)  # jax-md's skin/2 rule
+            else:
+                # sleeping grains: only the awake ones move, and the relaxer
+                # says when one of them (or the digger) has moved skin/2
+                nbrs = jax.lax.cond(dyn.sleep.stale,
+                                    lambda n: update_neighbors(model, n, dyn.pos, dyn.dpos),
+                                    lambda n: n, L.nbrs)
             relax_status = outcome(dyn, steps, p)
             # at the step limit unconverged, outcome() says STEP_LIMIT
             done = converged(dyn, p) | (relax_status != Status.RUNNING)

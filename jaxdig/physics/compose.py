@@ -185,7 +185,9 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
     def forces(b: Bodies, nbr_idx, p: Params) -> Forces:
         # a pruned list's PairIndex: the pairs, and the digger's candidates
         # (every grain where it lists them all)
-        near = None
+        near = real = None
+        if isinstance(nbr_idx, N.SubIndex):
+            nbr_idx, real = nbr_idx.pairs, nbr_idx.real
         if isinstance(nbr_idx, N.PairIndex):
             nbr_idx, near = nbr_idx.pairs, nbr_idx.near
             if near.shape[-1] >= b.pos.shape[0]:
@@ -223,6 +225,12 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
             if not isinstance(c.grain_force, T.SlotForce):
                 gf = gf + c.grain_force
             df, energy = df + c.digger_force, energy + c.energy
+            if real is not None:
+                # (a part of the grains: its padding slots add nothing)
+                c = c._replace(
+                    reaction=None if c.reaction is None else jnp.where(real[:, None], c.reaction, 0.0),
+                    grain_energy=None if c.grain_energy is None
+                    else jnp.where(real, c.grain_energy, 0.0))
             if c.reaction is not None:
                 reaction = c.reaction if reaction is None else reaction + c.reaction
             if c.grain_energy is not None:

@@ -29,7 +29,7 @@ from jaxdig.scene import Scene
 if TYPE_CHECKING:
     from jaxdig.physics.compose import Model
 
-__all__ = ["CELL_LIST_MIN_GRAINS", "DIGGER_MARGIN", "PairIndex", "PrunedNeighbors",
+__all__ = ["CELL_LIST_MIN_GRAINS", "DIGGER_MARGIN", "PairIndex", "SubIndex", "PrunedNeighbors",
            "half_list", "default_capacity", "prune_ratio", "digger_corner", "digger_ratio",
            "make_neighbor_fn", "prune_pairs", "pruned_slots", "digger_slots", "list_near", "allocate_neighbors",
            "all_pairs", "grow_capacity", "rebuild_neighbors", "update_neighbors",
@@ -126,9 +126,25 @@ class PairIndex(NamedTuple):
     """What the forces read of a pruned list (``PrunedNeighbors.idx``): the
     kept pairs [2, slots] and the digger's candidate grains [K] (both padded
     with N). :func:`make_model`'s ``forces`` takes this or a plain index
-    array (then the digger's contacts are evaluated on every grain)."""
+    array (then the digger's contacts are evaluated on every grain).
+    ``reference``: the positions [N, 2] (in the list's frame) the list was
+    built at, which the skin rule measures from (the sleeping relaxer checks
+    its awake grains against it; the forces do not read it)."""
     pairs: jax.Array
     near: jax.Array
+    reference: jax.Array | None = None
+
+
+class SubIndex(NamedTuple):
+    """What the forces read for a part of the grains (the sleeping
+    relaxer's integrated region, ``jaxdig.relax.sleeping``): its pairs
+    [2, P] in the half format, numbered within the part and padded with an
+    index at least its size, and which of its slots hold a grain [S] (the
+    rest pad the part to its size). The digger's contacts are evaluated on
+    every slot; the per-grain energies and forces on the digger of the
+    padding slots are left out."""
+    pairs: jax.Array
+    real: jax.Array
 
 
 class PrunedNeighbors(NamedTuple):
@@ -188,7 +204,7 @@ class PrunedNeighbors(NamedTuple):
     @property
     def idx(self) -> PairIndex:
         """What the forces read: :class:`PairIndex`."""
-        return PairIndex(self.pairs, self.near)
+        return PairIndex(self.pairs, self.near, self.inner.reference_position)
 
     @property
     def tracks_digger(self) -> bool:

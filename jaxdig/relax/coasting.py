@@ -78,6 +78,11 @@ def coasting(relaxer: Relaxer, model: Model, *, scheme: str, walls, recess: bool
     From the vibration's end on the recess is still and every flight is
     the exact one above; the relaxation cannot end before then anyway.
 
+    Under the sleeping relaxer (docs/model.md §5.3) ``dyn`` holds the
+    integrated region only; the grains asleep beyond it are kept out of
+    the flight's way by ``params.sleep.room``, the distance the digger can
+    move before it could reach one.
+
     The states where a flight is taken are those of the damped dynamics,
     so the relaxed state differs from plain damped Verlet's by what the
     integrator would have made of the flight (its own error on pure drag,
@@ -175,6 +180,9 @@ def coasting(relaxer: Relaxer, model: Model, *, scheme: str, walls, recess: bool
     def jump(dyn: Dynamics, diam, p: Params) -> Dynamics:
         """A quiet state's flight, if the digger is free and has room."""
         free, room, speed, u = clearance(dyn, diam, p)
+        if p.sleep is not None:
+            # sleeping grains outside the integrated region (not in ``dyn``)
+            room = jnp.minimum(room, p.sleep.room)
         # a flight needs room for COAST_MIN_STEPS steps whatever its end
         # speed: only then is the rest (the grains' kinetic energy, the
         # flight's length and time, the new state) computed

@@ -17,13 +17,16 @@ from jaxdig.physics.terms import Bodies, Params
 from jaxdig.relax.coasting import coasting
 from jaxdig.relax.fire import fire
 from jaxdig.relax.hybrid import hybrid
+from jaxdig.relax.sleeping import sleeping
 from jaxdig.relax.state import DIVERGENCE_KE, Dynamics, Relaxer, vibrating
 from jaxdig.relax.verlet import damped_verlet
 from jaxdig.status import Status
 
 
 def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -> Relaxer:
-    """The relaxer a scene asks for (``relax.method``, ``relax.scheme``)."""
+    """The relaxer a scene asks for (``relax.method``, ``relax.scheme``;
+    damped Verlet on the awake grains only with ``sleep.enabled``,
+    :mod:`jaxdig.relax.sleeping`)."""
     if scene.relax.method == "hybrid":
         # the hybrid's damped phase is one-eval unless exact-drag is asked for
         return hybrid(model, "exact-drag" if scene.relax.scheme == "exact-drag" else "one-eval",
@@ -33,12 +36,20 @@ def make_relaxer(scene, model: Model, conservative_model: Model | None = None) -
         if conservative_model is None:
             raise ValueError("FIRE needs the conservative model (make_model(scene, conservative=True))")
         return fire(conservative_model)
-    damped = damped_verlet(model, scene.relax.scheme)
-    if scene.relax.coast and scene.contact.mu > 0:
-        return coasting(damped, model, scheme=scene.relax.scheme,
-                        walls=None if scene.periodic else scene.box,
-                        recess=scene.digger.recess > 0, rule=scene.relax.stop_rule)
-    return damped
+    def damped(model: Model) -> Relaxer:
+        step = damped_verlet(model, scene.relax.scheme)
+        if scene.relax.coast and scene.contact.mu > 0:
+            return coasting(step, model, scheme=scene.relax.scheme,
+                            walls=None if scene.periodic else scene.box,
+                            recess=scene.digger.recess > 0, rule=scene.relax.stop_rule)
+        return step
+
+    if scene.effects().sleeping:
+        from jaxdig.physics.neighbors import pruned_slots
+        return sleeping(model, damped, n=scene.n_grains, box=scene.box,
+                        pair_slots=pruned_slots(model, model.capacity),
+                        drag_cached=scene.relax.scheme != "exact-drag")
+    return damped(model)
 
 
 def converged(dyn: Dynamics, p: Params) -> jax.Array:

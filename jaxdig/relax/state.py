@@ -5,7 +5,7 @@ half-step decay, and the clock of a vibrating recess (docs/model.md §5.2)."""
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 from jaxdig import _backend  # noqa: F401  (x64 and XLA flags before JAX starts)
 import jax
@@ -35,7 +35,8 @@ class Dynamics(NamedTuple):
       fire_dt, fire_alpha, fire_npos: FIRE's adaptive step, mixing and count of
         steps with positive power (unused by Verlet).
       phase: the hybrid relaxer's phase, 0 damped dynamics, 2 overdamped
-        creep, 1 FIRE (always 0 for the other relaxers).
+        creep, 1 FIRE; the sleeping relaxer's region size class
+        (:mod:`jaxdig.relax.sleeping`); always 0 for the other relaxers.
       stage, prev_pos, prev_dacc: the hybrid's Chebyshev creep
         (``relax.creep_stages`` > 1): the stage reached in the current step,
         the grains' positions one stage back and the digger's acceleration
@@ -43,6 +44,10 @@ class Dynamics(NamedTuple):
       clock: a vibrating recess's :class:`Clock` (docs/model.md §5.2), or
         None (no leaves) where the recess does not vibrate
         (``Model.vibration``).
+      sleep: the sleeping relaxer's bookkeeping
+        (:class:`jaxdig.relax.sleeping.SleepState`: which grains are awake,
+        the region it integrates), or None (no leaves) where every grain is
+        integrated (``Scene.effects().sleeping``).
     """
     pos: jax.Array
     vel: jax.Array
@@ -60,6 +65,7 @@ class Dynamics(NamedTuple):
     prev_pos: jax.Array
     prev_dacc: jax.Array
     clock: "Clock | None" = None
+    sleep: "Any | None" = None
 
 
 class Clock(NamedTuple):
@@ -137,10 +143,17 @@ class Relaxer(NamedTuple):
     ``step``, which evaluates every phase's arithmetic and selects (under
     ``vmap`` the lanes are in different phases, so a branch on the phase
     would become a select anyway). Empty for single-phase relaxers.
+
+    ``prepare``: ``(dyn, diam, nbr_idx, params) -> dyn``, what ``step``
+    does before it steps that ``phases`` leave out, for a driver that runs
+    ``phases`` to call before its stepping loops and after every exit from
+    them (the sleeping relaxer's bookkeeping, :mod:`jaxdig.relax.sleeping`;
+    the phases are then its region's size classes); None for the others.
     """
     init: Callable
     step: Callable
     phases: tuple = ()
+    prepare: Callable | None = None
 
 
 def masses(diam, p: Params):
