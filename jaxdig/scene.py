@@ -627,13 +627,13 @@ class Sleep:
 
     With ``enabled`` the damped dynamics integrates only the grains that
     are awake: a grain whose speed is below ``speed`` and whose net force
-    is below ``force`` (and that no such grain, nor the digger, is near)
-    falls asleep with its velocity set to zero and its position held; it
+    is below ``force``, and that is not within a few contacts of a grain
+    above them nor near the digger, falls asleep with its velocity set to zero and its position held; it
     wakes when an awake grain or the digger comes within its contact range
     plus the neighbour-list skin. ``interval``: the steps between looks for
-    grains that may fall asleep (wake-ups do not wait for it). The
-    defaults keep a push's relaxed digger within ~1e-6 d_s of the full
-    integration's (``benchmarks/sleeping.py``). Needs ``relax.method =
+    grains that may fall asleep (wake-ups do not wait for it). What the
+    defaults cost in accuracy against the full integration is measured by
+    ``benchmarks/sleeping.py``. Needs ``relax.method =
     "verlet"`` (with or without ``coast``), ``relax.stop_rule = "mean"``,
     ``numerics.neighbor_format = "half-pruned"`` and a still recess.
     Off, nothing of it is compiled and a run is bit for bit the plain
