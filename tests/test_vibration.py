@@ -194,8 +194,9 @@ def test_at_amplitude_zero_nothing_of_it_is_traced():
     assert static_part(off) == static_part(HELD)
     assert make_program(off) is make_program(HELD)
     assert params_from_scene(off).vibration is None
+    # (no leaves from the vibration, nor from sleeping, off too)
     assert len(jax.tree_util.tree_leaves(params_from_scene(off))) == \
-        len(params_from_scene(off)._fields) - 1
+        len(params_from_scene(off)._fields) - 2
 
     def traced(scene):
         model, idx, b = _state(scene)
