@@ -61,6 +61,23 @@ class Automated(NamedTuple):
     moves: jax.Array
 
 
+class SleepParams(NamedTuple):
+    """Sleeping grains' thresholds (``sleep.*``, docs/model.md §5.5), traced.
+
+    Attributes:
+      speed, force: a grain may sleep below both (d_s / t0, eps / d_s).
+      interval: steps between looks for grains that may sleep (int).
+      room: how far the digger may fly (coasting) before it could reach a
+        sleeping grain outside the integrated region (d_s): infinite in the
+        scene's values; the sleeping relaxer sets it per step
+        (``jaxdig.relax.sleeping``).
+    """
+    speed: jax.Array
+    force: jax.Array
+    interval: jax.Array
+    room: jax.Array
+
+
 class Params(NamedTuple):
     """Traced model coefficients: changing one never recompiles.
 
@@ -94,6 +111,8 @@ class Params(NamedTuple):
         the scene's protocol is the numerical one. In an automated scene
         ``heading`` is the reference direction Theta = 0; the engine puts
         each realisation's own heading in its place for the physics.
+      sleep: sleeping grains' :class:`SleepParams`, or None (no leaves)
+        where the scene integrates every grain (``Scene.effects().sleeping``).
     """
     eps: jax.Array
     b_n: jax.Array
@@ -119,6 +138,7 @@ class Params(NamedTuple):
     chunk_steps: jax.Array
     vibration: Vibration | None = None
     automated: Automated | None = None
+    sleep: SleepParams | None = None
 
 
 def params_from_scene(scene: Scene, dtype=None) -> Params:
@@ -142,6 +162,7 @@ def params_from_scene(scene: Scene, dtype=None) -> Params:
         chunk_steps=jnp.asarray(scene.numerics.chunk_steps, jnp.int32),
         vibration=_vibration(scene, a) if scene.effects().vibration else None,
         automated=_automated(scene, a) if pr.automated else None,
+        sleep=_sleep(scene, a) if scene.effects().sleeping else None,
     )
 
 
@@ -151,6 +172,12 @@ def _automated(scene: Scene, a) -> Automated:
     return Automated(forward=a(pr.forward * d / pr.forward_moves),
                      retreat=a(pr.retreat_distance * d),
                      attempts=i(pr.attempts), moves=i(pr.forward_moves))
+
+
+def _sleep(scene: Scene, a) -> SleepParams:
+    s = scene.sleep
+    return SleepParams(speed=a(s.speed), force=a(s.force),
+                       interval=jnp.asarray(s.interval, jnp.int32), room=a(math.inf))
 
 
 def _vibration(scene: Scene, a) -> Vibration:
@@ -185,4 +212,5 @@ def static_part(scene: Scene) -> Scene:
         # several diggers: their count and starts stay, their headings are traced
         **({"digger.others": [[x, y, 0.0] for x, y, _ in scene.digger.others]}
            if scene.digger.others else {}),
+        "sleep.speed": 1.0, "sleep.force": 1.0, "sleep.interval": 1,
     })

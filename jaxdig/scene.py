@@ -36,7 +36,7 @@ from typing import Any, Mapping
 
 __all__ = [
     "SceneError", "Container", "Grains", "Digger", "Contact", "Protocol",
-    "Relax", "Vibration", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
+    "Relax", "Vibration", "Sleep", "Stop", "Numerics", "Scene", "Effects", "preset", "preset_names",
     "load_scene", "PRESETS", "AUTO", "FIELD_RULES", "FieldRule", "PAPER_PROGRAM", "SPEC_READING",
     "SPEC_SUFFIX", "is_preset",
 ]
@@ -694,6 +694,43 @@ class Vibration:
         return self.amplitude > 0 and self.duration > 0
 
 
+_rules(
+    "sleep",
+    enabled=FieldRule("integrate only the grains that are awake", kind="bool",
+                      note="false: every grain, the exact integration"),
+    speed=FieldRule("a grain may sleep below this speed", unit="d_s / t0", lo=0.0, hi=1e3),
+    force=FieldRule("and below this net force", unit="eps / d_s", lo=0.0, hi=1e3),
+    interval=FieldRule("steps between looks for grains that may sleep", kind="integer",
+                       lo=1, hi=10**6),
+)
+
+
+@dataclass(frozen=True)
+class Sleep:
+    """Sleeping grains (docs/model.md §5.5; off by default).
+
+    With ``enabled`` the damped dynamics integrates only the grains that
+    are awake: a grain whose speed is below ``speed`` and whose net force
+    is below ``force``, and that is not within a few contacts of a grain
+    above them nor near the digger, falls asleep with its velocity set to zero and its position held; it
+    wakes when an awake grain or the digger comes within its contact range
+    plus the neighbour-list skin. ``interval``: the steps between looks for
+    grains that may fall asleep (wake-ups do not wait for it). What the
+    defaults cost in accuracy against the full integration is measured by
+    ``benchmarks/sleeping.py``. Needs ``relax.method =
+    "verlet"`` (with or without ``coast``), ``relax.stop_rule = "mean"``,
+    ``numerics.neighbor_format = "half-pruned"`` and a still recess.
+    Off, nothing of it is compiled and a run is bit for bit the plain
+    one."""
+    enabled: bool = False
+    speed: float = 1e-8
+    force: float = 1e-8
+    interval: int = 64
+
+    def __post_init__(self):
+        _validate(self, "sleep")
+
+
 TRAVEL_MEASURES = ("heading", "distance")
 
 
@@ -797,6 +834,7 @@ SECTIONS: dict[str, type] = {
     "protocol": Protocol, "relax": Relax, "vibration": Vibration, "stop": Stop,
     "numerics": Numerics,
 }
+SECTIONS["sleep"] = Sleep
 
 
 @dataclass(frozen=True)
@@ -818,6 +856,7 @@ class Effects:
     #: how many diggers (``digger.others``, docs/model.md §5.4): 1 compiles
     #: the one-digger program, more the diggers' arrays and their contacts
     diggers: int = 1
+    sleeping: bool = False
 
 
 @dataclass(frozen=True)
@@ -837,6 +876,7 @@ class Scene:
     stop: Stop = field(default_factory=Stop)
     numerics: Numerics = field(default_factory=Numerics)
     vibration: Vibration = field(default_factory=Vibration)
+    sleep: Sleep = field(default_factory=Sleep)
 
     def __post_init__(self):
         FIELD_RULES["name"].check("name", self.name)
@@ -877,6 +917,7 @@ class Scene:
         self._check_vibration()
         if self.digger.others:
             self._check_diggers()
+        self._check_sleep()
 
     def _check_diggers(self) -> None:
         """Several diggers (docs/model.md §5.4): each inside the walls, no two
@@ -915,6 +956,23 @@ class Scene:
                 raise SceneError(f"digger.others: several diggers run the numerical protocol "
                                  f"with the mean stopping rule and no coasting (docs/model.md "
                                  f"§5.4), not {what}; use digger.others = [] for it")
+
+    def _check_sleep(self) -> None:
+        """What sleeping grains need of the other sections (docs/model.md §5.5)."""
+        if not self.sleep.enabled:
+            return
+        needs = (("relax.method", self.relax.method, "verlet"),
+                 ("relax.stop_rule", self.relax.stop_rule, "mean"),
+                 ("numerics.neighbor_format", self.numerics.neighbor_format, "half-pruned"))
+        for path, value, want in needs:
+            if value != want:
+                raise SceneError(f"sleep.enabled = true: needs {path} = \"{want}\", got {value!r}")
+        if self.digger.others or self.protocol.automated:
+            raise SceneError("sleep.enabled = true: needs one digger (digger.others = []) and "
+                             "the numerical protocol (protocol.kind = \"numerical\")")
+        if self.vibration.on:
+            raise SceneError(f"sleep.enabled = true: needs a still recess, got vibration.amplitude "
+                             f"= {self.vibration.amplitude!r}")
 
     def _check_vibration(self) -> None:
         """The vibration's bounds that other sections set (docs/model.md §5.2):
@@ -1069,6 +1127,7 @@ class Scene:
             vibration=self.vibration.on and self.digger.recess > 0,
             automated=self.protocol.automated,
             diggers=self.n_diggers,
+            sleeping=self.sleep.enabled,
         )
 
     @property
