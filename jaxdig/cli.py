@@ -116,12 +116,18 @@ def _cmd_show_scene(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_run_numbers(args: argparse.Namespace) -> None:
-    """Refuse numbers argparse lets through but the run cannot use."""
+def _checkpoint_every(args: argparse.Namespace) -> float:
+    """``--checkpoint-every``, refused unless a finite number of seconds >= 0."""
     every = args.checkpoint_every
     if not every >= 0 or every == float("inf"):
         raise JaxdigError(f"--checkpoint-every = {every!r}: must be a finite number of "
                           f"seconds >= 0")
+    return every
+
+
+def _check_run_numbers(args: argparse.Namespace) -> None:
+    """Refuse numbers argparse lets through but the run cannot use."""
+    _checkpoint_every(args)
     from jaxdig._groups import INDEX_LIMIT, SEED_LIMIT
 
     if args.seed >= SEED_LIMIT:
@@ -405,6 +411,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from jaxdig import sweeps as sweep
 
     spec = sweep.load_spec(args.sweep)
+    every = _checkpoint_every(args)
     out = _directory_arg(args.out)
     n = len(spec.points())
     where = args.scheduler or f"a local cluster of {args.workers or os.cpu_count()} workers"
@@ -413,10 +420,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from jaxdig import _compile_cache
 
     _compile_cache.enable()
-    every = args.checkpoint_every
-    if not every >= 0 or every == float("inf"):
-        raise JaxdigError(f"--checkpoint-every = {every!r}: must be a finite number of "
-                          f"seconds >= 0")
     report = sweep.run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
                              progress=not args.quiet, checkpoint_every=every)
     resumed = f" ({len(report.resumed)} from a checkpoint)" if report.resumed else ""

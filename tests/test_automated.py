@@ -37,7 +37,7 @@ from jaxdig.protocol import (THETA2_DRAWS, Heading, automated_move, draw_theta, 
 from jaxdig.scene import Scene, SceneError, load_scene, preset
 from jaxdig.status import BumpKind, MovePhase
 
-from _compare import assert_same_datasets  # (tests/_compare.py)
+from _compare import assert_same_datasets, one_line  # (tests/_compare.py)
 
 TINY = preset("tiny")
 #: the tiny scene with the automated digger: moves of 0.05 D_d (0.3 d_s), a
@@ -45,12 +45,6 @@ TINY = preset("tiny")
 AUTO = TINY.replace({"protocol.kind": "automated", "protocol.forward": 0.05,
                      "protocol.attempts": 3})
 BUMPS = 120
-
-
-def _one_line(exc, field):
-    message = str(exc)
-    assert "\n" not in message and field in message, message
-    return message
 
 
 # --------------------------------------------------------------------------
@@ -84,7 +78,7 @@ def test_numerical_by_default_and_the_fields_are_the_scenes():
 def test_a_bad_value_is_one_line_naming_the_field_and_its_range(change, field, words):
     with pytest.raises(SceneError) as info:
         AUTO.replace(change)
-    assert words in _one_line(info.value, field)
+    assert words in one_line(info.value, field)
 
 
 def test_toml_round_trip_and_old_files(tmp_path):

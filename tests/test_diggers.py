@@ -33,7 +33,7 @@ from jaxdig.physics.terms import Bodies
 from jaxdig.scene import Scene, SceneError, load_scene, preset
 from jaxdig.status import BumpKind, Status
 
-from _compare import assert_same_datasets  # (tests/_compare.py)
+from _compare import assert_same_datasets, one_line  # (tests/_compare.py)
 
 TINY = preset("tiny")
 #: the tiny scene in a box twice as long, its digger on the left
@@ -41,12 +41,6 @@ LONG = TINY.replace({"container.length": 32.0})
 #: a second digger on the right, heading -x, each with its own grains
 TWO = LONG.replace({"digger.others": [[26.0, 6.0, 180.0]]})
 BUMPS = 30
-
-
-def _one_line(exc, field):
-    message = str(exc)
-    assert "\n" not in message and field in message, message
-    return message
 
 
 # --------------------------------------------------------------------------
@@ -83,7 +77,7 @@ def test_one_digger_by_default_and_the_presets():
 def test_a_bad_value_is_one_line_naming_the_field_and_its_range(others, words):
     with pytest.raises(SceneError) as info:
         LONG.replace({"digger.others": others})
-    assert words in _one_line(info.value, "digger.others")
+    assert words in one_line(info.value, "digger.others")
 
 
 @pytest.mark.parametrize("change, words", [
@@ -95,7 +89,7 @@ def test_a_bad_value_is_one_line_naming_the_field_and_its_range(others, words):
 def test_what_several_diggers_do_not_run_is_refused(change, words):
     with pytest.raises(SceneError) as info:
         TWO.replace(change)
-    assert words in _one_line(info.value, "digger.others")
+    assert words in one_line(info.value, "digger.others")
 
 
 def test_toml_round_trip_show_scene_and_old_files(tmp_path, capsys):
@@ -359,7 +353,7 @@ def test_the_analysis_refuses_several_diggers_in_one_line(two_runs):
     ens, _ = two_runs
     with pytest.raises(JaxdigError) as info:
         analysis.analyze(ens)
-    assert "2 diggers" in _one_line(info.value, "digger.others")
+    assert "2 diggers" in one_line(info.value, "digger.others")
 
 
 def test_jaxdig_run_and_export_xyz_on_the_command_line(tmp_path, capsys):

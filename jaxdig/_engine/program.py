@@ -263,6 +263,32 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
 
     after_push = scene.protocol.capture_check == "pushed"
 
+    def begin(lane: Lane, cap, dpos, push, moved, attempt, vibrating, p: Params,
+              force_on=None, **changes) -> Lane:
+        """The lane with its next bump begun (docs/model.md §5 steps 2-4): the
+        grains where the capture ``cap`` put them, the digger at ``dpos``,
+        the neighbour list brought up to date, the resistance force of the
+        move recorded where ``moved`` (on ``force_on``, else on the bump's
+        start), the counters moved on (``attempt``: the bump counts as a
+        push) and the relaxation reset, vibrating where ``vibrating``;
+        ``p``: the coefficients the lane's physics sees."""
+        d = lane.dyn
+        nbrs = update_neighbors(model, lane.nbrs, cap.pos, dpos)
+        nb = Bodies(cap.pos, d.vel, lane.diam, dpos, d.dvel)
+        net, absum = physics_api.resistance_force(model.digger_contacts,
+                                                  nb if force_on is None else force_on, p)
+        nan2 = jnp.full(2, jnp.nan, dtype)
+        dyn = vibrate_if(relaxer.init(nb, nbrs.idx, p), vibrating, p)
+        return lane._replace(
+            dyn=dyn, nbrs=nbrs, bump=lane.bump + 1, steps=jnp.zeros((), jnp.int32),
+            n_push=lane.n_push + attempt.astype(jnp.int32),
+            n_eject=lane.n_eject + cap.count,
+            kind=jnp.where(cap.count > 0, int(BumpKind.EJECTION),
+                           int(BumpKind.PUSH)).astype(jnp.int32),
+            push=push, n_captured=cap.count, captured=cap.ids,
+            res_net=jnp.where(moved, net, nan2), res_abs=jnp.where(moved, absum, nan2),
+            eject_count=lane.eject_count + cap.mask.astype(jnp.int32), **changes)
+
     def next_automated(lane: Lane, p: Params) -> Lane:
         """docs/model.md §5.3: capture and eject, or the automated digger's
         next move (a forward move or sub-move along its heading, or the
@@ -273,24 +299,10 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
         cap = capture_fn(Bodies(d.pos, d.vel, lane.diam, d.dpos, d.dvel), here)
         captured = cap.count > 0
         heading, along, attempt = automated_move(lane.heading, captured, lane.key, p)
-        dpos = d.dpos + along * heading.vector
-        nbrs = update_neighbors(model, lane.nbrs, cap.pos, dpos)
-        nb = Bodies(cap.pos, d.vel, lane.diam, dpos, d.dvel)
         there = p._replace(heading=heading.vector)
-        net, absum = physics_api.resistance_force(model.digger_contacts, nb, there)
-        moved = ~captured
-        nan2 = jnp.full(2, jnp.nan, dtype)
-        dyn = vibrate_if(relaxer.init(nb, nbrs.idx, there),
-                         heading.phase == MovePhase.RETREAT, there)
-        return lane._replace(
-            dyn=dyn, nbrs=nbrs, bump=lane.bump + 1, steps=jnp.zeros((), jnp.int32),
-            n_push=lane.n_push + attempt.astype(jnp.int32),
-            n_eject=lane.n_eject + cap.count,
-            kind=jnp.where(captured, int(BumpKind.EJECTION), int(BumpKind.PUSH)).astype(jnp.int32),
-            push=jnp.stack([along, jnp.zeros_like(along)]), n_captured=cap.count,
-            captured=cap.ids,
-            res_net=jnp.where(moved, net, nan2), res_abs=jnp.where(moved, absum, nan2),
-            eject_count=lane.eject_count + cap.mask.astype(jnp.int32), heading=heading)
+        return begin(lane, cap, d.dpos + along * heading.vector,
+                     jnp.stack([along, jnp.zeros_like(along)]), ~captured, attempt,
+                     heading.phase == MovePhase.RETREAT, there, heading=heading)
 
     def next_bump(lane: Lane, p: Params, table) -> Lane:
         """docs/model.md §5 steps 2-4: capture and eject, or push; then reset the
@@ -314,25 +326,12 @@ def _make_program(scene: Scene, *, with_table: bool = False) -> Program:
             draw = jnp.where(cap.count > 0, 0.0, draw)
             dpos = jnp.where(cap.count > 0, d.dpos, push_digger(d.dpos, draw, p))
             did_push = cap.count == 0
-        captured = cap.count > 0
-        nbrs = update_neighbors(model, lane.nbrs, cap.pos, dpos)
-        nb = Bodies(cap.pos, d.vel, lane.diam, dpos, d.dvel)
         # the force of the push: on the grains as they were (pushed), or on
-        # the bump's start (SPEC: no grain moved where the digger pushed)
-        net, absum = physics_api.resistance_force(model.digger_contacts,
-                                                  pushed if after_push else nb, p)
-        nan2 = jnp.full(2, jnp.nan, dtype)
-        # a vibrating recess vibrates in the relaxation after a push only
+        # the bump's start (SPEC: no grain moved where the digger pushed); a
+        # vibrating recess vibrates in the relaxation after a push only
         # (docs/model.md §5.2)
-        dyn = vibrate_if(relaxer.init(nb, nbrs.idx, p), did_push, p)
-        return lane._replace(
-            dyn=dyn, nbrs=nbrs, bump=lane.bump + 1, steps=jnp.zeros((), jnp.int32),
-            n_push=lane.n_push + did_push.astype(jnp.int32),
-            n_eject=lane.n_eject + cap.count,
-            kind=jnp.where(captured, int(BumpKind.EJECTION), int(BumpKind.PUSH)).astype(jnp.int32),
-            push=draw, n_captured=cap.count, captured=cap.ids,
-            res_net=jnp.where(did_push, net, nan2), res_abs=jnp.where(did_push, absum, nan2),
-            eject_count=lane.eject_count + cap.mask.astype(jnp.int32))
+        return begin(lane, cap, dpos, draw, did_push, did_push, did_push, p,
+                     force_on=pushed if after_push else None)
 
     def next_bumps(lane: Lane, p: Params) -> Lane:
         """docs/model.md §5.4: every digger still digging takes its own step

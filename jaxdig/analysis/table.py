@@ -154,13 +154,13 @@ def table(datasets: Sequence[xr.Dataset] | Mapping[str, xr.Dataset],
             put(f"alpha_delta_{key}_low", float(low))
             put(f"alpha_delta_{key}_high", float(high))
         put("f_R_slope", [float(v) for v in a["slope_force_pooled"].values])
-        put("paper_f_R_slope", list(PAPER_FORCE_SLOPES.get(str(a.attrs.get("scene_name", "")),
-                                                          (math.nan, math.nan))))
         name = str(a.attrs.get("scene_name", ""))
-        paper = PAPER_TABLE_I.get(name) or PAPER_EXPERIMENT_ROWS.get(name, {})
-        put("paper_realisations", PAPER_EXPERIMENT_REALISATIONS if name in PAPER_EXPERIMENT_ROWS
+        put("paper_f_R_slope", list(PAPER_FORCE_SLOPES.get(name, (math.nan, math.nan))))
+        experiment = name in PAPER_EXPERIMENT_ROWS
+        paper = PAPER_EXPERIMENT_ROWS[name] if experiment else PAPER_TABLE_I.get(name, {})
+        put("paper_realisations", PAPER_EXPERIMENT_REALISATIONS if experiment
             else PAPER_REALISATIONS)
-        put("paper_source", "experiment" if name in PAPER_EXPERIMENT_ROWS else "paper")
+        put("paper_source", "experiment" if experiment else "paper")
         for col in ("n_eject_total", "n_push_total", "delta_L_max", "delta_N_max",
                     "m_delta_L", "m_delta_N"):
             value = paper.get(col, (None, None, None))
