@@ -973,3 +973,88 @@ def test_forces_against_the_gradient_of_the_energy_through_the_public_api():
     np.testing.assert_allclose(g_pos[1:], -gf[1:], **TIGHT)
     np.testing.assert_allclose(g_pos[0], -2.0 * gf[0], **TIGHT)
     np.testing.assert_allclose(g_dig, -df + gf[0], **TIGHT)
+
+
+# -- the cell grid of big packings (jaxdig.physics.neighbors.CellGrid) --------
+
+def _big(boundary):
+    base = "paper-0.762-pbc" if boundary == "periodic" else "paper-0.762"
+    return jaxdig.preset(base).replace({"container.length": 40.0, "container.width": 40.0,
+                                        "digger.start": [14.0, 20.0]})
+
+
+def _lattice(scene, spacing, seed, count=None):
+    """Centres on a triangular lattice of ``spacing`` (jittered, shifted
+    at random) filling the box: ``count`` of them at random (all: None),
+    the scene's grain count by default."""
+    rng = np.random.default_rng(seed)
+    L, W = scene.box
+    rows = np.arange(0.0, W, spacing * math.sqrt(3) / 2)
+    pts = np.array([[(i % 2) * spacing / 2 + x, y] for i, y in enumerate(rows)
+                    for x in np.arange(0.0, L - spacing / 2, spacing)])
+    pts = (pts + rng.uniform(0, spacing, 2)) % np.asarray(scene.box)
+    pts = pts[rng.permutation(len(pts))[:scene.n_grains if count is None else count]]
+    return jnp.asarray(pts + rng.normal(0, 1e-3, pts.shape) * (count is None))
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "walls"])
+def test_big_packings_share_one_cell_grid_sized_from_the_scene(boundary):
+    """Above CELL_LIST_MIN_GRAINS every list of a model is built on one cell
+    grid: lists allocated from different positions have the same static
+    structure (one compiled chunk for every run and every grown list) and
+    the scene's cell capacity; they hold the same pairs as the all-pairs
+    rule (centres within the list radius plus the skin)."""
+    scene = _big(boundary)
+    assert scene.n_grains >= neighbors.CELL_LIST_MIN_GRAINS
+    model = make_model(scene)
+    assert model.cells is not None
+    n = scene.n_grains
+    diam = jnp.asarray(np.where(np.arange(n) % 2, scene.grains.size_ratio, 1.0))
+    lists = []
+    for seed in (0, 1):
+        pos = _lattice(scene, 1.35, seed)
+        nbrs = allocate_neighbors(model, pos, model.capacity, diam)
+        assert not bool(overflowed(nbrs))
+        assert nbrs.inner.cell_list_capacity == model.cells.capacity
+        assert nbrs.inner.cell_list_fn is model.cells.fns
+        lists.append(nbrs)
+        # the kept pairs: every pair within its contact distance plus the skin
+        p = np.asarray(pos)
+        d = np.asarray(jax.vmap(jax.vmap(model.displacement, (None, 0)), (0, None))(pos, pos))
+        r = np.hypot(d[..., 0], d[..., 1])
+        reach = 0.5 * (np.asarray(diam)[:, None] + np.asarray(diam)[None, :]) + scene.numerics.skin
+        want = {(i, j) for i, j in zip(*np.nonzero(np.triu(r < reach, 1)))}
+        kept = np.asarray(nbrs.pairs)
+        got = {tuple(sorted(c)) for c in kept.T if c[0] < n and c[1] < n}
+        assert got == want and len(p) == n
+    t0, t1 = (jax.tree_util.tree_structure(nb) for nb in lists)
+    assert t0 == t1
+
+
+def test_the_cell_capacity_bounds_the_densest_packing():
+    """No cell of the grid can hold more centres than its capacity while
+    they keep CELL_MIN_SPACING apart: a triangular lattice at that spacing
+    (the densest), at several offsets, never overflows the grid."""
+    scene = _big("periodic")
+    model = make_model(scene)
+    grid = model.cells
+    for seed in range(4):
+        pos = _lattice(scene, neighbors.CELL_MIN_SPACING, seed, count=10 ** 6)
+        assert pos.shape[0] > 2000
+        cl = grid.fns.update(model.to_cells(pos), grid.capacity)
+        assert not bool(cl.did_buffer_overflow)
+
+
+def test_crowded_positions_get_the_room_they_need():
+    """Positions crowding a cell past the scene's capacity (a first random
+    placement) are listed with jax-md's estimate from them, without
+    overflow; small packings keep the all-pairs build."""
+    scene = _big("periodic")
+    model = make_model(scene)
+    pos = np.array(_lattice(scene, 1.35, 3))
+    pos[:40] = np.asarray(scene.digger_start) + 0.01 * np.arange(40)[:, None]
+    nbrs = allocate_neighbors(model, jnp.asarray(pos), 4 * model.capacity,
+                              jnp.ones(scene.n_grains))
+    assert nbrs.inner.cell_list_capacity > model.cells.capacity
+    assert not bool(overflowed(nbrs))
+    assert make_model(jaxdig.preset("paper-0.762")).cells is None

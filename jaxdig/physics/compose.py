@@ -90,6 +90,9 @@ class Model(NamedTuple):
     #: than one, ``digger_contacts`` gives rows per digger [K, C, N, 2]
     #: (:func:`jaxdig.physics.diggers.each_contacts`)
     diggers: int = 1
+    #: the cell grid every neighbour list is built with
+    #: (:class:`~jaxdig.physics.neighbors.CellGrid`; None: all pairs)
+    cells: object = None
 
 
 def make_space(scene: Scene):
@@ -275,7 +278,8 @@ def make_model(scene: Scene, *, conservative: bool = False, leave_out: tuple = (
                  pruned=pruned, prune_ratio=N.prune_ratio(scene) if pruned else 1.0,
                  digger_radius=scene.digger.diameter / 2, digger_corner=N.digger_corner(scene),
                  digger_ratio=N.digger_ratio(scene) if pruned else 1.0, stop_rule=stop_rule,
-                 vibration=fx.vibration, diggers=fx.diggers)
+                 vibration=fx.vibration, diggers=fx.diggers,
+                 cells=N.make_cell_list(scene, cell_box))
 
 
 def _several_diggers(active: list, displacement, n_diggers: int) -> list:

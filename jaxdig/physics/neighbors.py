@@ -31,14 +31,19 @@ if TYPE_CHECKING:
 
 __all__ = ["CELL_LIST_MIN_GRAINS", "DIGGER_MARGIN", "PairIndex", "SubIndex", "PrunedNeighbors",
            "half_list", "default_capacity", "prune_ratio", "digger_corner", "digger_ratio",
-           "make_neighbor_fn", "prune_pairs", "pruned_slots", "digger_slots", "list_near", "allocate_neighbors",
+           "make_neighbor_fn", "make_cell_list", "CellGrid", "prune_pairs", "pruned_slots", "digger_slots", "list_near", "allocate_neighbors",
            "all_pairs", "grow_capacity", "rebuild_neighbors", "update_neighbors",
            "sequenced_after", "needs_rebuild", "overflowed"]
 
-# Above this many grains the neighbour list is built with jax-md's cell list;
-# below it the all-pairs build is cheaper (rebuilds are rare in quasi-static
-# digging).
-CELL_LIST_MIN_GRAINS = 2000
+# From this many grains on, the neighbour list is built with jax-md's cell
+# list: the all-pairs build's N^2 work then dominates the step (2.7x slower a
+# step at 1,794 grains, benchmarks/results/cell_list.md). Every preset holds
+# fewer, so their arithmetic (the pairs' order) is the all-pairs build's.
+CELL_LIST_MIN_GRAINS = 600
+
+#: centres of grains closer than this share of the small diameter are not
+#: expected in a cell (overlaps stay far below it); it sizes the cell list
+CELL_MIN_SPACING = 0.9
 
 
 def half_list(scene: Scene) -> bool:
@@ -301,6 +306,65 @@ def make_neighbor_fn(scene: Scene, displacement, cell_box) -> partition.Neighbor
         format=partition.OrderedSparse if half_list(scene) else partition.Dense)
 
 
+class CellGrid(NamedTuple):
+    """The cell list every neighbour list of a model is built with.
+
+    jax-md makes a new cell-list function, and sizes its cells from the
+    positions, at each allocation; both are static fields of the list, so
+    each allocation (a new run, a grown list) would compile the chunk again,
+    and the pairs' order (slots within a cell) would follow the data. One
+    grid per model, sized from the scene alone, keeps one program and a
+    realisation's arithmetic independent of its batch-mates and of when its
+    lists were allocated (a resumed run's are the uninterrupted run's).
+
+    Attributes:
+      fns: jax-md's cell-list functions for the neighbour-list box.
+      capacity: slots per cell, :func:`cell_capacity`.
+    """
+    fns: partition.CellListFns
+    capacity: int
+
+
+def cell_capacity(scene: Scene, cell_box) -> int:
+    """Slots per cell of the neighbour list's cell grid, from the scene
+    alone: the most centres a cell of side ``c`` can hold when no two are
+    closer than ``s = CELL_MIN_SPACING`` small diameters. Disks of diameter
+    ``s`` on those centres lie within the cell grown by ``s/2`` on each side
+    and cover at most the densest packing's share of it, pi / (2 sqrt 3), so
+    at most ``(c + s)^2 2 / (sqrt(3) s^2)`` (11 for the paper scenes' cells
+    of 2.0 d_s, whose relaxed packings put at most 5 in one). jax-md's cells
+    have the list radius plus the skin at least, stretched to fill the box.
+    """
+    cutoff = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
+    cell = max(float(side) / math.floor(float(side) / cutoff) for side in np.ravel(cell_box))
+    s = CELL_MIN_SPACING * min(1.0, scene.grains.size_ratio)
+    return int(math.floor((cell + s) ** 2 * 2.0 / (math.sqrt(3.0) * s ** 2)))
+
+
+def make_cell_list(scene: Scene, cell_box) -> CellGrid | None:
+    """The model's :class:`CellGrid`, or None where its lists are built
+    from all pairs (fewer than ``CELL_LIST_MIN_GRAINS`` grains, or a box
+    less than three cells across, where jax-md builds no cell list)."""
+    cutoff = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
+    box = np.asarray(cell_box, dtype=float)
+    if scene.n_base_grains < CELL_LIST_MIN_GRAINS or not np.all(cutoff < box / 3.0):
+        return None
+    fns = partition.cell_list(jnp.asarray(cell_box), cutoff, scene.numerics.capacity)
+    return CellGrid(fns, cell_capacity(scene, cell_box))
+
+
+def _on_grid(model: Model, template):
+    """jax-md's freshly allocated list moved onto the model's cell grid.
+    The capacity is the scene's unless these positions crowd a cell beyond
+    it (a packing's first random placement, a grain squeezed past its
+    neighbours), where jax-md's own estimate from them is kept."""
+    grid = getattr(model, "cells", None)
+    if grid is None or getattr(template, "cell_list_fn", None) is None:
+        return template
+    capacity = max(grid.capacity, int(template.cell_list_capacity))
+    return dataclasses.replace(template, cell_list_fn=grid.fns, cell_list_capacity=capacity)
+
+
 def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None, dpos=None):
     """A neighbour list for ``pos`` [N, 2] with exactly ``capacity`` slots
     (static, so every lane of a batch shares it): per grain, ``idx``
@@ -314,7 +378,7 @@ def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None, d
     with warnings.catch_warnings():
         # jax-md 0.2.29 scatters int64 into int32 while pruning under x64
         warnings.filterwarnings("ignore", "scatter inputs have incompatible types", FutureWarning)
-        template = model.neighbor_fn.allocate(cells)
+        template = _on_grid(model, model.neighbor_fn.allocate(cells))
     n = pos.shape[0]
     if model.half:
         capacity = min(int(capacity), n * (n - 1) // 2)  # jax-md's limit: every pair
