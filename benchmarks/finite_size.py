@@ -16,6 +16,14 @@ intervals, and the collapse: the pooled densities of ΔL / ΔL^max and
 Kolmogorov-Smirnov test of each side's pooled values against side 30's.
 
     python benchmarks/finite_size.py [--dir benchmarks/runs/finite_size] [--boot 500]
+        [--full benchmarks/runs/table1/paper-0.762-pbc.nc]
+
+The sweep's grains sleep (``sleep.enabled``). ``--full``, a run of the
+smallest side's scene with every grain integrated (the Table I run of the
+periodic preset: the same packings and seed), is set beside that side's
+point: Table I's columns of both and two-sample KS tests of the pooled ΔL
+and ΔN_push, written to ``results/finite_size_sleep_vs_full.{json,md}``
+and drawn in the figure's last panel.
 """
 
 from __future__ import annotations
@@ -38,6 +46,8 @@ def main(argv=None):
     ap.add_argument("--dir", default=str(ROOT / "runs" / "finite_size"))
     ap.add_argument("--boot", type=int, default=500, help="bootstrap resamples of the MLE")
     ap.add_argument("--name", default="finite_size")
+    ap.add_argument("--full", default=str(ROOT / "runs" / "table1" / "paper-0.762-pbc.nc"),
+                    help="the smallest side's scene run with every grain integrated ('': none)")
     args = ap.parse_args(argv)
 
     import matplotlib
@@ -63,7 +73,8 @@ def main(argv=None):
         side = float(sides[i])
         pooled[side] = {
             "L": (a["delta_L"] / a["delta_L_max"]).values.ravel(),
-            "N": (a["delta_N_push"] / a["delta_N_max"]).values.ravel()}
+            "N": (a["delta_N_push"] / a["delta_N_max"]).values.ravel(),
+            "raw": (ds, a)}
         pm = lambda m, s, d=2: f"{m:.{d}f} ± {s:.{d}f}"
         ci = lambda key: (f"{float(v[f'alpha_delta_{key}']):.2f} "
                           f"[{float(v[f'alpha_delta_{key}_low']):.2f}, "
@@ -124,15 +135,62 @@ def main(argv=None):
             ax.plot(d["centre"], d["density"][0], "o-", markersize=4, label=f"L = {side:g}")
         ax.set(xscale="log", yscale="log", xlabel=label, ylabel="P", title=f"collapse of {label}")
         ax.legend(fontsize=7)
-    axes[1, 2].axis("off")
+    compared = against_full(args, pooled[base]["raw"], base, axes[1, 2]) if args.full else None
+    if compared is None:
+        axes[1, 2].axis("off")
     fig.suptitle("periodic phi 0.762, mu 5/30 held fixed: the digger against the box side")
     RESULTS.mkdir(exist_ok=True)
     fig.savefig(RESULTS / f"{args.name}.png", dpi=120)
     for row in rows:
         row.pop("_values"), row.pop("_d_d")
-    write_tables(args.name, rows, {**machine_info(), "sweep": str(directory),
-                                   "command": "python benchmarks/finite_size.py "
-                                   + " ".join(argv if argv is not None else sys.argv[1:])})
+    meta = {**machine_info(), "sweep": str(directory),
+            "command": "python benchmarks/finite_size.py "
+            + " ".join(argv if argv is not None else sys.argv[1:])}
+    write_tables(args.name, rows, meta)
+    if compared is not None:
+        write_tables(f"{args.name}_sleep_vs_full", compared, {**meta, "full": args.full})
+
+
+def against_full(args, point, side, ax):
+    """The smallest side's point (sleeping) beside ``args.full`` (every
+    grain integrated): Table I's columns and KS tests of the pooled ΔL and
+    ΔN_push; their densities drawn on ``ax``. None if the file is absent."""
+    from scipy import stats
+
+    from jaxdig import analysis, results
+    from jaxdig.analysis import log_binned_density
+
+    path = Path(args.full)
+    if not path.exists():
+        print(f"no {path}: the comparison with the full integration is left out")
+        return None
+    runs = {"sleeping": point, "every grain": None}
+    full = results.load(path)
+    runs["every grain"] = (full, analysis.analyze(full, n_boot=args.boot))
+    out, pooled = [], {}
+    for label, (ds, a) in runs.items():
+        d_d = float(a.attrs["digger_diameter"])
+        dl, dn = a["delta_L"].values.ravel(), a["delta_N_push"].values.ravel()
+        norm = (a["delta_N_push"] / a["delta_N_max"]).values.ravel()
+        pooled[label] = (dl[np.isfinite(dl) & (dl > 0)], dn[np.isfinite(dn) & (dn > 0)],
+                         norm[np.isfinite(norm) & (norm > 0)])
+        out.append({"side_d_s": side, "integration": label, "realisations": int(ds.sizes["realisation"]),
+                    "N_push_tot": f"{float(ds.n_push_total.mean()):.0f} ± {float(ds.n_push_total.std()):.0f}",
+                    "N_eject_tot": f"{float(ds.n_eject_total.mean()):.1f} ± {float(ds.n_eject_total.std()):.1f}",
+                    "dL_max_D_d": f"{float(a['delta_L_max'].mean()) / d_d:.2f} ± "
+                                  f"{float(a['delta_L_max'].std()) / d_d:.2f}",
+                    "dN_max": f"{float(a['delta_N_max'].mean()):.0f} ± {float(a['delta_N_max'].std()):.0f}",
+                    "wall_s": round(float(ds.wall_time), 1)})
+    (l0, n0, _), (l1, n1, _) = pooled["sleeping"], pooled["every grain"]
+    out[0]["KS_p_dL"] = out[1]["KS_p_dL"] = f"{stats.ks_2samp(l0, l1).pvalue:.2f}"
+    out[0]["KS_p_dN"] = out[1]["KS_p_dN"] = f"{stats.ks_2samp(n0, n1).pvalue:.2f}"
+    for label, (_, _, norm) in pooled.items():
+        d = log_binned_density(norm[None, :], bins_per_decade=4.0)
+        ax.plot(d["centre"], d["density"][0], "o-", markersize=4, label=label)
+    ax.set(xscale="log", yscale="log", xlabel="ΔN / ΔN^max", ylabel="P",
+           title=f"L = {side:g}: sleeping against every grain (KS p {out[0]['KS_p_dN']})")
+    ax.legend(fontsize=7)
+    return out
 
 
 if __name__ == "__main__":

@@ -36,9 +36,10 @@ __all__ = ["CELL_LIST_MIN_GRAINS", "DIGGER_MARGIN", "PairIndex", "SubIndex", "Pr
            "sequenced_after", "needs_rebuild", "overflowed"]
 
 # From this many grains on, the neighbour list is built with jax-md's cell
-# list: the all-pairs build's N^2 work then dominates the step (2.7x slower a
-# step at 1,794 grains, benchmarks/results/cell_list.md). Every preset holds
-# fewer, so their arithmetic (the pairs' order) is the all-pairs build's.
+# list: the all-pairs build's N^2 work then dominates the step (2x slower a
+# step at 985 grains, 4-5x at 1,794; benchmarks/results/cell_list.md). Every
+# preset holds fewer, so their arithmetic (the pairs' order) is the
+# all-pairs build's.
 CELL_LIST_MIN_GRAINS = 600
 
 #: centres of grains closer than this share of the small diameter are not
@@ -331,8 +332,9 @@ def cell_capacity(scene: Scene, cell_box) -> int:
     closer than ``s = CELL_MIN_SPACING`` small diameters. Disks of diameter
     ``s`` on those centres lie within the cell grown by ``s/2`` on each side
     and cover at most the densest packing's share of it, pi / (2 sqrt 3), so
-    at most ``(c + s)^2 2 / (sqrt(3) s^2)`` (11 for the paper scenes' cells
-    of 2.0 d_s, whose relaxed packings put at most 5 in one). jax-md's cells
+    at most ``(c + s)^2 2 / (sqrt(3) s^2)``: 11-12 for the paper scenes'
+    cells of about 2 d_s, where jax-md's estimate from a relaxed packing
+    (its fullest cell times ``numerics.capacity``) is 4-7. jax-md's cells
     have the list radius plus the skin at least, stretched to fill the box.
     """
     cutoff = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
