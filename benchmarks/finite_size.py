@@ -143,12 +143,21 @@ def main(argv=None):
     fig.savefig(RESULTS / f"{args.name}.png", dpi=120)
     for row in rows:
         row.pop("_values"), row.pop("_d_d")
-    meta = {**machine_info(), "sweep": str(directory),
+    meta = {**machine_info(), "sweep": shown(directory),
             "command": "python benchmarks/finite_size.py "
             + " ".join(argv if argv is not None else sys.argv[1:])}
     write_tables(args.name, rows, meta)
     if compared is not None:
-        write_tables(f"{args.name}_sleep_vs_full", compared, {**meta, "full": args.full})
+        write_tables(f"{args.name}_sleep_vs_full", compared, {**meta, "full": shown(args.full)})
+
+
+def shown(path) -> str:
+    """``path`` relative to the repository where it lies inside it."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(ROOT.parent))
+    except ValueError:
+        return str(path)
 
 
 def against_full(args, point, side, ax):
