@@ -1045,6 +1045,28 @@ def test_the_cell_capacity_bounds_the_densest_packing():
         assert not bool(cl.did_buffer_overflow)
 
 
+def test_lanes_of_a_batch_share_one_structure_even_when_one_is_crowded():
+    """The engine's lanes are stacked, so their lists must share one static
+    structure: a lane whose positions crowd a cell past the scene's slots
+    gives every lane its slots (neighbors.allocate_lanes)."""
+    scene = _big("periodic")
+    model = make_model(scene)
+    calm = _lattice(scene, 1.35, 4)
+    crowded = np.array(_lattice(scene, 1.35, 5))
+    crowded[:40] = np.asarray(scene.digger_start) + 0.01 * np.arange(40)[:, None]
+    diam = jnp.ones(scene.n_grains)
+    lists = neighbors.allocate_lanes(model, [calm, jnp.asarray(crowded)], 4 * model.capacity,
+                                     [diam, diam], [None, None])
+    slots = [neighbors.cell_slots(nb) for nb in lists]
+    assert slots[0] == slots[1] > model.cells.capacity
+    assert len({jax.tree_util.tree_structure(nb) for nb in lists}) == 1
+    assert not any(bool(overflowed(nb)) for nb in lists)
+    # a calm batch keeps the scene's slots
+    calm_lists = neighbors.allocate_lanes(model, [calm, calm], model.capacity, [diam, diam],
+                                          [None, None])
+    assert {neighbors.cell_slots(nb) for nb in calm_lists} == {model.cells.capacity}
+
+
 def test_crowded_positions_get_the_room_they_need():
     """Positions crowding a cell past the scene's capacity (a first random
     placement) are listed with jax-md's estimate from them, without

@@ -28,7 +28,7 @@ from jaxdig._engine.strategies import (STRATEGIES, compiled_chunk, compiled_init
 from jaxdig._engine.progress import (COUNTS, Interrupted, StopSignals, ensemble_bar, estimate,
                                     lane_travel, show_counts)
 from jaxdig.packing import Packings, make_packings
-from jaxdig.physics.neighbors import allocate_neighbors, grow_capacity, overflowed
+from jaxdig.physics.neighbors import allocate_lanes, grow_capacity, overflowed
 from jaxdig.protocol import STREAM_PUSH, digger_keys, realisation_key
 from jaxdig.scene import Scene
 from jaxdig.status import Status
@@ -97,9 +97,10 @@ class Engine:
         # several diggers (docs/model.md §5.4): the lists keep no digger
         # candidates, every grain is evaluated against each digger
         one = self.n_diggers == 1
-        return stack([allocate_neighbors(model, jnp.asarray(p, self.dtype), capacity, d,
-                                         jnp.asarray(x, self.dtype) if one else None)
-                      for p, d, x in zip(positions, diameters, digger_positions)])
+        return stack(allocate_lanes(model, [jnp.asarray(p, self.dtype) for p in positions],
+                                    capacity, list(diameters),
+                                    [jnp.asarray(x, self.dtype) if one else None
+                                     for x in digger_positions]))
 
     def initial_state(self, capacity: int | None = None) -> RunState:
         """Lanes at the start of bump 0 (the packings, at rest)."""

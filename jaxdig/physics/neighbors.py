@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 
 __all__ = ["CELL_LIST_MIN_GRAINS", "DIGGER_MARGIN", "PairIndex", "SubIndex", "PrunedNeighbors",
            "half_list", "default_capacity", "prune_ratio", "digger_corner", "digger_ratio",
-           "make_neighbor_fn", "make_cell_list", "CellGrid", "prune_pairs", "pruned_slots", "digger_slots", "list_near", "allocate_neighbors",
+           "make_neighbor_fn", "make_cell_list", "CellGrid", "cell_slots", "allocate_lanes", "prune_pairs", "pruned_slots", "digger_slots", "list_near", "allocate_neighbors",
            "all_pairs", "grow_capacity", "rebuild_neighbors", "update_neighbors",
            "sequenced_after", "needs_rebuild", "overflowed"]
 
@@ -355,19 +355,41 @@ def make_cell_list(scene: Scene, cell_box) -> CellGrid | None:
     return CellGrid(fns, cell_capacity(scene, cell_box))
 
 
-def _on_grid(model: Model, template):
+def _on_grid(model: Model, template, floor: int | None = None):
     """jax-md's freshly allocated list moved onto the model's cell grid.
     The capacity is the scene's unless these positions crowd a cell beyond
     it (a packing's first random placement, a grain squeezed past its
-    neighbours), where jax-md's own estimate from them is kept."""
+    neighbours), where jax-md's own estimate from them is kept; at least
+    ``floor``."""
     grid = getattr(model, "cells", None)
     if grid is None or getattr(template, "cell_list_fn", None) is None:
         return template
-    capacity = max(grid.capacity, int(template.cell_list_capacity))
+    capacity = max(grid.capacity, int(template.cell_list_capacity), int(floor or 0))
     return dataclasses.replace(template, cell_list_fn=grid.fns, cell_list_capacity=capacity)
 
 
-def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None, dpos=None):
+def cell_slots(nbrs) -> int | None:
+    """The slots per cell ``nbrs`` was built with (None: all pairs)."""
+    return getattr(getattr(nbrs, "inner", nbrs), "cell_list_capacity", None)
+
+
+def allocate_lanes(model: Model, positions, capacity: int, diams, dposs) -> list:
+    """One list per lane (:func:`allocate_neighbors`; ``dposs`` entries may
+    be None), all with the same static structure so that they stack: where
+    a lane's positions crowd a cell past the scene's slots, every lane is
+    listed with that lane's."""
+    def each(floor=None):
+        return [allocate_neighbors(model, p, capacity, d, x, cell_capacity=floor)
+                for p, d, x in zip(positions, diams, dposs)]
+    lists = each()
+    slots = {cell_slots(nb) for nb in lists}
+    if len(slots) > 1:
+        lists = each(max(slots))
+    return lists
+
+
+def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None, dpos=None,
+                       cell_capacity: int | None = None):
     """A neighbour list for ``pos`` [N, 2] with exactly ``capacity`` slots
     (static, so every lane of a batch shares it): per grain, ``idx``
     [N, capacity], for the dense list; in all, ``idx`` [2, capacity], for
@@ -375,12 +397,14 @@ def allocate_neighbors(model: Model, pos: jax.Array, capacity: int, diam=None, d
     diameters ``diam`` [N]; its pairs have :func:`pruned_slots` slots. With
     the digger's position ``dpos`` [2] it also lists the digger's candidate
     grains (:func:`digger_slots` slots), and its updates then need the
-    digger's position too; without, its candidates are every grain."""
+    digger's position too; without, its candidates are every grain.
+    ``cell_capacity``: the fewest slots per cell of a cell-list build
+    (:class:`CellGrid`; the scene's by default)."""
     cells = model.to_cells(pos)
     with warnings.catch_warnings():
         # jax-md 0.2.29 scatters int64 into int32 while pruning under x64
         warnings.filterwarnings("ignore", "scatter inputs have incompatible types", FutureWarning)
-        template = _on_grid(model, model.neighbor_fn.allocate(cells))
+        template = _on_grid(model, model.neighbor_fn.allocate(cells), cell_capacity)
     n = pos.shape[0]
     if model.half:
         capacity = min(int(capacity), n * (n - 1) // 2)  # jax-md's limit: every pair
