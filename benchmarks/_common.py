@@ -49,6 +49,25 @@ def machine_info() -> dict:
     }
 
 
+def timed_engine(engine, first: int):
+    """Run ``engine`` (``jaxdig._engine.driver.Engine``) to its end, chunk
+    by chunk, and time it from the first chunk after which every lane has
+    passed bump ``first`` (the compile and the first bumps left out):
+    ``(wall, bumps, pushes, steps, before, record)``, the counts summed
+    over the lanes from that chunk on, ``before`` the time up to it."""
+    state = engine.initial_state()
+    t0 = time.perf_counter()
+    mark = t_mark = None
+    while engine.running(state):
+        state = engine.advance(state)
+        counts = engine.counts(state)
+        if mark is None and counts[:, 1].min() >= first:
+            mark, t_mark = counts.sum(axis=0), time.perf_counter()
+    wall = time.perf_counter() - t_mark
+    bumps, pushes, steps = (float(c) for c in (engine.counts(state).sum(axis=0) - mark)[1:4])
+    return wall, bumps, pushes, steps, t_mark - t0, engine.record(state)
+
+
 def write_tables(name: str, rows: list[dict], meta: dict) -> None:
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{name}.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))

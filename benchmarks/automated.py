@@ -24,29 +24,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import machine_info, write_tables  # noqa: E402
-
-
-def timed(engine, first):
-    """Run ``engine`` to its end: the wall time and the bumps, pushes (or
-    attempts) and steps of every lane from the first chunk after which all
-    lanes passed bump ``first``; and the run's record."""
-    state = engine.initial_state()
-    mark = t_mark = None
-    while engine.running(state):
-        state = engine.advance(state)
-        if mark is None and engine.counts(state)[:, 1].min() >= first:
-            mark, t_mark = engine.counts(state).sum(axis=0), time.perf_counter()
-    wall = time.perf_counter() - t_mark
-    bumps, pushes, steps = engine.counts(state).sum(axis=0)[[1, 2, 3]] - mark[[1, 2, 3]]
-    return wall, bumps, pushes, steps, engine.record(state)
+from _common import machine_info, timed_engine, write_tables  # noqa: E402
 
 
 def main(argv=None):
@@ -75,8 +59,8 @@ def main(argv=None):
         for label, scene in rows_in:
             scene = scene.replace({"stop.max_bumps": args.bumps, "numerics.chunk_steps": 2000})
             engine = Engine(scene, indices, args.seed, strategy="map", packings=packings)
-            got = timed(engine, args.first)
-            got = (got[0],) + tuple(float(x) for x in got[1:4]) + (got[4],)
+            wall, bumps, pushes, steps, _, rec = timed_engine(engine, args.first)
+            got = (wall, bumps, pushes, steps, rec)
             print(label, "wall", round(got[0], 2), "bumps", got[1], "pushes", got[2], flush=True)
             if label not in best or got[0] < best[label][0]:
                 best[label] = got

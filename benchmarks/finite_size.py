@@ -68,7 +68,6 @@ def main(argv=None):
         name = str(tab.scene.values[i])
         ds = results.load(directory / f"{name}.nc")
         a = analysis.analyze(ds, n_boot=args.boot)
-        d_d = float(a.attrs["digger_diameter"])
         v = {k: tab[k].values[i] for k in tab.data_vars}
         side = float(sides[i])
         pooled[side] = {
@@ -97,8 +96,7 @@ def main(argv=None):
                 "delta_L_max_mean", "delta_L_max_sd", "delta_N_max_mean", "delta_N_max_sd",
                 "alpha_delta_L", "alpha_delta_L_low", "alpha_delta_L_high", "alpha_delta_N",
                 "alpha_delta_N_low", "alpha_delta_N_high", "m_delta_L_mean", "m_delta_L_sd",
-                "m_delta_N_mean", "m_delta_N_sd")},
-            "_d_d": d_d})
+                "m_delta_N_mean", "m_delta_N_sd")}})
     base = min(pooled)
     for row in rows:
         for key in ("L", "N"):
@@ -142,7 +140,7 @@ def main(argv=None):
     RESULTS.mkdir(exist_ok=True)
     fig.savefig(RESULTS / f"{args.name}.png", dpi=120)
     for row in rows:
-        row.pop("_values"), row.pop("_d_d")
+        row.pop("_values")
     meta = {**machine_info(), "sweep": shown(directory),
             "command": "python benchmarks/finite_size.py "
             + " ".join(argv if argv is not None else sys.argv[1:])}
@@ -173,9 +171,8 @@ def against_full(args, point, side, ax):
     if not path.exists():
         print(f"no {path}: the comparison with the full integration is left out")
         return None
-    runs = {"sleeping": point, "every grain": None}
     full = results.load(path)
-    runs["every grain"] = (full, analysis.analyze(full, n_boot=args.boot))
+    runs = {"sleeping": point, "every grain": (full, analysis.analyze(full, n_boot=args.boot))}
     out, pooled = [], {}
     for label, (ds, a) in runs.items():
         d_d = float(a.attrs["digger_diameter"])

@@ -26,16 +26,14 @@ and ``results/sleeping.png`` (ms per push against the box's side, off and on).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _relaxbench as rb  # noqa: E402
-from _common import RESULTS, machine_info, write_tables  # noqa: E402
+from _common import RESULTS, machine_info, timed_engine, write_tables  # noqa: E402
 from jaxdig.scene import preset  # noqa: E402
 
 
@@ -53,18 +51,8 @@ def timed_run(scene, packings, first):
     from jaxdig._engine.driver import Engine
 
     engine = Engine(scene, [0], 0, strategy="map", packings=packings)
-    state = engine.initial_state()
-    t_mark = b_mark = s_mark = None
-    t0 = time.perf_counter()
-    while engine.running(state):
-        state = engine.advance(state)
-        bump, steps = (float(c) for c in engine.counts(state)[0, 1:4:2])
-        if t_mark is None and bump >= first:
-            t_mark, b_mark, s_mark = time.perf_counter(), bump, steps
-    wall = time.perf_counter() - t_mark
-    bump, steps = (float(c) for c in engine.counts(state)[0, 1:4:2])
-    rec = engine.record(state)
-    return wall, bump - b_mark, steps - s_mark, time.perf_counter() - t0 - wall, rec
+    wall, bumps, _, steps, before, rec = timed_engine(engine, first)
+    return wall, bumps, steps, before, rec
 
 
 def measure(side, boundary, first, last):
@@ -95,7 +83,6 @@ def measure(side, boundary, first, last):
 def accuracy(boundary, realisations, bumps, side):
     """One-bump digger errors of sleeping against the full integration,
     from the full integration's own bumped states."""
-    import jax.numpy as jnp
     from jaxdig.packing import make_packings
 
     full = scene_of(side, boundary, 10 ** 6, False)

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from jaxdig.physics.compose import Model
 
 __all__ = ["CELL_LIST_MIN_GRAINS", "DIGGER_MARGIN", "PairIndex", "SubIndex", "PrunedNeighbors",
-           "half_list", "default_capacity", "prune_ratio", "digger_corner", "digger_ratio",
+           "half_list", "list_radius", "uses_cell_list", "default_capacity", "prune_ratio", "digger_corner", "digger_ratio",
            "make_neighbor_fn", "make_cell_list", "CellGrid", "cell_slots", "allocate_lanes", "prune_pairs", "pruned_slots", "digger_slots", "list_near", "allocate_neighbors",
            "all_pairs", "grow_capacity", "rebuild_neighbors", "update_neighbors",
            "sequenced_after", "needs_rebuild", "overflowed"]
@@ -45,6 +45,18 @@ CELL_LIST_MIN_GRAINS = 600
 #: centres of grains closer than this share of the small diameter are not
 #: expected in a cell (overlaps stay far below it); it sizes the cell list
 CELL_MIN_SPACING = 0.9
+
+
+def list_radius(scene: Scene) -> float:
+    """jax-md's one list radius plus the skin, ``max(1, size_ratio) +
+    skin``: the reach of its list, and the least side of its cells."""
+    return max(1.0, scene.grains.size_ratio) + scene.numerics.skin
+
+
+def uses_cell_list(scene: Scene) -> bool:
+    """The scene's lists are built with jax-md's cell list (at least
+    ``CELL_LIST_MIN_GRAINS`` grains), not from all pairs."""
+    return scene.n_base_grains >= CELL_LIST_MIN_GRAINS
 
 
 def half_list(scene: Scene) -> bool:
@@ -65,8 +77,7 @@ def default_capacity(scene: Scene) -> int:
     grain takes what a sparse one leaves, and the scene's phi is enough).
     Either grows by half on an overflow (the engine repeats the chunk).
     """
-    r_list = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
-    area = math.pi * r_list ** 2
+    area = math.pi * list_radius(scene) ** 2
     if half_list(scene):
         mean = scene.grains.phi / scene.mean_grain_area * area
         n = scene.n_grains
@@ -86,7 +97,7 @@ def prune_ratio(scene: Scene) -> float:
     ``numerics.capacity`` and a little more."""
     g, skin = scene.grains, scene.numerics.skin
     sizes = ((g.small_fraction, 1.0), (1.0 - g.small_fraction, g.size_ratio))
-    r_list = max(1.0, g.size_ratio) + skin
+    r_list = list_radius(scene)
     mean = sum(fa * fb * (0.5 * (da + db) + skin) ** 2 for fa, da in sizes for fb, db in sizes)
     return min(1.0, mean / r_list ** 2)
 
@@ -303,7 +314,7 @@ def make_neighbor_fn(scene: Scene, displacement, cell_box) -> partition.Neighbor
     return partition.neighbor_list(
         displacement, jnp.asarray(cell_box), r_cut, dr_threshold=scene.numerics.skin,
         capacity_multiplier=scene.numerics.capacity,
-        disable_cell_list=scene.n_base_grains < CELL_LIST_MIN_GRAINS,
+        disable_cell_list=not uses_cell_list(scene),
         format=partition.OrderedSparse if half_list(scene) else partition.Dense)
 
 
@@ -337,7 +348,7 @@ def cell_capacity(scene: Scene, cell_box) -> int:
     (its fullest cell times ``numerics.capacity``) is 4-7. jax-md's cells
     have the list radius plus the skin at least, stretched to fill the box.
     """
-    cutoff = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
+    cutoff = list_radius(scene)
     cell = max(float(side) / math.floor(float(side) / cutoff) for side in np.ravel(cell_box))
     s = CELL_MIN_SPACING * min(1.0, scene.grains.size_ratio)
     return int(math.floor((cell + s) ** 2 * 2.0 / (math.sqrt(3.0) * s ** 2)))
@@ -347,9 +358,9 @@ def make_cell_list(scene: Scene, cell_box) -> CellGrid | None:
     """The model's :class:`CellGrid`, or None where its lists are built
     from all pairs (fewer than ``CELL_LIST_MIN_GRAINS`` grains, or a box
     less than three cells across, where jax-md builds no cell list)."""
-    cutoff = max(1.0, scene.grains.size_ratio) + scene.numerics.skin
+    cutoff = list_radius(scene)
     box = np.asarray(cell_box, dtype=float)
-    if scene.n_base_grains < CELL_LIST_MIN_GRAINS or not np.all(cutoff < box / 3.0):
+    if not uses_cell_list(scene) or not np.all(cutoff < box / 3.0):
         return None
     fns = partition.cell_list(jnp.asarray(cell_box), cutoff, scene.numerics.capacity)
     return CellGrid(fns, cell_capacity(scene, cell_box))
@@ -361,8 +372,8 @@ def _on_grid(model: Model, template, floor: int | None = None):
     it (a packing's first random placement, a grain squeezed past its
     neighbours), where jax-md's own estimate from them is kept; at least
     ``floor``."""
-    grid = getattr(model, "cells", None)
-    if grid is None or getattr(template, "cell_list_fn", None) is None:
+    grid = model.cells
+    if grid is None or template.cell_list_fn is None:
         return template
     capacity = max(grid.capacity, int(template.cell_list_capacity), int(floor or 0))
     return dataclasses.replace(template, cell_list_fn=grid.fns, cell_list_capacity=capacity)
